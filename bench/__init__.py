@@ -1,0 +1,1 @@
+"""The bench: scenarios, runner, metrics, reports and the `bench` CLI."""

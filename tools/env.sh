@@ -1,0 +1,24 @@
+# Sourced by ./bench.sh and ./test.sh: creates or reuses the project's own virtual
+# environment (.venv) with the locked versions, and keeps tool config inside the project.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+PY="${PYTHON:-python3}"
+# Rerun (and anything else XDG-aware) keeps its config inside the project, analytics off.
+export XDG_CONFIG_HOME="$ROOT/.config"
+export NUMBA_CACHE_DIR="$ROOT/.cache/numba"
+export PYTHONDONTWRITEBYTECODE=
+stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha256sum | cut -c1-16)"
+if [ ! -f "$stamp" ]; then
+  echo "[setup] creating/updating $VENV (one-time, about a minute)" >&2
+  [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+  "$VENV/bin/python" -m pip install -q --upgrade pip >&2
+  "$VENV/bin/python" -m pip install -q -c "$ROOT/constraints.txt" -e "$ROOT[dev]" >&2
+  rm -f "$VENV"/.installed-*
+  touch "$stamp"
+fi
+mkdir -p "$XDG_CONFIG_HOME" "$NUMBA_CACHE_DIR"
+if [ ! -f "$XDG_CONFIG_HOME/.rerun-analytics-off" ]; then
+  "$VENV/bin/rerun" analytics disable >/dev/null 2>&1 && touch "$XDG_CONFIG_HOME/.rerun-analytics-off" || true
+fi
+export PATH="$VENV/bin:$PATH"
