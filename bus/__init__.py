@@ -1,0 +1,108 @@
+"""The bus: typed, versioned messages, their one binary codec, topics and session configs.
+
+Depends on numpy and the standard library only (no zenoh import: ``bench.zenoh_util`` opens
+sessions). Typical receiver::
+
+    from bus import StateMsg, RejectCounter, admit
+    rejects = RejectCounter("controller")
+    msg = admit(sample.payload.to_bytes(), StateMsg, rejects)   # None if dropped (counted)
+
+Documentation of every message, the wire layout and the deployments: ``docs/bus.md``.
+"""
+
+from bus.codec import HEADER_SIZE, TRAILER_SIZE, decode, decode_as, encode, encoded_size
+from bus.errors import (
+    BusError,
+    ChecksumError,
+    CommandRangeError,
+    ConfigError,
+    ControlError,
+    DecodeError,
+    EncodeError,
+    FieldError,
+    MagicError,
+    NobodyListening,
+    NonFiniteError,
+    RejectError,
+    RequestTimeout,
+    SizeError,
+    StaleCommandError,
+    TopicError,
+    UnknownTypeError,
+    VersionError,
+    WrongMessageError,
+)
+from bus.health import LatencyStats, LatencyWindow
+from bus.messages import (
+    MESSAGE_TYPES,
+    CommandMsg,
+    ControlReplyMsg,
+    ControlRequestMsg,
+    ControlVerb,
+    EventMsg,
+    HealthMsg,
+    Message,
+    NodeState,
+    ObserverMsg,
+    RateCommandMsg,
+    ReferenceMsg,
+    StateMsg,
+    TorqueCommandMsg,
+    TruthState,
+)
+from bus.rejects import RejectCounter
+from bus.topics import VehicleTopics, validate_name
+from bus.validate import CommandLimits, TickGuard, admit, admit_command, validate_command
+
+__all__ = [
+    "HEADER_SIZE",
+    "MESSAGE_TYPES",
+    "TRAILER_SIZE",
+    "BusError",
+    "ChecksumError",
+    "CommandLimits",
+    "CommandMsg",
+    "CommandRangeError",
+    "ConfigError",
+    "ControlError",
+    "ControlReplyMsg",
+    "ControlRequestMsg",
+    "ControlVerb",
+    "DecodeError",
+    "EncodeError",
+    "EventMsg",
+    "FieldError",
+    "HealthMsg",
+    "LatencyStats",
+    "LatencyWindow",
+    "MagicError",
+    "Message",
+    "NobodyListening",
+    "NodeState",
+    "NonFiniteError",
+    "ObserverMsg",
+    "RateCommandMsg",
+    "ReferenceMsg",
+    "RejectCounter",
+    "RejectError",
+    "RequestTimeout",
+    "SizeError",
+    "StaleCommandError",
+    "StateMsg",
+    "TickGuard",
+    "TopicError",
+    "TorqueCommandMsg",
+    "TruthState",
+    "UnknownTypeError",
+    "VehicleTopics",
+    "VersionError",
+    "WrongMessageError",
+    "admit",
+    "admit_command",
+    "decode",
+    "decode_as",
+    "encode",
+    "encoded_size",
+    "validate_command",
+    "validate_name",
+]

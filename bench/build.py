@@ -1,0 +1,392 @@
+"""Build the two sides of a run from a scenario: the plant side (truth) and the controller side.
+
+:class:`PlantSide` owns the true plant, its disturbances, sensors and (for rates+thrust targets)
+the emulated autopilot's rate loop; :class:`ControllerSide` owns the reference, the optional
+position pre-filter and the control law. They exchange only a measurement and a command, so the
+Zenoh nodes carry exactly these objects (bench/runner.py states the lockstep semantics).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bench._screen import screen
+from bench.references import ReferenceSamples
+from bench.references import sample as sample_reference
+from bench.runlog import Event
+from bench.scenario import Scenario
+from controller.interface import Capability, Command, Measurement, NominalModel, Reference
+from plant import params as pp
+from plant.disturbances import Disturbances, DrydenConfig, FanConfig, LoadConfig
+from plant.exit import ExitReason, check_exit
+from plant.quadrotor import Quadrotor, StepInfo
+from plant.rig import GimbalRig
+from plant.sensors import MeasuredState, SensorConfig, Sensors
+from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, make_state
+
+F = NDArray[np.float64]
+B = NDArray[np.bool_]
+
+VARY = ("ic", "params", "wind", "seed")
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    position: F  # (n, 3)
+    velocity: F
+    euler: F
+    rates: F
+    rotors: F  # (n, 4)
+
+
+@dataclass(frozen=True, slots=True)
+class ExitCheck:
+    alive_mask_ended: B  # (n,) vehicles that must stop now
+    reasons: list[str]  # per vehicle ("" when flying)
+
+
+@dataclass(frozen=True, slots=True)
+class PlantMeasurement:
+    """What the plant side publishes at a tick (the bus StateMsg carries the same)."""
+
+    measurement: Measurement
+    fresh_position: B  # (n,)
+
+
+def nominal_model(scenario: Scenario) -> NominalModel:
+    """The controller's belief: seed Table 1, never the perturbed truth."""
+    p = pp.nominal()
+    return NominalModel(mass_kg=p.mass_kg, inertia_kg_m2=p.inertia_kg_m2, gravity_m_s2=p.gravity_m_s2)
+
+
+def true_params(scenario: Scenario) -> pp.QuadrotorParams:
+    p = pp.nominal()
+    v = scenario.vehicle
+    if v.mass_kg is not None:
+        p = replace(p, mass_kg=v.mass_kg)
+    if v.inertia_kg_m2 is not None:
+        p = replace(p, inertia_kg_m2=v.inertia_kg_m2)
+    if v.motor_time_constant_s is not None:
+        p = replace(p, motor_time_constant_s=v.motor_time_constant_s)
+    if scenario.uncertainty.enabled:
+        u = scenario.uncertainty
+        p = pp.with_uncertainty(p, mass_frac=u.mass_frac, inertia_frac=u.inertia_frac)
+    return p
+
+
+def _vehicle_rngs(seed: int, n: int, same: bool) -> list[np.random.Generator]:
+    """One Generator per vehicle; ``same`` gives every vehicle the identical stream."""
+    if same:
+        return [np.random.default_rng(seed).spawn(1)[0] for _ in range(n)]
+    return list(np.random.default_rng(seed).spawn(n))
+
+
+class PlantSide:
+    """The truth: plant, disturbances, sensors, validation of commands, exit checks."""
+
+    def __init__(self, scenario: Scenario, n: int = 1, *, vary: str | None = None) -> None:
+        if vary is not None and vary not in VARY:
+            raise ValueError(f"vary must be one of {VARY}, got {vary!r}")
+        self.scenario = scenario
+        self.n = n
+        self.capability = Capability(scenario.capability)
+        self.dt_physics = 1.0 / scenario.rates.physics_hz
+        self.steps_per_tick = int(round(scenario.rates.physics_hz / scenario.rates.controller_hz))
+        self.events: list[Event] = []
+        self.rejected_commands = 0
+        seed = scenario.seed
+        # Streams: what does not vary gets the identical stream on every vehicle.
+        noise_rngs = _vehicle_rngs(seed, n, same=vary not in (None, "seed"))
+        wind_rngs = _vehicle_rngs(seed + 1, n, same=vary not in (None, "seed", "wind"))
+        var_rng = np.random.default_rng([seed, 7])
+        quad = true_params(scenario)
+        quads = [quad] * n
+        if vary == "params":
+            quads = [
+                pp.with_uncertainty(
+                    quad,
+                    mass_frac=float(var_rng.uniform(-0.2, 0.2)),
+                    inertia_frac=tuple(float(x) for x in var_rng.uniform(-0.3, 0.3, 3)),  # type: ignore[arg-type]
+                )
+                for _ in range(n)
+            ]
+        self.quads = quads
+        d = scenario.disturbances
+        dist = Disturbances(
+            wind_rngs,
+            dryden=(
+                DrydenConfig(
+                    start_s=d.dryden.start_s,
+                    wind_speed_20ft_m_s=d.dryden.wind_speed_20ft_m_s,
+                    altitude_m=max(0.0, -scenario.initial.position_ned_m[2]),
+                    mean_wind_ned_m_s=d.dryden.mean_wind_ned_m_s,
+                )
+                if d.dryden.enabled
+                else None
+            ),
+            fan=(
+                FanConfig(
+                    speed_m_s=d.fan.speed_m_s,
+                    direction_ned=d.fan.direction_ned,
+                    on_s=d.fan.start_s,
+                    off_s=d.fan.stop_s,
+                    turbulence_intensity=d.fan.turbulence_intensity,
+                )
+                if d.fan.enabled
+                else None
+            ),
+            load=(
+                LoadConfig(mass_kg=d.load.mass_kg, position_body_m=d.load.position_body_m, attach_s=d.load.attach_s)
+                if d.load.enabled
+                else None
+            ),
+        )
+        self.rig = scenario.target == "rig"
+        self.plant: Quadrotor | GimbalRig
+        if self.rig:
+            self.rig_params = [pp.RigParams(quad=q) for q in quads]
+            self.plant = GimbalRig(self.rig_params, n, disturbances=dist)
+        else:
+            self.plant = Quadrotor(quads, n, disturbances=dist)
+        s = scenario.sensors
+        cfg = SensorConfig(
+            gyro_bias_rad_s=s.gyro_bias_rad_s if s.noise else (0.0, 0.0, 0.0),
+            gyro_noise_sd_rad_s=s.gyro_noise_rad_s if s.noise else 0.0,
+            euler_noise_sd_rad=s.attitude_noise_rad if s.noise else 0.0,
+            position_error_xy_m=s.position_noise_xy_m if s.noise else 0.0,
+            position_error_z_m=s.position_noise_z_m if s.noise else 0.0,
+            position_xy_rate_hz=scenario.rates.position_xy_hz,
+            position_z_rate_hz=scenario.rates.position_z_hz,
+            noise=s.distribution,
+        )
+        self.sensors = Sensors(cfg, n, noise_rngs)
+        ic = scenario.initial
+        pos = np.tile(np.asarray(ic.position_ned_m, dtype=np.float64), (n, 1))
+        euler = np.tile(np.radians(ic.euler_deg), (n, 1))
+        if vary == "ic":
+            pos = pos + var_rng.uniform(-5.0, 5.0, (n, 3))
+            euler = euler + np.radians(var_rng.uniform(-10.0, 10.0, (n, 3)))
+        if self.rig:
+            pos[:] = 0.0
+        x0 = make_state(
+            n,
+            position_ned_m=pos,
+            velocity_ned_m_s=np.tile(np.asarray(ic.velocity_ned_m_s, dtype=np.float64), (n, 1))
+            * (0.0 if self.rig else 1.0),
+            euler_rad=euler,
+            body_rates_rad_s=np.tile(np.radians(ic.body_rates_deg_s), (n, 1)),
+            params=quads[0],
+        )
+        for i, q in enumerate(quads):
+            x0[i, ROTORS] = pp.hover_rotor_speed_rad_s(q)
+        self.plant.reset(x0)
+        self._alive = np.ones(n, dtype=bool)
+        self._last_u = np.tile([quads[0].mass_kg * quads[0].gravity_m_s2, 0.0, 0.0, 0.0], (n, 1))
+        self._saturating = np.zeros(n, dtype=bool)
+        self.autopilot = _RateLoop(quads, n) if self.capability is Capability.RATES_THRUST else None
+        lim = scenario.limits
+        self._ground = 0.0 if lim.ground else None
+        self._max_dist = lim.max_distance_m
+        self._max_rate = math.radians(lim.max_body_rate_deg_s)
+        self._joint = (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
+        self._last_info: StepInfo | None = None
+
+    # -- tick interface -------------------------------------------------------------
+    def measure(self, t_s: float) -> PlantMeasurement:
+        m: MeasuredState = self.sensors.sample(t_s, self.plant.state)
+        pos = m.position_ned_m
+        if self.rig:
+            pos = np.full_like(pos, np.nan)
+        meas = Measurement(
+            position_ned_m=pos,
+            velocity_ned_m_s=np.full((self.n, 3), np.nan),
+            euler_rad=m.euler_rad,
+            body_rates_rad_s=m.body_rates_rad_s,
+        )
+        return PlantMeasurement(meas, m.fresh_position)
+
+    def plant_input(self, cmd: Command) -> F:
+        """(n, 4) plant input from a command; non-finite rows fall back to the last valid one."""
+        if self.capability is Capability.RATES_THRUST:
+            assert self.autopilot is not None
+            u = self.autopilot.target(cmd.rates_sp_rad_s, cmd.thrust_normalized)
+        else:
+            u = np.empty((self.n, 4))
+            u[:, 0] = cmd.thrust_n
+            u[:, 1:] = cmd.torque_nm
+        bad = ~np.all(np.isfinite(u), axis=1) | (u[:, 0] < 0)
+        if bad.any():
+            self.rejected_commands += int(bad.sum())
+            u[bad] = self._last_u[bad]
+        u[~self._alive] = 0.0
+        self._last_u = u.copy()
+        return u
+
+    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+        """Validate ``cmd`` and hold it for one control period (``advance=False``: last tick)."""
+        u = self.plant_input(cmd)
+        if not advance:
+            return self._last_info if self._last_info is not None else _empty_info(self.n)
+        t = t_s
+        sat = np.zeros(self.n, dtype=bool)
+        info = _empty_info(self.n)
+        for _ in range(self.steps_per_tick):
+            uu = self.autopilot.torque(u, self.plant.state, self.dt_physics) if self.autopilot else u
+            info = self.plant.step(t, self.dt_physics, uu)
+            sat |= info.saturated
+            for ev in info.events:
+                self.events.append(Event(t, ev, _EVENT_TEXT.get(ev, ev)))
+            t += self.dt_physics
+        info = replace(info, saturated=sat)
+        if (sat & ~self._saturating)[0]:
+            self.events.append(Event(t_s, "saturation", "rotor saturation began (vehicle 0)"))
+        self._saturating = sat
+        self._last_info = info
+        return info
+
+    def truth(self) -> Truth:
+        x = self.plant.state
+        return Truth(x[:, POS], x[:, VEL], euler_from_quat(x[:, QUAT]), x[:, RATES], x[:, ROTORS])
+
+    def check_exit(self, t_s: float) -> ExitCheck:
+        x = self.plant.state
+        sus = screen(
+            x,
+            self._alive,
+            max_dist=self._max_dist,
+            max_speed=100.0,
+            max_rate=self._max_rate,
+            ground_z=self._ground,
+            joint=self._joint,
+        )
+        reasons = [""] * self.n
+        ended = np.zeros(self.n, dtype=bool)
+        for i in np.flatnonzero(sus):
+            r = check_exit(
+                x[i : i + 1],
+                ground_z_ned_m=self._ground,
+                position_bound_m=self._max_dist,
+                max_body_rate_rad_s=self._max_rate,
+                joint_limits_rad=self._joint,
+            )[0]
+            if r is not None:
+                reasons[i] = r.value
+                ended[i] = True
+        return ExitCheck(ended, reasons)
+
+    def freeze(self, mask: B) -> None:
+        self._alive &= ~mask
+
+    @staticmethod
+    def exit_message(reason: str) -> str:
+        return ExitReason(reason).message
+
+
+_EVENT_TEXT = {
+    "disturbance_on": "Dryden wind on",
+    "fan_on": "fan switched on",
+    "fan_off": "fan switched off",
+    "load_attached": "load attached",
+    "load_detached": "load detached",
+}
+
+
+def _empty_info(n: int) -> StepInfo:
+    z3 = np.zeros((n, 3))
+    return StepInfo(
+        saturated=np.zeros(n, dtype=bool),
+        rotor_cmd_rad_s=np.zeros((n, 4)),
+        wind_ned_m_s=z3,
+        disturbance_accel_ned_m_s2=z3,
+        disturbance_ang_accel_rad_s2=z3,
+        invalid_command=np.zeros(n, dtype=bool),
+        events=(),
+    )
+
+
+class _RateLoop:
+    """The emulated autopilot of rates+thrust targets: PX4's rate controller at the physics rate."""
+
+    def __init__(self, quads: list[pp.QuadrotorParams], n: int) -> None:
+        from flight.px4_control import RateController
+
+        self.quads = quads
+        self.loops = [RateController() for _ in range(n)]
+        self._target_rates = np.zeros((n, 3))
+        self._thrust_n = np.zeros(n)
+        self._torque_max = np.array([pp.max_torque_nm(q) for q in quads])
+        self._thrust_max = np.array([pp.max_thrust_n(q) for q in quads])
+
+    def target(self, rates_sp: F, thrust_norm: F) -> F:
+        u = np.empty((len(self.loops), 4))
+        u[:, 0] = np.clip(thrust_norm, 0.0, 1.0) * self._thrust_max
+        u[:, 1:] = rates_sp
+        return u
+
+    def torque(self, u: F, state: F, dt: float) -> F:
+        out = np.empty_like(u)
+        out[:, 0] = u[:, 0]
+        for i, loop in enumerate(self.loops):
+            norm = loop.update(state[i, RATES], u[i, 1:], dt)
+            out[i, 1:] = np.asarray(norm) * self._torque_max[i]
+        return out
+
+
+class ControllerSide:
+    """Reference + optional pre-filter + control law (never sees the truth)."""
+
+    def __init__(self, scenario: Scenario, controller: str, n: int = 1) -> None:
+        from controller.registry import make_controller
+
+        self.scenario = scenario
+        self.name = controller
+        self.n = n
+        self.capability = Capability(scenario.capability)
+        self.attitude_only = self.capability is Capability.ATTITUDE_ONLY
+        self.dt = 1.0 / scenario.rates.controller_hz
+        k_total = int(math.floor(scenario.duration_s * scenario.rates.controller_hz + 1e-9)) + 1
+        self.t_ticks: F = np.arange(k_total) * self.dt
+        self.ref: ReferenceSamples = sample_reference(scenario.reference, self.t_ticks)
+        self.controller = make_controller(controller, nominal_model(scenario), self.capability, n=n)
+        self.events: list[Event] = []
+        self.prefilter: Any = None
+        if scenario.prefilter.kind == "kalman":
+            from controller.prefilter import PositionPrefilter, PrefilterNoise
+
+            s = scenario.sensors
+            sd = (max(s.position_noise_xy_m, 1e-3),) * 2 + (max(s.position_noise_z_m, 1e-3),)
+            acc = scenario.prefilter.process_accel_std_m_s2
+            noise = PrefilterNoise(meas_std_m=sd, process_std=(acc, acc, acc))  # type: ignore[arg-type]
+            self.prefilter = PositionPrefilter(self.dt, noise, n=n)
+        self._started = False
+
+    def reference_at(self, k: int) -> Reference:
+        r = self.ref
+        return Reference(
+            position_ned_m=r.position_ned_m[k : k + 1],
+            velocity_ned_m_s=r.velocity_ned_m_s[k : k + 1],
+            acceleration_ned_m_s2=r.acceleration_ned_m_s2[k : k + 1],
+            euler_rad=r.euler_rad[k : k + 1],
+            euler_rate_rad_s=r.euler_rate_rad_s[k : k + 1],
+            euler_accel_rad_s2=r.euler_accel_rad_s2[k : k + 1],
+        )
+
+    def step(self, k: int, pm: PlantMeasurement) -> Command:
+        t = float(self.t_ticks[k])
+        meas = pm.measurement
+        if self.prefilter is not None:
+            pos, vel = self.prefilter.update(meas.position_ned_m, pm.fresh_position)
+            meas = Measurement(pos, vel, meas.euler_rad, meas.body_rates_rad_s)
+        if not self._started:
+            self.controller.reset(t, meas)
+            self._started = True
+        return self.controller.step(t, self.dt, meas, self.reference_at(k))
+
+
+def build_sides(scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None) -> tuple[PlantSide, ControllerSide]:
+    return PlantSide(scenario, n, vary=vary), ControllerSide(scenario, controller, n)

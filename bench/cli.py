@@ -1,0 +1,151 @@
+"""`bench`: run, compare and campaign flight-controller experiments (see README.md).
+
+Exit codes: 0 completed, 1 the run ended badly (diverged, crashed, ...), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from bench._version import __version__
+from bench.schema import SchemaError
+
+EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line input that the schema does not cover (exit code 2)."""
+
+
+def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
+    p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
+    if controller:
+        p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
+    p.add_argument("--seed", type=int, help="override the scenario's random seed")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
+    )
+    p.add_argument("--out", help="directory for recordings and reports (default: runs/<scenario>-<controller>)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of a summary")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"bench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("run", help="fly one scenario in-process (lockstep) and print its metrics")
+    _add_run_flags(p)
+    p.add_argument("--no-record", action="store_true", help="skip writing the .rrd / .parquet recording")
+
+    p = sub.add_parser("compare", help="fly one scenario with several controllers; seed-style table and plots")
+    _add_run_flags(p, controller=False)
+    p.add_argument("--controllers", help="comma-separated names (default: the scenario's list)")
+
+    p = sub.add_parser("campaign", help="batched Monte-Carlo of one scenario; distributions of the metrics")
+    _add_run_flags(p)
+    p.add_argument("--samples", type=int, required=True, help="number of vehicles flown in one batch")
+    p.add_argument(
+        "--vary", default="seed", choices=("ic", "params", "wind", "seed"), help="what differs between samples"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    p = sub.add_parser("controllers", help="list the control laws with a one-line description")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("scenarios", help="list shipped scenarios (name, description, path)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--keys", action="store_true", help="print every scenario key with type, unit, range, doc")
+
+    p = sub.add_parser("bounds", help="explicit fixed-time settling bounds (seed Theorems 1-3, eq. 88)")
+    p.add_argument("--controller", default="fnhntsmc")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("session", help="the default full bench session on the simulated plant (README)")
+    p.add_argument("--out", default="runs/session", help="output directory")
+    p.add_argument("--json", action="store_true")
+
+    sub.add_parser("doctor", help="check zenoh, mavsdk, pymavlink and rerun on this machine")
+    return parser
+
+
+def _cmd_doctor(_: argparse.Namespace) -> int:
+    from bench.doctor import run_doctor
+
+    checks = run_doctor()
+    for c in checks:
+        status = "ok    " if c.ok else "FAILED"
+        print(f"[{status}] {c.name}: {c.detail}")
+        if not c.ok and c.fix:
+            print(f"         fix: {c.fix}")
+    return EXIT_OK if all(c.ok for c in checks) else EXIT_BAD_RUN
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from bench.scenario import Scenario, list_scenarios
+    from bench.schema import describe
+
+    if args.keys:
+        rows = describe(Scenario)
+        if args.json:
+            print(json.dumps([r.__dict__ for r in rows], indent=1))
+        else:
+            for r in rows:
+                extra = " ".join(x for x in (r.unit, r.range) if x)
+                print(f"{r.key:40s} {r.type:28s} default {r.default:18s} {extra:22s} {r.doc}")
+        return EXIT_OK
+    items = list_scenarios()
+    if args.json:
+        print(json.dumps([{"name": n, "description": d, "path": str(p)} for n, d, p in items], indent=1))
+    else:
+        for n, d, p in items:
+            print(f"{n:26s} {d}\n{'':26s} {p}")
+    return EXIT_OK
+
+
+def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
+    from bench import commands
+
+    return {
+        "doctor": _cmd_doctor,
+        "scenarios": _cmd_scenarios,
+        "controllers": commands.cmd_controllers,
+        "bounds": commands.cmd_bounds,
+        "run": commands.cmd_run,
+        "compare": commands.cmd_compare,
+        "campaign": commands.cmd_campaign,
+        "session": commands.cmd_session,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return _commands()[args.command](args)
+    except (SchemaError, UsageError) as exc:
+        print(f"bench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def emit_json(obj: Any) -> None:
+    print(json.dumps(obj, indent=None, allow_nan=False, default=_json_default))
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,217 @@
+"""Implementations of the `bench` sub-commands (argument parsing lives in bench/cli.py)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.accumulate import AXES
+from bench.cli import EXIT_BAD_RUN, EXIT_OK, UsageError, emit_json
+from bench.runner import RunOutcome, run
+from bench.scenario import Scenario, load_scenario, scenario_path
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    overrides = list(args.overrides)
+    if getattr(args, "seed", None) is not None:
+        overrides.append(f"seed={args.seed}")
+    return load_scenario(args.scenario, overrides)
+
+
+def _controller_name(name: str) -> str:
+    from controller.registry import CONTROLLERS
+
+    name = {"ctc": "cntsmc_ctc"}.get(name, name)  # the seed's Table 6 "CTC" is FCS3's attitude loop
+    if name not in CONTROLLERS:
+        raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
+    return name
+
+
+def _out_dir(args: argparse.Namespace, scenario: Scenario, label: str) -> Path:
+    return Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{label}"
+
+
+def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, Any]:
+    """The documented `bench run --json` object (README: "JSON output")."""
+    return {
+        "scenario": o.scenario.name,
+        "controller": o.controller,
+        "seed": o.scenario.seed,
+        "target": o.scenario.target,
+        "exit_reason": o.exit_reasons[0],
+        "metrics": o.metrics_for(0),
+        "recording": recording or {},
+        "sim_s": round(o.sim_s, 6),
+        "wall_s": round(o.wall_s, 3),
+        "rejected_commands": o.rejected_commands,
+        "events": [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in o.events],
+    }
+
+
+def _fmt(v: float | None, spec: str = ".4g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
+    s = o.scenario
+    print(f"scenario   {s.name}: {s.description}")
+    print(f"controller {o.controller}   seed {s.seed}   target {s.target}   exit: {o.exit_reasons[0]}")
+    print(f"flew {o.sim_s:.2f} s simulated in {o.wall_s:.2f} s wall ({o.sim_s / max(o.wall_s, 1e-9):.1f}x real time)")
+    m = o.metrics_for(0)
+    axes = AXES[3:] if s.attitude_only else AXES
+    print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle[s]':>10s}")
+    for ax in axes:
+        r = m[ax]
+        print(
+            f"{ax:6s} {_fmt(r['rmse']):>10s} {_fmt(r['ise']):>10s} {_fmt(r['iadu']):>10s} "
+            f"{_fmt(r['settling_time'], '.3f'):>10s}"
+        )
+    if o.rejected_commands:
+        print(f"rejected commands (non-finite / negative thrust, never applied): {o.rejected_commands}")
+    for kind, path in (recording or {}).items():
+        print(f"recording  {kind}: {path}")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    scenario = _scenario(args)
+    name = _controller_name(args.controller or scenario.controller)
+    outcome = run(scenario, name, record=not args.no_record)
+    recording = None
+    if outcome.log is not None:
+        from bench.recording import write_run
+
+        recording = write_run(outcome.log, _out_dir(args, scenario, name))
+    if args.json:
+        emit_json(outcome_json(outcome, recording))
+    else:
+        print_summary(outcome, recording)
+    return EXIT_OK if outcome.exit_reasons[0] == "completed" else EXIT_BAD_RUN
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from bench.recording import write_run
+    from bench.report import comparison_table, write_figures
+
+    scenario = _scenario(args)
+    names = [c.strip() for c in args.controllers.split(",")] if args.controllers else list(scenario.controllers)
+    if not names:
+        raise UsageError("no controllers: pass --controllers a,b or list them in the scenario's `controllers`")
+    names = [_controller_name(n) for n in names]
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
+    outcomes = []
+    for n in names:
+        o = run(scenario, n, record=True)
+        assert o.log is not None
+        write_run(o.log, out / n)
+        outcomes.append(o)
+        print(f"  flew {n:12s} exit {o.exit_reasons[0]:10s} in {o.wall_s:.1f} s wall", file=sys.stderr)
+    table = comparison_table(scenario, outcomes)
+    figures = write_figures(scenario, [o.log for o in outcomes if o.log is not None], out)
+    (out / "report.md").write_text(table["markdown"] + "\n")
+    if args.json:
+        emit_json({"scenario": scenario.name, "runs": [outcome_json(o, None) for o in outcomes],
+                   "table": table["rows"], "figures": [str(f) for f in figures], "report": str(out / "report.md")})
+    else:
+        print(table["markdown"])
+        for f in figures:
+            print(f"figure {f}")
+    return EXIT_OK if all(o.exit_reasons[0] == "completed" for o in outcomes) else EXIT_BAD_RUN
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from controller.bounds import settling_time_bounds
+
+    scenario = _scenario(args)
+    name = _controller_name(args.controller or scenario.controller)
+    if args.samples < 1:
+        raise UsageError("--samples must be >= 1")
+    o = run(scenario, name, n=args.samples, vary=args.vary, record=False, progress=not args.no_progress)
+    completed = np.asarray([r == "completed" for r in o.exit_reasons])
+    axes = AXES[3:] if scenario.attitude_only else AXES[:3]
+    cols = [AXES.index(a) for a in axes]
+    st = o.metrics["settling_time"][:, cols]
+    rm = o.metrics["rmse"][:, cols]
+    conv = np.nanmax(np.where(np.isnan(st), np.inf, st), axis=1)  # convergence time of the slowest axis
+
+    def dist(x: np.ndarray) -> dict[str, float | None]:
+        f = x[np.isfinite(x)]
+        if f.size == 0:
+            return {"median": None, "p95": None, "worst": None, "finite": 0}
+        return {"median": float(np.median(f)), "p95": float(np.percentile(f, 95)), "worst": float(np.max(f)),
+                "finite": int(f.size)}
+
+    result: dict[str, Any] = {
+        "scenario": scenario.name, "controller": name, "samples": args.samples, "vary": args.vary,
+        "completed": int(completed.sum()),
+        "exit_reasons": {r: o.exit_reasons.count(r) for r in sorted(set(o.exit_reasons))},
+        "convergence_time_s": dist(conv),
+        "settling_time_s": {a: dist(st[:, j]) for j, a in enumerate(axes)},
+        "rmse": {a: dist(rm[:, j]) for j, a in enumerate(axes)},
+        "wall_s": round(o.wall_s, 3),
+    }
+    if name == "fnhntsmc":
+        b = settling_time_bounds()
+        loop = b.attitude if scenario.attitude_only else b.position
+        bound = float(max(loop.total))
+        result["bound_s"] = bound
+        result["within_bound_fraction"] = float(np.mean(conv <= bound))
+    if args.json:
+        emit_json(result)
+    else:
+        print(f"campaign {scenario.name} x{args.samples} ({args.vary}) with {name}: "
+              f"{result['completed']} completed, wall {o.wall_s:.1f} s")
+        print(f"exit reasons: {result['exit_reasons']}")
+        d = result["convergence_time_s"]
+        print(f"convergence time [s]: median {_fmt(d['median'])}  p95 {_fmt(d['p95'])}  worst {_fmt(d['worst'])}")
+        for a in axes:
+            r = result["rmse"][a]
+            print(f"  RMSE {a:5s}: median {_fmt(r['median'])}  p95 {_fmt(r['p95'])}  worst {_fmt(r['worst'])}")
+        if "bound_s" in result:
+            print(f"fixed-time bound {result['bound_s']:.3f} s: {100 * result['within_bound_fraction']:.1f} % within")
+    return EXIT_OK if completed.all() else EXIT_BAD_RUN
+
+
+def cmd_controllers(args: argparse.Namespace) -> int:
+    from controller.registry import CONTROLLERS
+
+    rows = [{"name": k, "description": v.description, "supports": sorted(c.value for c in v.supports)}
+            for k, v in sorted(CONTROLLERS.items())]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        for r in rows:
+            print(f"{r['name']:12s} {r['description']}  [{', '.join(r['supports'])}]")
+    return EXIT_OK
+
+
+def cmd_bounds(args: argparse.Namespace) -> int:
+    from controller.bounds import settling_time_bounds
+
+    if args.controller != "fnhntsmc":
+        raise UsageError(f"explicit settling-time bounds exist only for fnhntsmc (got '{args.controller}')")
+    out = settling_time_bounds().as_dict()
+    if args.json:
+        emit_json(out)
+    else:
+        for loop in ("attitude", "position"):
+            print(f"[{loop} loop]  (per axis, seconds)")
+            for k, v in out[loop].items():
+                print(f"  {k:10s} {v}")
+        print(f"observer constants (c1, c2): {out['observer_c']}")
+        print(f"Lyapunov Q: {out['q']}")
+    return EXIT_OK
+
+
+def cmd_session(args: argparse.Namespace) -> int:
+    """The default bench session: the seed's §4.2 trajectory on the simulated plant."""
+    ns = argparse.Namespace(
+        scenario="seed_4_2_trajectory", controller=None, seed=None, overrides=[], out=args.out,
+        json=args.json, no_record=False,
+    )
+    scenario_path(ns.scenario)
+    return cmd_run(ns)

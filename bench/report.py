@@ -1,0 +1,194 @@
+"""`bench compare` reports: tables laid out like the seed's, our numbers beside the seed's,
+and PNG figures like its Figs. 14-25 (tracking errors, 3-D path, inputs, disturbance estimates).
+
+The seed's numbers are printed next to ours, never used to tune anything; where they disagree
+the table says so (the ``agrees`` column compares orderings, not values).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench import seed_tables
+from bench.accumulate import AXES
+from bench.runlog import RunLog
+from bench.runner import RunOutcome
+from bench.scenario import Scenario
+
+
+def _g(v: float | None) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.4g}"
+
+
+def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, float | None]:
+    if table in ("table2", "table3"):
+        src = seed_tables.TABLE2 if table == "table2" else seed_tables.TABLE3
+        return {"seed_settling_s": src.get(controller, {}).get(scenario.name)}
+    if table == "table5":
+        row = seed_tables.TABLE5.get(controller)
+        if not row:
+            return {}
+        out: dict[str, float | None] = {f"seed_rmse_{a}": v for a, v in zip("xyz", row["rmse"])}
+        out |= {f"seed_ise_{a}": v for a, v in zip("xyz", row["ise"])}
+        out["seed_iadu_z"] = row.get("iadu_uz")
+        return out
+    if table == "table6":
+        row6 = seed_tables.TABLE6.get(controller)
+        if not row6:
+            return {}
+        return {f"seed_ise_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["ise"])} | {
+            f"seed_iadu_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["iadu"])
+        }
+    if table == "table7":
+        row7 = seed_tables.TABLE7.get(controller)
+        return {f"seed_ise_{a}": v for a, v in zip("xyz", row7["ise"])} if row7 else {}
+    return {}
+
+
+def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str, Any]:
+    """Rows (one per controller) and a Markdown rendering in the seed's table layout."""
+    axes = list(AXES[3:]) if scenario.attitude_only else list(AXES[:3])
+    table = scenario.seed_table
+    rows: list[dict[str, Any]] = []
+    for o in outcomes:
+        m = o.metrics_for(0)
+        row: dict[str, Any] = {"controller": o.controller, "exit": o.exit_reasons[0]}
+        for a in axes:
+            row[f"rmse_{a}"] = m[a]["rmse"]
+            row[f"ise_{a}"] = m[a]["ise"]
+            row[f"iadu_{a}"] = m[a]["iadu"]
+            row[f"settling_{a}"] = m[a]["settling_time"]
+        st = [m[a]["settling_time"] for a in axes]
+        row["settling_s"] = None if any(v is None for v in st) else max(st)  # type: ignore[type-var]
+        row |= _seed_cols(table, scenario, o.controller)
+        rows.append(row)
+    if table == "table5":
+        ref = next((r for r in rows if r["controller"] == "ibsmc"), None)
+        for r in rows:
+            r["rpd_iadu_z_vs_ibsmc"] = (
+                abs(ref["iadu_z"] - r["iadu_z"]) / ref["iadu_z"] * 100 if ref and ref["iadu_z"] else None
+            )
+    if table == "table7":
+        ref = next((r for r in rows if r["controller"] == "pid"), None)
+        for r in rows:
+            for a in axes:
+                base = ref[f"ise_{a}"] if ref else None
+                r[f"rpd_ise_{a}_vs_pid"] = (base - r[f"ise_{a}"]) / base * 100 if base else None
+    lines = [f"## {scenario.name}: {scenario.description}", ""]
+    if table in ("table2", "table3"):
+        head = ["controller", "exit", "settling [s] (ours)", "seed"] + [f"settle {a}" for a in axes]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in rows:
+            cells = [r["controller"], r["exit"], _g(r["settling_s"]), _g(r.get("seed_settling_s"))]
+            cells += [_g(r[f"settling_{a}"]) for a in axes]
+            lines.append("| " + " | ".join(cells) + " |")
+    else:
+        metrics = ("rmse", "ise", "iadu")
+        head = ["controller", "exit"] + [f"{k} {a}" for k in metrics for a in axes]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in rows:
+            cells = [r["controller"], r["exit"]]
+            for k in metrics:
+                for a in axes:
+                    ours = _g(r[f"{k}_{a}"])
+                    seed = r.get(f"seed_{k}_{a}")
+                    cells.append(ours if seed is None else f"{ours} (seed {_g(seed)})")
+            lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", _ordering_note(table, rows, axes)]
+    return {"rows": rows, "markdown": "\n".join(lines)}
+
+
+def _ordering_note(table: str, rows: list[dict[str, Any]], axes: list[str]) -> str:
+    key = "settling_s" if table in ("table2", "table3") else f"{'ise'}_{axes[0]}"
+    seed_key = "seed_settling_s" if table in ("table2", "table3") else f"seed_ise_{axes[0]}"
+    both = [r for r in rows if r.get(key) is not None and r.get(seed_key) is not None]
+    if len(both) < 2:
+        return "Seed comparison: fewer than two controllers with both our and the seed's number."
+    ours = [r["controller"] for r in sorted(both, key=lambda r: r[key])]
+    seed = [r["controller"] for r in sorted(both, key=lambda r: r[seed_key])]
+    verdict = "agrees with" if ours == seed else "DISAGREES with"
+    return f"Ordering by {key} (best first): ours {ours} {verdict} the seed's {seed}."
+
+
+def write_figures(scenario: Scenario, logs: list[RunLog], out: Path) -> list[Path]:
+    """PNG figures like the seed's: tracking errors, path, control inputs, disturbance estimates."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    att = scenario.attitude_only
+    # tracking errors (seed Fig. 17 / Fig. 33)
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for log in logs:
+        if att:
+            err = np.degrees(_wrap(log.euler_rad - log.euler_sp_rad))
+            labels = ("e_phi [deg]", "e_theta [deg]", "e_psi [deg]")
+        else:
+            err = log.position_ned_m - log.ref_position_ned_m
+            err[:, 2] *= -1  # altitude error, as the seed plots z up
+            labels = ("e_x [m]", "e_y [m]", "e_z (altitude) [m]")
+        for i in range(3):
+            axs[i].plot(log.t_s, err[:, i], label=log.controller, lw=1)
+            axs[i].set_ylabel(labels[i])
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{scenario.name}: tracking errors")
+    paths.append(_save(fig, out / "tracking_errors.png"))
+    # 3-D path (seed Fig. 14) or attitude responses (Fig. 32)
+    if not att:
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        ref = logs[0].ref_position_ned_m
+        ax.plot(ref[:, 0], ref[:, 1], -ref[:, 2], "k--", lw=1, label="reference")
+        for log in logs:
+            p = log.position_ned_m
+            ax.plot(p[:, 0], p[:, 1], -p[:, 2], lw=1, label=log.controller)
+        ax.set_xlabel("x north [m]")
+        ax.set_ylabel("y east [m]")
+        ax.set_zlabel("altitude [m]")
+        ax.legend(fontsize=8)
+        paths.append(_save(fig, out / "path_3d.png"))
+    # control inputs (seed Fig. 34 / Figs. 24-25)
+    fig, axs = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
+    for log in logs:
+        axs[0].plot(log.t_s, log.thrust_n, lw=1, label=log.controller)
+        for i in range(3):
+            axs[i + 1].plot(log.t_s, log.torque_nm[:, i], lw=1)
+    for a, lab in zip(axs, ("u_z [N]", "u_phi [N m]", "u_theta [N m]", "u_psi [N m]")):
+        a.set_ylabel(lab)
+    axs[0].legend(fontsize=8)
+    axs[-1].set_xlabel("t [s]")
+    paths.append(_save(fig, out / "control_inputs.png"))
+    # disturbance estimates vs truth (seed Figs. 21-22, 35)
+    fig, axs = plt.subplots(2, 3, figsize=(11, 6), sharex=True)
+    for log in logs:
+        for i in range(3):
+            axs[0, i].plot(log.t_s, log.disturbance_est_position[:, i], lw=1, label=log.controller)
+            axs[1, i].plot(log.t_s, log.disturbance_est_attitude[:, i], lw=1)
+    for i in range(3):
+        axs[0, i].plot(logs[0].t_s, logs[0].disturbance_true_position[:, i], "k:", lw=1, label="injected (truth)")
+        axs[1, i].plot(logs[0].t_s, logs[0].disturbance_true_attitude[:, i], "k:", lw=1)
+        axs[0, i].set_title(f"d_hat {'xyz'[i]} [m/s^2]", fontsize=9)
+        axs[1, i].set_title(f"d_hat {('phi', 'theta', 'psi')[i]} [rad/s^2]", fontsize=9)
+    axs[0, 0].legend(fontsize=7)
+    paths.append(_save(fig, out / "disturbance_estimates.png"))
+    return paths
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path

@@ -1,0 +1,319 @@
+"""The lockstep runner: plant steps -> sensors -> controller (zero-order hold) -> plant.
+
+The semantics, shared by ``bench run`` (in-process) and ``bench up`` (Zenoh processes):
+
+* control ticks at ``t_k = k / controller_hz``, ``k = 0 .. K-1`` with ``t_{K-1} <= duration``;
+* at tick ``k`` the **plant side** samples its sensors on the current true state and hands a
+  measurement to the **controller side**, which returns the command for tick ``k``;
+* the plant side validates that command (non-finite rows are replaced by the last valid one and
+  counted: they never reach the rotors) and holds it for ``physics_hz / controller_hz`` RK4 steps;
+* exit conditions are checked on the true state after each tick.
+
+The two sides are separate objects with no shared state (the controller never sees the truth),
+so a node that carries them over Zenoh reproduces this run bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bench.accumulate import AXES, MetricAccumulator
+from bench.build import ControllerSide, PlantMeasurement, PlantSide, build_sides
+from bench.runlog import Event, RunLog
+from bench.scenario import Scenario
+from controller.interface import Command
+from plant.quadrotor import StepInfo
+from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat
+
+F = NDArray[np.float64]
+
+
+def wrap_angle(a: F) -> F:
+    """Wrap to (-pi, pi]."""
+    return np.asarray(-((-a + np.pi) % (2 * np.pi) - np.pi), dtype=np.float64)
+
+
+@dataclass
+class RunOutcome:
+    scenario: Scenario
+    controller: str
+    n: int
+    exit_reasons: list[str]  # per vehicle
+    exit_times_s: F  # (n,)
+    metrics: dict[str, F]  # each (n, 6) over AXES
+    sim_s: float
+    wall_s: float
+    log: RunLog | None = None
+    rejected_commands: int = 0
+    events: list[Event] = field(default_factory=list)
+
+    @property
+    def completed(self) -> F:
+        return np.asarray([r == "completed" for r in self.exit_reasons])
+
+    def metrics_for(self, i: int = 0) -> dict[str, dict[str, float | None]]:
+        """Per-axis metrics of vehicle ``i`` as JSON-friendly floats (None for NaN)."""
+        out: dict[str, dict[str, float | None]] = {}
+        for j, ax in enumerate(AXES):
+            out[ax] = {}
+            for name, arr in self.metrics.items():
+                v = float(arr[i, j])
+                out[ax][name] = v if np.isfinite(v) else None
+        return out
+
+
+def tracking_errors(
+    position_ned_m: F, euler_rad: F, ref_position_ned_m: F, euler_sp_rad: F, attitude_only: bool
+) -> F:
+    """(..., 6) errors [x, y, z, phi, theta, psi]; position errors are 0 in attitude-only runs."""
+    e = np.empty(position_ned_m.shape[:-1] + (6,))
+    e[..., :3] = 0.0 if attitude_only else position_ned_m - ref_position_ned_m
+    e[..., 3:] = wrap_angle(euler_rad - euler_sp_rad)
+    return e
+
+
+def iadu_inputs(thrust_n: F, torque_nm: F, rates_sp: F, euler_sp: F, rates_mode: bool) -> F:
+    """(..., 6) inputs whose IADU is reported per axis: x -> pitch set-point, y -> roll set-point,
+    z -> thrust u_z, phi/theta/psi -> torques (or body-rate set-points in rates+thrust mode)."""
+    u = np.empty(thrust_n.shape + (6,))
+    u[..., 0] = euler_sp[..., 1]
+    u[..., 1] = euler_sp[..., 0]
+    u[..., 2] = thrust_n
+    u[..., 3:] = rates_sp if rates_mode else torque_nm
+    return np.nan_to_num(u, nan=0.0)
+
+
+def run(
+    scenario: Scenario,
+    controller: str | None = None,
+    *,
+    n: int = 1,
+    vary: str | None = None,
+    record: bool = True,
+    progress: bool = False,
+) -> RunOutcome:
+    """Fly ``scenario`` with ``controller`` for ``n`` vehicles in lockstep, in this process."""
+    name = controller or scenario.controller
+    plant, ctrl = build_sides(scenario, name, n=n, vary=vary)
+    return fly(scenario, name, plant, ctrl, record=record, progress=progress)
+
+
+def fly(
+    scenario: Scenario,
+    name: str,
+    plant: PlantSide,
+    ctrl: ControllerSide,
+    *,
+    record: bool = True,
+    progress: bool = False,
+    block: int = 256,
+) -> RunOutcome:
+    """Run the lockstep loop. Per-tick work is the measurement, the command and the physics;
+    metrics and the log are computed in blocks of ``block`` ticks, vectorised."""
+    wall0 = time.perf_counter()
+    n = plant.n
+    t_ticks = ctrl.t_ticks
+    k_total = t_ticks.shape[0]
+    acc = MetricAccumulator(n, band_frac=scenario.metrics.settling_band, abs_floor=scenario.metrics.settling_abs)
+    buf = _Block(block, n, record)
+    rec = LogBuilder(scenario, name, k_total) if record else None
+    exit_reason = ["completed"] * n
+    exit_t = np.full(n, t_ticks[-1])
+    alive = np.ones(n, dtype=bool)
+    bar = _progress(k_total) if progress else None
+    metrics_start = scenario.metrics.start_s
+    rates_mode = scenario.capability == "rates_thrust"
+    k_last = k_total - 1
+
+    def flush() -> None:
+        if buf.size == 0:
+            return
+        sl = slice(buf.k0, buf.k0 + buf.size)
+        b = buf.view()
+        euler = euler_from_quat(b["state"][..., QUAT])
+        e = tracking_errors(
+            b["state"][..., POS], euler, ctrl.ref.position_ned_m[sl][:, None, :], b["euler_sp"], ctrl.attitude_only
+        )
+        u = iadu_inputs(b["thrust"], b["torque"], b["rates_sp"], b["euler_sp"], rates_mode)
+        keep = b["t"] >= metrics_start - 1e-12
+        acc.add_block(b["t"][keep], e[keep], u[keep], b["active"][keep])
+        if rec is not None:
+            rec.add_block(sl, b, euler[:, 0], ctrl)
+        buf.reset(buf.k0 + buf.size)
+
+    for k in range(k_total):
+        t = float(t_ticks[k])
+        meas = plant.measure(t)
+        cmd = ctrl.step(k, meas)
+        buf.add(t, plant.plant.state, cmd, meas, alive)
+        info = plant.actuate(t, cmd, advance=k < k_last)
+        buf.add_info(info)
+        if buf.size == block:
+            flush()
+        ended = plant.check_exit(t)
+        newly = ended.alive_mask_ended & alive
+        if newly.any():
+            for i in np.flatnonzero(newly):
+                exit_reason[i] = ended.reasons[i]
+                exit_t[i] = t
+            alive &= ~newly
+            plant.freeze(newly)
+        if bar is not None:
+            bar.update(1)
+        if not alive.any():
+            break
+    flush()
+    if bar is not None:
+        bar.close()
+    events = plant.events + ctrl.events
+    if exit_reason[0] != "completed":
+        events.append(Event(float(exit_t[0]), "exit", f"vehicle 0: {plant.exit_message(exit_reason[0])}"))
+    events.append(Event(float(exit_t[0]), "exit", f"run ended: {exit_reason[0]}"))
+    events.sort(key=lambda ev: ev.t_s)
+    log = rec.finish(events, exit_reason[0]) if rec is not None else None
+    return RunOutcome(
+        scenario=scenario,
+        controller=name,
+        n=n,
+        exit_reasons=exit_reason,
+        exit_times_s=exit_t,
+        metrics=acc.results(),
+        sim_s=float(np.max(exit_t)),
+        wall_s=time.perf_counter() - wall0,
+        log=log,
+        rejected_commands=plant.rejected_commands,
+        events=events,
+    )
+
+
+class _Block:
+    """Pre-allocated buffers for ``size`` ticks of ``n`` vehicles (vehicle-0 extras when logging)."""
+
+    def __init__(self, size: int, n: int, log: bool) -> None:
+        self.cap, self.n, self.log = size, n, log
+        self.k0 = 0
+        self.size = 0
+        self.a: dict[str, F] = {
+            "t": np.zeros(size),
+            "state": np.zeros((size, n, 17)),
+            "thrust": np.zeros((size, n)),
+            "torque": np.zeros((size, n, 3)),
+            "rates_sp": np.zeros((size, n, 3)),
+            "euler_sp": np.zeros((size, n, 3)),
+            "active": np.zeros((size, n), dtype=bool),
+        }
+        if log:
+            for key in _LOG3:
+                self.a[key] = np.zeros((size, 3))
+            self.a["sat"] = np.zeros(size, dtype=bool)
+
+    def add(self, t: float, state: F, cmd: Command, pm: PlantMeasurement, alive: NDArray[np.bool_]) -> None:
+        i, a = self.size, self.a
+        a["t"][i] = t
+        a["state"][i] = state
+        a["thrust"][i] = cmd.thrust_n
+        a["torque"][i] = cmd.torque_nm
+        a["rates_sp"][i] = cmd.rates_sp_rad_s
+        a["euler_sp"][i] = cmd.euler_sp_rad
+        a["active"][i] = alive
+        if self.log:
+            m = pm.measurement
+            a["meas_position_ned_m"][i] = m.position_ned_m[0]
+            a["meas_euler_rad"][i] = m.euler_rad[0]
+            a["meas_body_rates_rad_s"][i] = m.body_rates_rad_s[0]
+            a["sliding_attitude"][i] = cmd.sliding_attitude[0]
+            a["sliding_position"][i] = cmd.sliding_position[0]
+            a["disturbance_est_attitude"][i] = cmd.disturbance_est_attitude[0]
+            a["disturbance_est_position"][i] = cmd.disturbance_est_position[0]
+            a["velocity_est_ned_m_s"][i] = cmd.velocity_est_ned_m_s[0]
+
+    def add_info(self, info: StepInfo) -> None:
+        if self.log:
+            i, a = self.size, self.a
+            a["wind_ned_m_s"][i] = info.wind_ned_m_s[0]
+            a["disturbance_true_position"][i] = info.disturbance_accel_ned_m_s2[0]
+            a["disturbance_true_attitude"][i] = info.disturbance_ang_accel_rad_s2[0]
+            a["sat"][i] = info.saturated[0]
+        self.size += 1
+
+    def view(self) -> dict[str, F]:
+        return {k: v[: self.size] for k, v in self.a.items()}
+
+    def reset(self, k0: int) -> None:
+        self.k0, self.size = k0, 0
+
+
+_LOG3 = (
+    "meas_position_ned_m",
+    "meas_euler_rad",
+    "meas_body_rates_rad_s",
+    "sliding_attitude",
+    "sliding_position",
+    "disturbance_est_attitude",
+    "disturbance_est_position",
+    "velocity_est_ned_m_s",
+    "wind_ned_m_s",
+    "disturbance_true_position",
+    "disturbance_true_attitude",
+)
+
+
+def _progress(total: int):  # type: ignore[no-untyped-def]
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="tick", file=__import__("sys").stderr, mininterval=0.5)
+
+
+class LogBuilder:
+    """Pre-allocated per-tick arrays of vehicle 0 -> :class:`RunLog`."""
+
+    def __init__(self, scenario: Scenario, controller: str, k: int) -> None:
+        self.scenario, self.controller = scenario, controller
+        self.k_used = 0
+        names = (
+            "position_ned_m velocity_ned_m_s euler_rad body_rates_rad_s ref_position_ned_m ref_euler_rad "
+            "euler_sp_rad torque_nm rates_sp_rad_s"
+        ).split() + list(_LOG3)
+        self.a: dict[str, F] = {name: np.full((k, 3), np.nan) for name in names}
+        self.a["t_s"] = np.full(k, np.nan)
+        self.a["thrust_n"] = np.full(k, np.nan)
+        self.a["rotor_speed_rad_s"] = np.full((k, 4), np.nan)
+        self.sat = np.zeros(k, dtype=bool)
+
+    def add_block(self, sl: slice, b: dict[str, F], euler0: F, ctrl: ControllerSide) -> None:
+        a = self.a
+        x = b["state"][:, 0]
+        a["t_s"][sl] = b["t"]
+        a["position_ned_m"][sl] = x[:, POS]
+        a["velocity_ned_m_s"][sl] = x[:, VEL]
+        a["euler_rad"][sl] = euler0
+        a["body_rates_rad_s"][sl] = x[:, RATES]
+        a["rotor_speed_rad_s"][sl] = x[:, ROTORS]
+        a["ref_position_ned_m"][sl] = ctrl.ref.position_ned_m[sl]
+        a["ref_euler_rad"][sl] = ctrl.ref.euler_rad[sl]
+        a["euler_sp_rad"][sl] = b["euler_sp"][:, 0]
+        a["thrust_n"][sl] = b["thrust"][:, 0]
+        a["torque_nm"][sl] = b["torque"][:, 0]
+        a["rates_sp_rad_s"][sl] = b["rates_sp"][:, 0]
+        for name in _LOG3:
+            a[name][sl] = b[name]
+        self.sat[sl] = b["sat"]
+        self.k_used = sl.stop
+
+    def finish(self, events: list[Event], exit_reason: str) -> RunLog:
+        k = self.k_used
+        cut = {name: arr[:k] for name, arr in self.a.items()}
+        return RunLog(
+            scenario=self.scenario.name,
+            controller=self.controller,
+            seed=self.scenario.seed,
+            target=self.scenario.target,
+            rotor_saturated=self.sat[:k],
+            events=events,
+            exit_reason=exit_reason,
+            **cut,
+        )

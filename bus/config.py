@@ -1,0 +1,468 @@
+"""Zenoh session configurations of the bench, as plain JSON5-compatible dicts.
+
+``bus`` never imports zenoh: these helpers build the dict, :func:`to_json5` renders it, and
+``bench.zenoh_util.open_session`` turns it into a ``zenoh.Config`` and opens the session.
+
+Two deployments (``docs/bus.md``):
+
+Single host (default)
+    Every endpoint on loopback (``tcp/127.0.0.1:<port>``); a non-loopback endpoint raises
+    :class:`ConfigError`. Multicast scouting off (nothing leaves the machine). Peers either
+    connect to each other directly (:func:`peer_config`) or all connect as clients to one
+    Python-hosted router (:func:`client_config` / :func:`router_config`).
+Multi host (explicit ``multi_host=True``)
+    Clients connect to a router on another machine. Requires authentication: mutual TLS
+    (:class:`TlsFiles`, ``tls/`` endpoints, certificate common name = identity) and/or
+    user/password (:class:`UserPassword`); the router enforces :func:`bench_acl`.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from bus.errors import ConfigError
+from bus.topics import ROOT, validate_name
+
+#: Host every single-host endpoint uses.
+LOOPBACK_HOST = "127.0.0.1"
+#: Conventional Zenoh router port (zenohd default).
+DEFAULT_ROUTER_PORT = 7447
+#: Link protocols that encrypt and authenticate (certificates).
+SECURE_PROTOCOLS = frozenset({"tls", "quic"})
+_ENDPOINT_RE = re.compile(r"(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^#?]+)(?P<rest>[#?].*)?")
+_HOSTPORT_RE = re.compile(r"(?:\[(?P<v6>[^\]]+)\]|(?P<host>[^:\[\]]+)):(?P<port>\d{1,5})")
+
+Mode = Literal["peer", "client", "router"]
+
+
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    """A parsed Zenoh locator ``<proto>/<host>:<port>`` (unix sockets: ``host`` is the path, port 0)."""
+
+    proto: str
+    host: str
+    port: int
+
+    @property
+    def is_loopback(self) -> bool:
+        """True if only processes of this machine can reach it."""
+        if self.proto.startswith("unixsock"):
+            return True
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:  # a DNS name other than localhost
+            return False
+
+
+def parse_endpoint(endpoint: str) -> Endpoint:
+    """Parse ``tcp/127.0.0.1:7447`` (or ``tls/[::1]:7447``, ``unixsock-stream//tmp/z.sock``).
+
+    Parameters
+    ----------
+    endpoint : str
+        A Zenoh endpoint string; ``#``/``?`` configuration suffixes are allowed and ignored.
+
+    Raises
+    ------
+    ConfigError
+        Not of the form ``<proto>/<host>:<port>`` with a port in 1..65535.
+    """
+    m = _ENDPOINT_RE.fullmatch(endpoint) if isinstance(endpoint, str) else None
+    if m is None:
+        raise ConfigError(f"endpoint {endpoint!r} is not '<proto>/<address>'")
+    proto, addr = m["proto"], m["addr"]
+    if proto.startswith("unixsock"):
+        return Endpoint(proto, addr, 0)
+    hp = _HOSTPORT_RE.fullmatch(addr)
+    if hp is None:
+        raise ConfigError(f"endpoint {endpoint!r}: address must be '<host>:<port>'")
+    port = int(hp["port"])
+    if not 1 <= port <= 65535:
+        raise ConfigError(f"endpoint {endpoint!r}: port {port} outside 1..65535")
+    return Endpoint(proto, hp["v6"] or hp["host"], port)
+
+
+def loopback_endpoint(port: int, proto: str = "tcp") -> str:
+    """``tcp/127.0.0.1:<port>`` (the single-host default).
+
+    Parameters
+    ----------
+    port : int
+        TCP port, 1..65535 (tests take theirs from ``tests/ports.py``).
+    proto : str
+        Link protocol, ``tcp`` by default.
+    """
+    if not isinstance(port, int) or isinstance(port, bool) or not 1 <= port <= 65535:
+        raise ConfigError(f"port {port!r} outside 1..65535")
+    return f"{proto}/{LOOPBACK_HOST}:{port}"
+
+
+@dataclass(frozen=True, slots=True)
+class TlsFiles:
+    """PEM files of one identity for mutual TLS (made by ``tools/bench_ca.sh``).
+
+    Parameters
+    ----------
+    root_ca_certificate : str
+        Path of the bench CA certificate (trust anchor for the other side).
+    certificate : str
+        Path of this identity's certificate; its common name is the identity the router's
+        ACL matches (``cert_common_names``).
+    private_key : str
+        Path of this identity's private key.
+    """
+
+    root_ca_certificate: str
+    certificate: str
+    private_key: str
+
+    def as_zenoh(self, *, listen: bool, connect: bool) -> dict[str, Any]:
+        """The ``transport.link.tls`` block (zenoh 1.x keys), mutual TLS on."""
+        block: dict[str, Any] = {
+            "root_ca_certificate": self.root_ca_certificate,
+            "enable_mtls": True,
+            "verify_name_on_connect": True,
+        }
+        if listen:
+            block["listen_certificate"] = self.certificate
+            block["listen_private_key"] = self.private_key
+        if connect:
+            block["connect_certificate"] = self.certificate
+            block["connect_private_key"] = self.private_key
+        return block
+
+
+@dataclass(frozen=True, slots=True)
+class UserPassword:
+    """User/password credentials of one identity (zenoh ``transport.auth.usrpwd``).
+
+    The user name is the identity the router's ACL matches (``usernames``). Keep passwords
+    out of the repository: read them from a file or the environment.
+    """
+
+    user: str
+    password: str
+
+    def __post_init__(self) -> None:
+        validate_name(self.user, "user")
+        if not self.password or ":" in self.password or "\n" in self.password:
+            raise ConfigError("password must be non-empty and contain no ':' or newline")
+
+    def __repr__(self) -> str:  # never print the password
+        return f"UserPassword(user={self.user!r}, password='***')"
+
+
+def check_endpoints(endpoints: Sequence[str], *, multi_host: bool, tls: bool) -> list[str]:
+    """Validate endpoints against the deployment's security rules; return them as a list.
+
+    Parameters
+    ----------
+    endpoints : sequence of str
+        Listen or connect endpoints.
+    multi_host : bool
+        False (default deployment): every endpoint must be loopback. True: any host.
+    tls : bool
+        Whether TLS credentials are configured; with TLS, every non-loopback endpoint must
+        use a secure protocol (``tls`` or ``quic``) so no clear-text link leaves the machine.
+
+    Raises
+    ------
+    ConfigError
+        A non-loopback endpoint without ``multi_host``, or a clear-text one under TLS.
+    """
+    if isinstance(endpoints, str):
+        raise ConfigError("endpoints must be a sequence of strings, not one string")
+    out: list[str] = []
+    for ep in endpoints:
+        parsed = parse_endpoint(ep)
+        if not parsed.is_loopback:
+            if not multi_host:
+                raise ConfigError(
+                    f"endpoint {ep!r} is not loopback; single-host configurations bind/connect to "
+                    f"{LOOPBACK_HOST} only (choose the multi-host configuration explicitly, with TLS/auth)"
+                )
+            if tls and parsed.proto not in SECURE_PROTOCOLS:
+                raise ConfigError(f"endpoint {ep!r} leaves the machine in clear text; use tls/ or quic/")
+        out.append(ep)
+    return out
+
+
+def _base(mode: Mode, listen: list[str], connect: list[str], *, gossip: bool) -> dict[str, Any]:
+    return {
+        "mode": mode,
+        "listen": {"endpoints": listen},
+        "connect": {"endpoints": connect},
+        "scouting": {
+            # Nothing is ever announced on the LAN: endpoints are explicit.
+            "multicast": {"enabled": False},
+            # Gossip only tells already-connected peers about each other (full mesh on one
+            # host); it never finds anything new on the network.
+            "gossip": {"enabled": gossip},
+        },
+    }
+
+
+def _security(
+    cfg: dict[str, Any],
+    *,
+    multi_host: bool,
+    tls: TlsFiles | None,
+    auth: UserPassword | None,
+    users_file: str | None,
+    listen: bool,
+    connect: bool,
+) -> None:
+    if multi_host and tls is None and auth is None and users_file is None:
+        raise ConfigError("a multi-host configuration needs TLS credentials and/or user/password auth")
+    transport: dict[str, Any] = {}
+    if tls is not None:
+        transport["link"] = {"tls": tls.as_zenoh(listen=listen, connect=connect)}
+    usrpwd: dict[str, Any] = {}
+    if auth is not None:
+        usrpwd.update({"user": auth.user, "password": auth.password})
+    if users_file is not None:
+        usrpwd["dictionary_file"] = users_file
+    if usrpwd:
+        transport["auth"] = {"usrpwd": usrpwd}
+    if transport:
+        cfg["transport"] = transport
+
+
+def peer_config(
+    listen_port: int | None,
+    connect_ports: Sequence[int] = (),
+    *,
+    gossip: bool = True,
+) -> dict[str, Any]:
+    """Single-host peer: listen on ``tcp/127.0.0.1:<listen_port>``, connect to the given ports.
+
+    Parameters
+    ----------
+    listen_port : int or None
+        Port this process listens on (None: connect only).
+    connect_ports : sequence of int
+        Loopback ports of peers to connect to.
+    gossip : bool
+        Gossip scouting among connected peers, so three or more peers form a full mesh
+        (peers do not route for each other). Engineering choice: on; it can only reveal
+        loopback endpoints.
+
+    Examples
+    --------
+    >>> peer_config(7447)["listen"]["endpoints"]
+    ['tcp/127.0.0.1:7447']
+    """
+    listen = [] if listen_port is None else [loopback_endpoint(listen_port)]
+    connect = [loopback_endpoint(p) for p in connect_ports]
+    if not listen and not connect:
+        raise ConfigError("a peer needs a listen port or at least one port to connect to")
+    return _base("peer", listen, connect, gossip=gossip)
+
+
+def client_config(
+    connect: Sequence[str],
+    *,
+    multi_host: bool = False,
+    tls: TlsFiles | None = None,
+    auth: UserPassword | None = None,
+) -> dict[str, Any]:
+    """A client of one (or more, for fail-over) router(s).
+
+    Parameters
+    ----------
+    connect : sequence of str
+        Router endpoints, e.g. ``["tcp/127.0.0.1:7447"]``; loopback unless ``multi_host``.
+    multi_host : bool
+        Allow non-loopback routers; then ``tls`` and/or ``auth`` is required.
+    tls : TlsFiles, optional
+        Mutual-TLS identity; non-loopback endpoints must then be ``tls/``.
+    auth : UserPassword, optional
+        User/password identity.
+    """
+    eps = check_endpoints(connect, multi_host=multi_host, tls=tls is not None)
+    if not eps:
+        raise ConfigError("a client needs at least one router endpoint")
+    cfg = _base("client", [], eps, gossip=False)
+    _security(cfg, multi_host=multi_host, tls=tls, auth=auth, users_file=None, listen=False, connect=True)
+    return cfg
+
+
+def router_config(
+    listen: Sequence[str],
+    *,
+    multi_host: bool = False,
+    tls: TlsFiles | None = None,
+    users_file: str | None = None,
+    acl: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """A router (hosted in Python by ``python -m bench.zenoh_util router``).
+
+    Parameters
+    ----------
+    listen : sequence of str
+        Endpoints to listen on; loopback unless ``multi_host``.
+    multi_host : bool
+        Allow non-loopback listen endpoints (``tls/0.0.0.0:7447``); needs ``tls`` or ``users_file``.
+    tls : TlsFiles, optional
+        Router identity for mutual TLS (clients must present a certificate of the same CA).
+    users_file : str, optional
+        Path of the zenoh user/password dictionary (``user:password`` per line); when
+        given, only listed users can connect.
+    acl : mapping, optional
+        The ``access_control`` block (see :func:`bench_acl`).
+    """
+    eps = check_endpoints(listen, multi_host=multi_host, tls=tls is not None)
+    if not eps:
+        raise ConfigError("a router needs at least one listen endpoint")
+    cfg = _base("router", eps, [], gossip=False)
+    _security(
+        cfg, multi_host=multi_host, tls=tls, auth=None, users_file=users_file, listen=True, connect=False
+    )
+    if acl is not None:
+        cfg["access_control"] = dict(acl)
+    return cfg
+
+
+_ALL_MESSAGES = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+]
+
+
+def _subject(sid: str, names: Sequence[str], by: Literal["usernames", "cert_common_names"]) -> dict[str, Any]:
+    if not names:
+        raise ConfigError(f"ACL role {sid!r} has no identity")
+    return {"id": sid, by: list(names)}
+
+
+def bench_acl(
+    *,
+    controllers: Sequence[str],
+    operators: Sequence[str],
+    plants: Sequence[str],
+    observers: Sequence[str] = (),
+    by: Literal["usernames", "cert_common_names"] = "usernames",
+) -> dict[str, Any]:
+    """The router's access-control list: who may put/query what (default deny).
+
+    Roles (identities are user names or TLS certificate common names, per ``by``):
+
+    - everyone listed: subscribe, declare queryables, reply, put events and heartbeats,
+      query ``ready``;
+    - ``plants``: also put ``state``;
+    - ``controllers``: also put ``cmd``, ``ref`` and ``observer`` (the only ones allowed on
+      command keys);
+    - ``operators``: also query ``ctl`` (arm, disarm, start, stop, kill).
+
+    Anything else is denied at the router; a denied query never reaches the node, so the
+    requester sees no reply (``NobodyListening``).
+
+    Parameters
+    ----------
+    controllers, operators, plants : sequence of str
+        Identities of each role (plants: sim plant, rig and flight adapters).
+    observers : sequence of str
+        Read-only identities (recorders, dashboards).
+    by : {"usernames", "cert_common_names"}
+        Which authentication identifies the subjects.
+    """
+    everyone = sorted({*controllers, *operators, *plants, *observers})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [
+            {
+                "id": "deliver",
+                "permission": "allow",
+                "flows": ["egress"],
+                "messages": _ALL_MESSAGES,
+                "key_exprs": [f"{ROOT}/**"],
+            },
+            {
+                "id": "declare_and_reply",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": [m for m in _ALL_MESSAGES if m not in ("put", "delete", "query")],
+                "key_exprs": [f"{ROOT}/**"],
+            },
+            {
+                "id": "telemetry_put",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": [f"{ROOT}/*/event", f"{ROOT}/*/health/*"],
+            },
+            {
+                "id": "ready_query",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["query"],
+                "key_exprs": [f"{ROOT}/*/ready/*"],
+            },
+            {
+                "id": "state_put",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": [f"{ROOT}/*/state"],
+            },
+            {
+                "id": "command_put",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": [f"{ROOT}/*/cmd", f"{ROOT}/*/ref", f"{ROOT}/*/observer"],
+            },
+            {
+                "id": "control_query",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["query"],
+                "key_exprs": [f"{ROOT}/*/ctl/*"],
+            },
+        ],
+        "subjects": [
+            _subject("everyone", everyone, by),
+            _subject("plants", plants, by),
+            _subject("controllers", controllers, by),
+            _subject("operators", operators, by),
+        ],
+        "policies": [
+            {
+                "rules": ["deliver", "declare_and_reply", "telemetry_put", "ready_query"],
+                "subjects": ["everyone"],
+            },
+            {"rules": ["state_put"], "subjects": ["plants"]},
+            {"rules": ["command_put"], "subjects": ["controllers"]},
+            {"rules": ["control_query"], "subjects": ["operators"]},
+        ],
+    }
+
+
+def to_json5(cfg: Mapping[str, Any]) -> str:
+    """Render a config dict as JSON (valid JSON5) for ``zenoh.Config.from_json5``."""
+    return json.dumps(cfg, indent=1, sort_keys=True)
+
+
+def listen_endpoints(cfg: Mapping[str, Any]) -> list[str]:
+    """The listen endpoints of a config dict (empty list if none)."""
+    return list(cfg.get("listen", {}).get("endpoints", []))
+
+
+def connect_endpoints(cfg: Mapping[str, Any]) -> list[str]:
+    """The connect endpoints of a config dict (empty list if none)."""
+    return list(cfg.get("connect", {}).get("endpoints", []))

@@ -1,0 +1,458 @@
+"""The hierarchical position -> attitude cascade of seed Fig. 3, shared by every law.
+
+One class per law (registry key = ``name``); all of them run the same jitted kernel
+(:mod:`controller._kernel`) so that limits, thrust/tilt extraction, the RATES_THRUST
+outer loop and the NaN guards are identical for every law (fair comparisons).
+
+Capabilities:
+
+* ``TORQUE_THRUST``: position loop -> (u_z, phi_d, theta_d) -> attitude loop -> torques.
+* ``ATTITUDE_ONLY``: attitude loop alone on the reference Euler triple; thrust held at the
+  value given at construction (``held_thrust_n``, default m g).
+* ``RATES_THRUST``: position loop -> (u_z, phi_d, theta_d) -> attitude-to-rate outer loop
+  theta_dot_sp = theta_dot_d - k1^s sign^alpha(e1) - k2^s sign^beta(e1) (the seed's reaching
+  law (68) applied to the attitude error, gains of §4), converted to body rates with the inverse
+  of (3) and clipped to the PX4 rate limits; PID uses PX4's own attitude P law instead.
+  thrust_norm = hover_norm * u_z / (m g), clipped to [0, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from controller import _kernel as K
+from controller.gains import (
+    BacksteppingLoopGains,
+    CascadeLimits,
+    CntsmcCtcGains,
+    EfesoGains,
+    FiniteTimeGains,
+    FnhntsmcGains,
+    HomogeneousLoopGains,
+    IbsmcGains,
+    PidGains,
+    RanftsmcGains,
+    RanftsmcLoopGains,
+    RbssmcGains,
+)
+from controller.interface import Capability, Command, FloatArray, Measurement, NominalModel, Reference
+
+_MODE = {
+    Capability.TORQUE_THRUST: K.MODE_TORQUE_THRUST,
+    Capability.ATTITUDE_ONLY: K.MODE_ATTITUDE_ONLY,
+    Capability.RATES_THRUST: K.MODE_RATES_THRUST,
+}
+ALL_CAPABILITIES = frozenset(Capability)
+
+
+class UnsupportedCapabilityError(ValueError):
+    """The law cannot drive the requested capability."""
+
+
+class ControllerInputError(ValueError):
+    """A measurement/reference has the wrong shape, or a reference is non-finite, or dt is bad."""
+
+
+@dataclass(frozen=True, slots=True)
+class Rows:
+    """Packed per-law parameters for the kernel."""
+
+    law_pos: int
+    law_att: int
+    pos: FloatArray  # (3, PW)
+    att: FloatArray  # (3, PW)
+    obs_pos: EfesoGains | None
+    obs_att: EfesoGains | None
+
+
+def _obs_row(o: EfesoGains | None) -> FloatArray:
+    r = np.zeros(K.PW)
+    if o is None or not o.enabled:
+        r[K.OB_TAU] = 1.0
+        r[K.OB_NSUB] = 1.0
+        r[K.OB_ELIM] = 1.0
+        return r
+    r[K.OB_ENABLED] = 1.0
+    r[K.OB_DBAR] = o.d_bar
+    r[K.OB_SIG : K.OB_SIG + 3] = o.sigma
+    r[K.OB_RHOE : K.OB_RHOE + 3] = o.rho_exponents
+    r[K.OB_RHOG : K.OB_RHOG + 3] = o.rho_gains
+    r[K.OB_RHOBAR : K.OB_RHOBAR + 3] = o.rho_bar_gains
+    r[K.OB_TU] = o.t_u_s
+    r[K.OB_TAU] = o.tau_bar_s
+    r[K.OB_NSUB] = float(o.substeps)
+    r[K.OB_ELIM] = o.error_limit
+    r[K.OB_EQC] = 1.0 if o.equivalent_control else 0.0
+    return r
+
+
+def _limits_row(nominal: NominalModel, lim: CascadeLimits, held_thrust_n: float) -> FloatArray:
+    r = np.zeros(K.PW)
+    m, g = nominal.mass_kg, nominal.gravity_m_s2
+    tmax = lim.thrust_to_weight * m * g
+    r[K.L_MASS] = m
+    r[K.L_J : K.L_J + 3] = nominal.inertia_kg_m2
+    r[K.L_G] = g
+    r[K.L_HOVER] = nominal.hover_thrust_normalized
+    r[K.L_TMAX] = tmax
+    r[K.L_TILT] = lim.max_tilt_rad
+    r[K.L_TAUMAX : K.L_TAUMAX + 3] = (
+        lim.arm_length_m * tmax / 2.0,
+        lim.arm_length_m * tmax / 2.0,
+        lim.yaw_moment_coeff_m * tmax / 2.0,
+    )
+    r[K.L_AMIN] = lim.min_thrust_fraction * tmax / m
+    r[K.L_HELD] = held_thrust_n
+    r[K.L_VTAU] = lim.velocity_derivative_tau_s
+    r[K.L_K1R : K.L_K1R + 3] = lim.rate_k1_s
+    r[K.L_K2R : K.L_K2R + 3] = lim.rate_k2_s
+    r[K.L_ALPHA_R] = lim.rate_alpha
+    r[K.L_BETA_R] = lim.rate_beta
+    r[K.L_RATEMAX : K.L_RATEMAX + 3] = lim.max_rates_rad_s
+    r[K.L_EMAX] = lim.error_limit
+    r[K.L_DTAU] = lim.rate_derivative_tau_s
+    r[K.L_SPTAU] = lim.setpoint_derivative_tau_s
+    return r
+
+
+def _as_n3(a: FloatArray, n: int | None, what: str) -> FloatArray:
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or (n is not None and arr.shape[0] != n):
+        want = f"({n}, 3)" if n is not None else "(1, 3) or (N, 3)"
+        raise ControllerInputError(f"{what} has shape {np.shape(a)}, expected {want}")
+    return arr
+
+
+class CascadeController:
+    """Base of every law: owns the packed parameters and the per-vehicle state.
+
+    Parameters
+    ----------
+    nominal : NominalModel
+        What the controller believes about the vehicle (seed Table 1).
+    capability : Capability
+        Which loops to close (must be in ``supports``).
+    gains : gains record or None
+        The law's typed gains (``gains_type``); ``None`` = the law's defaults.
+    n : int
+        Number of vehicles stepped in lockstep (leading axis of every array).
+    limits : CascadeLimits or None
+        Shared limits (defaults documented in :class:`CascadeLimits`).
+    held_thrust_n : float or None
+        ATTITUDE_ONLY thrust [N] (default m g).
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    source: ClassVar[str] = ""
+    supports: ClassVar[frozenset[Capability]] = ALL_CAPABILITIES
+    gains_type: ClassVar[type[Any]] = object
+
+    def __init__(
+        self,
+        nominal: NominalModel,
+        capability: Capability,
+        gains: Any = None,
+        n: int = 1,
+        *,
+        limits: CascadeLimits | None = None,
+        held_thrust_n: float | None = None,
+    ) -> None:
+        if capability not in self.supports:
+            raise UnsupportedCapabilityError(f"{self.name} does not support {capability.value}")
+        if not (isinstance(n, int) and n >= 1):
+            raise ValueError(f"n={n!r} must be a positive int")
+        if gains is None:
+            gains = self.gains_type()
+        if not isinstance(gains, self.gains_type):
+            raise TypeError(f"{self.name} needs {self.gains_type.__name__}, got {type(gains).__name__}")
+        self.nominal = nominal
+        self.capability = capability
+        self.gains = gains
+        self.n = n
+        self.limits = limits if limits is not None else CascadeLimits()
+        held = nominal.mass_kg * nominal.gravity_m_s2 if held_thrust_n is None else float(held_thrust_n)
+        tmax = self.limits.thrust_to_weight * nominal.mass_kg * nominal.gravity_m_s2
+        if not (0.0 <= held <= tmax):
+            raise ValueError(f"held_thrust_n={held_thrust_n} outside [0, {tmax:.3g}] N")
+        rows = self._rows()
+        P = np.zeros((K.P_ROWS, K.PW))
+        P[0:3] = rows.pos
+        P[3:6] = rows.att
+        P[K.ROW_OBS_POS] = _obs_row(rows.obs_pos)
+        P[K.ROW_OBS_ATT] = _obs_row(rows.obs_att)
+        P[K.ROW_LIM] = _limits_row(nominal, self.limits, held)
+        P[K.ROW_IDS, 0:3] = (rows.law_pos, rows.law_att, _MODE[capability])
+        self._P = P
+        self._S = np.zeros((n, K.SW))
+        self._reset_done = False
+
+    # -- per-law packing
+    def _rows(self) -> Rows:
+        raise NotImplementedError
+
+    # -- interface
+    def reset(self, t_s: float, measurement: Measurement) -> None:
+        """Clear integrators and observers; initialise observers on ``measurement``."""
+        n = self.n
+        K.cascade_reset(
+            self._P,
+            self._S,
+            _as_n3(measurement.position_ned_m, n, "position_ned_m"),
+            _as_n3(measurement.velocity_ned_m_s, n, "velocity_ned_m_s"),
+            _as_n3(measurement.euler_rad, n, "euler_rad"),
+            _as_n3(measurement.body_rates_rad_s, n, "body_rates_rad_s"),
+            float(t_s),
+        )
+        self._reset_done = True
+
+    def step(self, t_s: float, dt_s: float, measurement: Measurement, reference: Reference) -> Command:
+        """One control tick of period ``dt_s`` [s] at time ``t_s`` [s]; finite commands always.
+
+        A vehicle whose measurement is non-finite gets the safe reaction (m g thrust, zero
+        torque/rates, level attitude set-point) and its controller state is left untouched.
+        """
+        if not (np.isfinite(dt_s) and 0.0 < dt_s <= 1.0):
+            raise ControllerInputError(f"dt_s={dt_s} must be in (0, 1] s")
+        if not np.isfinite(t_s):
+            raise ControllerInputError(f"t_s={t_s} must be finite")
+        n = self.n
+        pos = _as_n3(measurement.position_ned_m, n, "position_ned_m")
+        vel = _as_n3(measurement.velocity_ned_m_s, n, "velocity_ned_m_s")
+        eul = _as_n3(measurement.euler_rad, n, "euler_rad")
+        rates = _as_n3(measurement.body_rates_rad_s, n, "body_rates_rad_s")
+        if not self._reset_done:
+            self.reset(t_s, measurement)
+        out = np.empty((n, K.OW))
+        status = K.cascade_step(
+            float(t_s),
+            float(dt_s),
+            self._P,
+            self._S,
+            pos,
+            vel,
+            eul,
+            rates,
+            self._ref(reference.position_ned_m, "reference.position_ned_m"),
+            self._ref(reference.velocity_ned_m_s, "reference.velocity_ned_m_s"),
+            self._ref(reference.acceleration_ned_m_s2, "reference.acceleration_ned_m_s2"),
+            self._ref(reference.euler_rad, "reference.euler_rad"),
+            self._ref(reference.euler_rate_rad_s, "reference.euler_rate_rad_s"),
+            self._ref(reference.euler_accel_rad_s2, "reference.euler_accel_rad_s2"),
+            out,
+        )
+        if status < 0:
+            raise ControllerInputError("reference contains non-finite values")
+        self.safe_reactions = int(status)
+        return Command(
+            thrust_n=out[:, K.O_THRUST],
+            torque_nm=out[:, K.O_TAU : K.O_TAU + 3],
+            rates_sp_rad_s=out[:, K.O_RATES : K.O_RATES + 3],
+            thrust_normalized=out[:, K.O_TNORM],
+            euler_sp_rad=out[:, K.O_EUSP : K.O_EUSP + 3],
+            sliding_attitude=out[:, K.O_SATT : K.O_SATT + 3],
+            sliding_position=out[:, K.O_SPOS : K.O_SPOS + 3],
+            disturbance_est_attitude=out[:, K.O_DATT : K.O_DATT + 3],
+            disturbance_est_position=out[:, K.O_DPOS : K.O_DPOS + 3],
+            velocity_est_ned_m_s=out[:, K.O_VEST : K.O_VEST + 3],
+        )
+
+    safe_reactions: int = 0
+
+    def _ref(self, a: FloatArray, what: str) -> FloatArray:
+        arr = _as_n3(a, None, what)
+        if arr.shape[0] not in (1, self.n):
+            raise ControllerInputError(f"{what} has {arr.shape[0]} rows, expected 1 or {self.n}")
+        return arr
+
+
+# ----------------------------------------------------------------------------- row builders
+def _homog_rows(
+    lg: HomogeneousLoopGains, g1: float, g2: float, gb1: float, gb2: float, alpha: float, beta: float
+) -> FloatArray:
+    r = np.zeros((3, K.PW))
+    for j in range(3):
+        r[j, :13] = (
+            lg.k1[j],
+            lg.k2[j],
+            lg.k1_bar[j],
+            lg.k2_bar[j],
+            g1,
+            g2,
+            gb1,
+            gb2,
+            lg.k1_s[j],
+            lg.k2_s[j],
+            alpha,
+            beta,
+            lg.integral_limit,
+        )
+    return r
+
+
+def _bs_rows(lg: BacksteppingLoopGains, integral: bool) -> FloatArray:
+    r = np.zeros((3, K.PW))
+    for j in range(3):
+        if integral:
+            r[j, :5] = (lg.c1[j], lg.lam[j], lg.c2[j], lg.k_sw[j], lg.integral_limit)
+        else:
+            r[j, :3] = (lg.c1[j], lg.c2[j], lg.k_sw[j])
+    return r
+
+
+def _nftsm_rows(lg: RanftsmcLoopGains) -> FloatArray:
+    r = np.zeros((3, K.PW))
+    for j in range(3):
+        r[j, :8] = (lg.a[j], lg.b[j], lg.gamma, lg.p_over_q, lg.mu, lg.leak, lg.k_max, lg.k0)
+    return r
+
+
+class Fnhntsmc(CascadeController):
+    """FNHNTSMC + EFESO, seed §3.1-3.3: (64)-(68), (71), (73), observers (74)-(76)."""
+
+    name = "fnhntsmc"
+    description = "Fixed-time non-switching homogeneous NTSMC + EFESO (seed §3.1-3.3, eqs. 64-76)"
+    source = "seed §3.1-3.3, eqs. (34)-(36), (64)-(68), (71), (73)-(76); gains §4"
+    gains_type = FnhntsmcGains
+
+    def _rows(self) -> Rows:
+        g: FnhntsmcGains = self.gains
+        args = (g.gamma1, g.gamma2, g.gamma1_bar, g.gamma2_bar, g.alpha, g.beta)
+        return Rows(
+            K.LAW_FNHNTSMC,
+            K.LAW_FNHNTSMC,
+            _homog_rows(g.position, *args),
+            _homog_rows(g.attitude, *args),
+            g.observer_position,
+            g.observer_attitude,
+        )
+
+
+class FiniteTime(CascadeController):
+    """The finite-time law (33) of [59] inside the same sliding structure, no omega, no observer."""
+
+    name = "finite_time"
+    description = "Finite-time law (33) [59]: FNHNTSMC structure without omega terms and observer"
+    source = "seed §2.3 eq. (33) (from [59]); comparison of Tables 2-3"
+    gains_type = FiniteTimeGains
+
+    def _rows(self) -> Rows:
+        g: FiniteTimeGains = self.gains
+        args = (g.gamma1, g.gamma2, 1.5, 1.5, g.alpha, g.beta)
+        zero = (0.0, 0.0, 0.0)
+
+        def no_bar(lg: HomogeneousLoopGains) -> HomogeneousLoopGains:
+            return HomogeneousLoopGains(lg.k1, lg.k2, zero, zero, lg.k1_s, lg.k2_s, lg.integral_limit)
+
+        return Rows(
+            K.LAW_FNHNTSMC,
+            K.LAW_FNHNTSMC,
+            _homog_rows(no_bar(g.position), *args),
+            _homog_rows(no_bar(g.attitude), *args),
+            None,
+            None,
+        )
+
+
+class Pid(CascadeController):
+    """FCS 1: PX4-style cascaded PID (position P -> velocity PID -> attitude P -> rate PID)."""
+
+    name = "pid"
+    description = "FCS1 PX4-style cascaded PID with PX4 MPC_*/MC_* defaults (seed Table 4)"
+    source = "PX4 PositionControl.cpp, AttitudeControl.cpp, rate_control.cpp (v1.14 defaults)"
+    gains_type = PidGains
+
+    def _rows(self) -> Rows:
+        g: PidGains = self.gains
+        pos = np.zeros((3, K.PW))
+        for j in range(3):
+            xy = j < 2
+            pos[j, :8] = (
+                g.xy_p if xy else g.z_p,
+                g.xy_vel_p if xy else g.z_vel_p,
+                g.xy_vel_i if xy else g.z_vel_i,
+                g.xy_vel_d if xy else g.z_vel_d,
+                g.xy_vel_max,
+                g.z_vel_max_up,
+                g.z_vel_max_dn,
+                g.vel_int_limit,
+            )
+        att = np.zeros((3, K.PW))
+        for j in range(3):
+            att[j, :6] = (
+                g.att_p[j],
+                g.rate_p[j],
+                g.rate_i[j],
+                g.rate_d[j],
+                self.limits.max_rates_rad_s[j],
+                g.rate_int_limit[j],
+            )
+        return Rows(K.LAW_PID, K.LAW_PID, pos, att, None, None)
+
+
+class Ibsmc(CascadeController):
+    """FCS 2: integral backstepping SMC with sign (ref. [21] style); chattering expected."""
+
+    name = "ibsmc"
+    description = "FCS2 integral backstepping SMC with sign switching, position+attitude (ref. [21])"
+    source = "seed Table 4 FCS 2, ref. [21]"
+    gains_type = IbsmcGains
+
+    def _rows(self) -> Rows:
+        g: IbsmcGains = self.gains
+        return Rows(
+            K.LAW_IBSMC, K.LAW_IBSMC, _bs_rows(g.position, True), _bs_rows(g.attitude, True), None, None
+        )
+
+
+class Rbssmc(CascadeController):
+    """Robust backstepping SMC (ref. [21]), the attitude comparison of seed §5.1.3."""
+
+    name = "rbssmc"
+    description = "Robust backstepping SMC (ref. [21]), attitude comparison of seed §5.1.3 / Table 6"
+    source = "seed §5.1.3, Table 6, ref. [21]"
+    gains_type = RbssmcGains
+
+    def _rows(self) -> Rows:
+        g: RbssmcGains = self.gains
+        return Rows(
+            K.LAW_RBSSMC, K.LAW_RBSSMC, _bs_rows(g.position, False), _bs_rows(g.attitude, False), None, None
+        )
+
+
+class CntsmcCtc(CascadeController):
+    """FCS 3: CNTSMC [59] on position + continuous twisting [14] on attitude."""
+
+    name = "cntsmc_ctc"
+    description = "FCS3 CNTSMC [59] (with (eta+T|u|)sign(s)) for position + CTC [14] for attitude"
+    source = "seed Table 4 FCS 3, refs. [59], [14]"
+    gains_type = CntsmcCtcGains
+
+    def _rows(self) -> Rows:
+        g: CntsmcCtcGains = self.gains
+        pos = np.zeros((3, K.PW))
+        p = g.position
+        for j in range(3):
+            pos[j, :7] = (p.k1[j], p.k2[j], p.gamma1, p.gamma2, p.eta[j], p.t_gain[j], p.integral_limit)
+        att = np.zeros((3, K.PW))
+        for j in range(3):
+            att[j, :5] = (*g.attitude.k(j), g.attitude.eta_limit)
+        return Rows(K.LAW_CNTSMC, K.LAW_CTC, pos, att, None, None)
+
+
+class Ranftsmc(CascadeController):
+    """Robust adaptive nonsingular fast TSMC (ref. [70]), attitude comparison of §5.1.3."""
+
+    name = "ranftsmc"
+    description = "Robust adaptive nonsingular fast terminal SMC (ref. [70]), seed §5.1.3 / Table 6"
+    source = "seed §5.1.3, Table 6, ref. [70]"
+    gains_type = RanftsmcGains
+
+    def _rows(self) -> Rows:
+        g: RanftsmcGains = self.gains
+        return Rows(
+            K.LAW_RANFTSMC, K.LAW_RANFTSMC, _nftsm_rows(g.position), _nftsm_rows(g.attitude), None, None
+        )

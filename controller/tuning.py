@@ -1,0 +1,234 @@
+"""ONE automatic tuning procedure for every law the seed gives no gains for.
+
+Procedure (same for every law, same budget, same scenario, fixed seed):
+
+1. Each law exposes three log-scale knobs (:data:`SPACE`): ``pos`` (position-loop bandwidth
+   c: gains of order r scale as c^r), ``att`` (the same for the attitude loop) and ``robust``
+   (multiplier of the switching / robustness gains). Knob 1.0 = the base gains in
+   :mod:`controller.gains`.
+2. :func:`tune` evaluates the base point, then ``budget // 2`` log-uniform random points in
+   [1/4, 4] (``robust`` in [1/10, 10]), then spends the rest on local Gaussian steps (sigma
+   shrinking from 0.5 to 0.1 in log space) around the incumbent. Deterministic for a seed.
+3. The cost is given by a ``simulate(gains) -> cost`` callable (pure; the caller owns the
+   simulator). :func:`tuning_cost` is the one used for ``tuned_gains.toml``: the tuning
+   scenario (:func:`tuning_scenario`), never an evaluation scenario.
+
+Run ``python -m controller.tuning`` to regenerate ``controller/tuned_gains.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.gains import (
+    BacksteppingLoopGains,
+    CntsmcCtcGains,
+    CntsmcLoopGains,
+    CtcLoopGains,
+    IbsmcGains,
+    RanftsmcGains,
+    RanftsmcLoopGains,
+    RbssmcGains,
+)
+
+TUNED_PATH = Path(__file__).with_name("tuned_gains.toml")
+#: Knob ranges (log-uniform) of the procedure.
+SPACE: dict[str, tuple[float, float]] = {"pos": (0.25, 4.0), "att": (0.25, 4.0), "robust": (0.1, 10.0)}
+TUNABLE = ("ibsmc", "rbssmc", "cntsmc_ctc", "ranftsmc")
+BUDGET = 24
+SEED = 20240611
+
+
+def _t(v: tuple[float, ...], c: float) -> tuple[float, float, float]:
+    return (v[0] * c, v[1] * c, v[2] * c)
+
+
+def _bs(lg: BacksteppingLoopGains, c: float, r: float) -> BacksteppingLoopGains:
+    return dataclasses.replace(
+        lg, c1=_t(lg.c1, c), c2=_t(lg.c2, c), lam=_t(lg.lam, c * c), k_sw=_t(lg.k_sw, r)
+    )
+
+
+def gains_from_knobs(name: str, knobs: Mapping[str, float]) -> Any:
+    """The gains record of law ``name`` at knob values ``knobs`` (keys ``pos``, ``att``, ``robust``).
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not tunable.
+    """
+    cp, ca, r = float(knobs["pos"]), float(knobs["att"]), float(knobs["robust"])
+    if name == "ibsmc":
+        b = IbsmcGains()
+        return IbsmcGains(_bs(b.position, cp, r), _bs(b.attitude, ca, r))
+    if name == "rbssmc":
+        b2 = RbssmcGains()
+        return RbssmcGains(_bs(b2.position, cp, r), _bs(b2.attitude, ca, r))
+    if name == "cntsmc_ctc":
+        b3 = CntsmcCtcGains()
+        p = b3.position
+        pos = CntsmcLoopGains(
+            _t(p.k1, cp * cp),
+            _t(p.k2, cp),
+            _t(p.eta, r),
+            _t(p.t_gain, r),
+            p.gamma1,
+            p.gamma2,
+            p.integral_limit,
+        )
+        # CTC gains scale with L^(2/3), L^(1/2), L, L: bandwidth c <-> L scaled by c^2 x robust
+        att = CtcLoopGains(_t(b3.attitude.lipschitz, ca * ca * r), b3.attitude.coeffs, b3.attitude.eta_limit)
+        return CntsmcCtcGains(pos, att)
+    if name == "ranftsmc":
+        b4 = RanftsmcGains()
+
+        def nf(lg: RanftsmcLoopGains, c: float) -> RanftsmcLoopGains:
+            # s = e1 + a e1^g + b e2^pq : time scale 1/c -> b scaled by c^-pq
+            return dataclasses.replace(
+                lg, b=_t(lg.b, c ** (-lg.p_over_q)), mu=lg.mu * r, k_max=lg.k_max * r, k0=lg.k0 * r
+            )
+
+        return RanftsmcGains(nf(b4.position, cp), nf(b4.attitude, ca))
+    raise KeyError(f"{name!r} is not tunable; tunable: {', '.join(TUNABLE)}")
+
+
+@dataclass(frozen=True, slots=True)
+class TuningResult:
+    knobs: dict[str, float]
+    cost: float
+    evaluations: int
+
+
+def tune(
+    simulate: Callable[[dict[str, float]], float],
+    budget: int = BUDGET,
+    seed: int = SEED,
+    space: Mapping[str, tuple[float, float]] | None = None,
+) -> TuningResult:
+    """Minimise ``simulate(knobs)`` with the documented random + local search.
+
+    Parameters
+    ----------
+    simulate : callable
+        Knobs -> cost (lower is better; non-finite counts as +inf).
+    budget : int
+        Number of evaluations (same for every law).
+    seed : int
+        RNG seed (``numpy.random.default_rng``).
+    space : mapping or None
+        Knob -> (low, high) log-uniform range (default :data:`SPACE`).
+
+    Examples
+    --------
+    >>> r = tune(lambda k: (math.log(k["pos"]) - 0.5) ** 2, budget=30, seed=1, space={"pos": (0.1, 10.0)})
+    >>> abs(math.log(r.knobs["pos"]) - 0.5) < 0.3
+    True
+    """
+    if budget < 1:
+        raise ValueError("budget must be >= 1")
+    sp = dict(space if space is not None else SPACE)
+    rng = np.random.default_rng(seed)
+    lo = {k: math.log(v[0]) for k, v in sp.items()}
+    hi = {k: math.log(v[1]) for k, v in sp.items()}
+
+    def ev(logk: dict[str, float]) -> float:
+        c = simulate({k: math.exp(v) for k, v in logk.items()})
+        return c if math.isfinite(c) else math.inf
+
+    best = {k: 0.0 if lo[k] <= 0.0 <= hi[k] else 0.5 * (lo[k] + hi[k]) for k in sp}
+    best_c = ev(best)
+    n_rand = budget // 2
+    for i in range(1, budget):
+        if i <= n_rand:
+            cand = {k: float(rng.uniform(lo[k], hi[k])) for k in sp}
+        else:
+            frac = (i - n_rand) / max(1, budget - n_rand - 1)
+            sig = 0.5 - 0.4 * frac
+            cand = {k: float(np.clip(best[k] + rng.normal(0.0, sig), lo[k], hi[k])) for k in sp}
+        c = ev(cand)
+        if c < best_c:
+            best, best_c = cand, c
+    return TuningResult({k: math.exp(v) for k, v in best.items()}, best_c, budget)
+
+
+def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
+    """Knobs per law from ``tuned_gains.toml`` ({} if the file is absent)."""
+    if not path.exists():
+        return {}
+    with path.open("rb") as fh:
+        data = tomllib.load(fh)
+    return {
+        k: {kk: float(vv) for kk, vv in v.items() if kk in SPACE} for k, v in data.items() if k in TUNABLE
+    }
+
+
+# ----------------------------------------------------------------------------- tuning scenario
+def tuning_cost(name: str, knobs: Mapping[str, float], t_end_s: float = 12.0, dt_s: float = 0.004) -> float:
+    """Cost of law ``name`` on the tuning scenario (rigid-body test model, controller.simmodel).
+
+    Scenario (tuning only): start at rest 1.5 m off in x, y and z and 0.5 rad off in yaw;
+    true mass +10 % and inertia +15 % versus nominal; a 1 m/s^2 step wind acceleration on x
+    and y from t = 6 s and a 2 rad/s^2 roll disturbance from t = 8 s; controller at 250 Hz.
+    Cost = ISE of position [m^2 s] + 0.1 ISE of attitude [rad^2 s] + 0.01 IADU of thrust [N];
+    1e6 if the vehicle diverges (|e| > 50 m or non-finite).
+    """
+    from controller.interface import Capability, NominalModel
+    from controller.registry import make_controller  # local: the registry imports this module
+    from controller.simmodel import RigidBodyModel, RigidBodyParams, fly, hover_reference
+
+    gains = gains_from_knobs(name, knobs)
+    nom = NominalModel()
+    ctl = make_controller(name, nom, Capability.TORQUE_THRUST, gains=gains)
+    true = RigidBodyParams(mass_kg=1.98, inertia_kg_m2=(0.0267, 0.0286, 0.0393))
+    x0 = np.zeros((1, 12))
+    x0[0, 0:3] = (1.5, -1.5, 1.5)
+    x0[0, 8] = 0.5
+
+    def dist(t: float) -> tuple[np.ndarray, np.ndarray]:
+        dp = np.zeros((1, 3))
+        da = np.zeros((1, 3))
+        if t >= 6.0:
+            dp[0, 0:2] = 1.0
+        if t >= 8.0:
+            da[0, 0] = 2.0
+        return dp, da
+
+    model = RigidBodyModel(true, x0, dist)
+    ref = hover_reference((0.0, 0.0, 0.0), 0.0)
+    log = fly(ctl, model, lambda t: ref, t_end_s, dt_s)
+    x = log["x"][:, 0]
+    if not np.all(np.isfinite(x)) or np.abs(x[:, 0:3]).max() > 50.0:
+        return 1e6
+    ise_p = float(np.sum(x[:, 0:3] ** 2) * dt_s)
+    ise_a = float(np.sum(x[:, 6:9] ** 2) * dt_s)
+    iadu = float(np.sum(np.abs(np.diff(log["thrust"][:, 0]))))
+    return ise_p + 0.1 * ise_a + 0.01 * iadu
+
+
+def main() -> None:
+    """Tune every law in :data:`TUNABLE` and write ``tuned_gains.toml``."""
+    lines = [
+        "# Generated by `python -m controller.tuning` (procedure: controller/tuning.py).",
+        f"# budget = {BUDGET} evaluations per law, seed = {SEED}, scenario = tuning_cost().",
+        "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier.",
+        "",
+    ]
+    for name in TUNABLE:
+        res = tune(lambda k, nm=name: tuning_cost(nm, k))  # type: ignore[misc]
+        base = tuning_cost(name, {"pos": 1.0, "att": 1.0, "robust": 1.0})
+        lines += [f"[{name}]"] + [f"{k} = {v:.6g}" for k, v in res.knobs.items()]
+        lines += [f"cost = {res.cost:.6g}", f"base_cost = {base:.6g}", ""]
+        print(name, res, "base", base, flush=True)
+    TUNED_PATH.write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

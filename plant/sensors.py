@@ -1,0 +1,177 @@
+"""Sensor models of seed Sec. 4.1.2(b): what the controller sees, kept apart from the truth.
+
+* Gyro (every call, i.e. every control step, IMU rate): ``zeta = zeta_true + zeta_mb + N``,
+  ``N = N_sd rand()``.
+* Position (GPS x, y and barometer/lidar z at their own lower rates, sample-and-hold):
+  ``xi = xi_true + rand() xi_e``.
+* Euler angles: from the true quaternion plus small zero-mean Gaussian noise. The
+  attitude estimator (EKF) of the autopilot is *not* modelled.
+
+The seed's ``rand()`` is uniform on (0, 1), i.e. biased (mean 1/2); ``noise="seed_uniform"``
+implements it as stated, ``noise="gaussian"`` uses zero-mean unit-variance normals instead.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from plant import _kernels as K
+from plant._rng import seed_states, vehicle_generators
+from plant.state import STATE_DIM
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True, slots=True)
+class SensorConfig:
+    """Parameters of the measurement models (seed Sec. 4.1.2(b); values are engineering choices).
+
+    Parameters
+    ----------
+    gyro_bias_rad_s : tuple of 3 float
+        zeta_mb, constant gyro bias [rad/s] (MEMS gyro after calibration, ~0.1-0.3 deg/s).
+    gyro_noise_sd_rad_s : float
+        N_sd [rad/s] (MEMS gyro at 1 kHz, ~0.3-0.6 deg/s).
+    euler_noise_sd_rad : float
+        Std of the Gaussian noise on Euler angles [rad] (~0.1 deg, attitude estimator output).
+    position_error_xy_m : float
+        xi_e of the GPS horizontal position [m].
+    position_error_z_m : float
+        xi_e of the barometer/lidar altitude [m].
+    position_xy_rate_hz : float
+        GPS rate [Hz] (sample-and-hold between samples).
+    position_z_rate_hz : float
+        Barometer/lidar rate [Hz].
+    noise : {"seed_uniform", "gaussian"}
+        Distribution of ``rand()`` for gyro and position noise.
+    """
+
+    gyro_bias_rad_s: tuple[float, float, float] = (0.003, -0.002, 0.001)
+    gyro_noise_sd_rad_s: float = 0.005
+    euler_noise_sd_rad: float = 0.002
+    position_error_xy_m: float = 0.10
+    position_error_z_m: float = 0.05
+    position_xy_rate_hz: float = 10.0
+    position_z_rate_hz: float = 50.0
+    noise: Literal["seed_uniform", "gaussian"] = "seed_uniform"
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, float, float, float, str]] = [
+            ("gyro_noise_sd_rad_s", self.gyro_noise_sd_rad_s, 0.0, 1.0, "rad/s"),
+            ("euler_noise_sd_rad", self.euler_noise_sd_rad, 0.0, 0.5, "rad"),
+            ("position_error_xy_m", self.position_error_xy_m, 0.0, 100.0, "m"),
+            ("position_error_z_m", self.position_error_z_m, 0.0, 100.0, "m"),
+            ("position_xy_rate_hz", self.position_xy_rate_hz, 0.1, 10000.0, "Hz"),
+            ("position_z_rate_hz", self.position_z_rate_hz, 0.1, 10000.0, "Hz"),
+        ]
+        checks += [("gyro_bias_rad_s", b, -1.0, 1.0, "rad/s") for b in self.gyro_bias_rad_s]
+        if len(self.gyro_bias_rad_s) != 3:
+            raise ValueError("SensorConfig.gyro_bias_rad_s must have 3 components")
+        for name, v, lo, hi, unit in checks:
+            if not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ValueError(f"SensorConfig.{name}={v!r} outside [{lo:g}, {hi:g}] {unit}")
+        if self.noise not in ("seed_uniform", "gaussian"):
+            raise ValueError(f"SensorConfig.noise={self.noise!r}: expected 'seed_uniform' or 'gaussian'")
+
+
+@dataclass(frozen=True, slots=True)
+class MeasuredState:
+    """One sample of the sensors (leading axis N).
+
+    Attributes
+    ----------
+    position_ned_m : (N, 3)
+        Held GPS (x, y) and baro/lidar (z) position [m].
+    euler_rad : (N, 3)
+        Roll, pitch, yaw [rad] (true + noise; no estimator).
+    body_rates_rad_s : (N, 3)
+        Gyro p, q, r [rad/s].
+    fresh_position : (N,) bool
+        A new x, y or z sample arrived at this call.
+    fresh_xy, fresh_z : (N,) bool
+        Which of the two position sensors sampled at this call.
+    """
+
+    position_ned_m: FloatArray
+    euler_rad: FloatArray
+    body_rates_rad_s: FloatArray
+    fresh_position: BoolArray
+    fresh_xy: BoolArray
+    fresh_z: BoolArray
+
+
+class Sensors:
+    """Gyro, attitude and position sensors of N vehicles with per-vehicle random streams.
+
+    Parameters
+    ----------
+    cfg : SensorConfig
+    n : int
+        Number of vehicles.
+    rng : numpy.random.Generator or sequence of Generator
+        The run's seeded Generator (split per vehicle with ``spawn``) or one per vehicle.
+        Every call draws 9 variates per vehicle, whatever sensor is fresh.
+    """
+
+    def __init__(
+        self, cfg: SensorConfig, n: int, rng: np.random.Generator | Sequence[np.random.Generator]
+    ) -> None:
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        self.cfg = cfg
+        self.n = n
+        self._rs = seed_states(vehicle_generators(rng, n))
+        c = np.zeros(K.NSC)
+        c[K.SC_MODE] = 0.0 if cfg.noise == "seed_uniform" else 1.0
+        c[K.SC_BIAS : K.SC_BIAS + 3] = cfg.gyro_bias_rad_s
+        c[K.SC_GSD] = cfg.gyro_noise_sd_rad_s
+        c[K.SC_ESD] = cfg.euler_noise_sd_rad
+        c[K.SC_EXY] = cfg.position_error_xy_m
+        c[K.SC_EZ] = cfg.position_error_z_m
+        self._c = c
+        self._held = np.full((n, 3), np.nan)
+        self._next_xy = -math.inf
+        self._next_z = -math.inf
+        self._eps = 1e-9
+
+    def _due(self, t_s: float, next_t: float, rate_hz: float) -> tuple[bool, float]:
+        if t_s + self._eps < next_t:
+            return False, next_t
+        period = 1.0 / rate_hz
+        if not math.isfinite(next_t):
+            return True, t_s + period
+        k = math.floor((t_s + self._eps - next_t) / period) + 1
+        return True, next_t + k * period
+
+    def sample(self, t_s: float, state: ArrayLike) -> MeasuredState:
+        """Measure the true ``state`` (n, 17) at sim time ``t_s`` [s].
+
+        The first call samples every sensor; afterwards x, y refresh at
+        ``position_xy_rate_hz`` and z at ``position_z_rate_hz`` (sample-and-hold).
+        """
+        x = np.ascontiguousarray(state, dtype=np.float64)
+        if x.shape != (self.n, STATE_DIM):
+            raise ValueError(f"state must have shape ({self.n}, {STATE_DIM}), got {x.shape}")
+        if not math.isfinite(t_s):
+            raise ValueError(f"t_s={t_s!r} must be finite")
+        fxy, self._next_xy = self._due(t_s, self._next_xy, self.cfg.position_xy_rate_hz)
+        fz, self._next_z = self._due(t_s, self._next_z, self.cfg.position_z_rate_hz)
+        rates = np.empty((self.n, 3))
+        euler = np.empty((self.n, 3))
+        K.sensor_sample(x, self._rs, self._c, fxy, fz, self._held, rates, euler)
+        ones = np.ones(self.n, dtype=np.bool_)
+        return MeasuredState(
+            position_ned_m=self._held.copy(),
+            euler_rad=euler,
+            body_rates_rad_s=rates,
+            fresh_position=ones if (fxy or fz) else ~ones,
+            fresh_xy=ones if fxy else ~ones,
+            fresh_z=ones if fz else ~ones,
+        )

@@ -1,0 +1,210 @@
+"""Receiver-side checks: command ranges, tick monotonicity, reject counting with burst logging."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import pytest
+
+from bus import (
+    ChecksumError,
+    CommandLimits,
+    CommandRangeError,
+    EventMsg,
+    LatencyWindow,
+    NonFiniteError,
+    RateCommandMsg,
+    RejectCounter,
+    StaleCommandError,
+    StateMsg,
+    TickGuard,
+    TorqueCommandMsg,
+    admit,
+    admit_command,
+    encode,
+    validate_command,
+)
+
+LIMITS = CommandLimits(max_thrust_n=40.0, max_torque_nm=(1.0, 1.0, 0.5), max_rate_rad_s=6.0)
+
+
+def torque(**kw: Any) -> TorqueCommandMsg:
+    base: dict[str, Any] = dict(
+        seq=1,
+        t_sim_us=0,
+        t_mono_ns=0,
+        tick=1,
+        state_seq=0,
+        armed=True,
+        thrust_n=17.7,
+        torque_nm=(0.1, 0.0, 0.0),
+    )
+    base.update(kw)
+    return TorqueCommandMsg(**base)
+
+
+def rate(**kw: Any) -> RateCommandMsg:
+    base: dict[str, Any] = dict(
+        seq=1, t_sim_us=0, t_mono_ns=0, tick=1, state_seq=0, armed=True, rates_sp_rad_s=(0.0, 0.0, 0.0)
+    )
+    base.update(thrust_normalized=0.5)
+    base.update(kw)
+    return RateCommandMsg(**base)
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_commands_within_limits_pass() -> None:
+    validate_command(torque(), LIMITS)
+    validate_command(torque(thrust_n=0.0, torque_nm=(-1.0, 1.0, -0.5)), LIMITS)
+    validate_command(rate(rates_sp_rad_s=(6.0, -6.0, 0.0), thrust_normalized=1.0), LIMITS)
+
+
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        torque(thrust_n=-0.001),
+        torque(thrust_n=40.001),
+        torque(torque_nm=(0.0, 0.0, 0.51)),
+        torque(torque_nm=(-1.5, 0.0, 0.0)),
+        torque(thrust_n=math.nan),
+        torque(torque_nm=(math.inf, 0.0, 0.0)),
+        rate(thrust_normalized=1.01),
+        rate(thrust_normalized=-0.1),
+        rate(rates_sp_rad_s=(0.0, 6.5, 0.0)),
+    ],
+)
+def test_out_of_range_commands_are_refused(cmd: TorqueCommandMsg | RateCommandMsg) -> None:
+    with pytest.raises(CommandRangeError):
+        validate_command(cmd, LIMITS)
+
+
+def test_disarmed_commands_are_range_checked_too() -> None:
+    with pytest.raises(CommandRangeError):
+        validate_command(torque(armed=False, thrust_n=-5.0), LIMITS)
+
+
+def test_validate_command_rejects_non_command_messages_with_type_error() -> None:
+    with pytest.raises(TypeError):
+        validate_command(EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="arm", message=""), LIMITS)  # type: ignore[arg-type]
+
+
+def test_limits_must_be_positive_and_finite() -> None:
+    for bad in (
+        dict(max_thrust_n=0.0, max_torque_nm=1.0),
+        dict(max_thrust_n=math.nan, max_torque_nm=1.0),
+        dict(max_thrust_n=10.0, max_torque_nm=(1.0, -1.0, 1.0)),
+        dict(max_thrust_n=10.0, max_torque_nm=(1.0, 1.0)),
+        dict(max_thrust_n=10.0, max_torque_nm=1.0, max_rate_rad_s=math.inf),
+    ):
+        with pytest.raises(ValueError):
+            CommandLimits(**bad)
+
+
+def test_scalar_torque_limit_applies_to_every_axis() -> None:
+    limits = CommandLimits(max_thrust_n=40.0, max_torque_nm=0.2)
+    assert limits.max_torque_nm == (0.2, 0.2, 0.2)
+    with pytest.raises(CommandRangeError):
+        validate_command(torque(torque_nm=(0.0, 0.0, 0.25)), limits)
+
+
+def test_tick_guard_accepts_only_strictly_increasing_ticks() -> None:
+    g = TickGuard()
+    g.admit(5)
+    g.admit(9)  # gaps are fine (lost messages)
+    for stale in (9, 8, 0):
+        with pytest.raises(StaleCommandError):
+            g.admit(stale)
+    assert g.last_tick == 9
+    g.reset()  # re-arm: a restarted controller counts from 0 again
+    g.admit(0)
+    assert g.last_tick == 0
+
+
+def test_admit_command_drops_replayed_and_out_of_range_commands_and_counts_them() -> None:
+    rejects = RejectCounter("plant")
+    guard = TickGuard()
+    good = encode(torque(tick=10))
+    assert admit_command(good, LIMITS, guard, rejects) is not None
+    assert admit_command(good, LIMITS, guard, rejects) is None  # replay
+    assert admit_command(encode(torque(tick=11, thrust_n=99.0)), LIMITS, guard, rejects) is None
+    assert guard.last_tick == 10  # refused commands never advance the guard
+    assert admit_command(b"garbage", LIMITS, guard, rejects) is None
+    state = StateMsg(
+        seq=0,
+        t_sim_us=0,
+        t_mono_ns=0,
+        position_ned_m=(0.0, 0.0, 0.0),
+        velocity_ned_m_s=(0.0, 0.0, 0.0),
+        euler_rad=(0.0, 0.0, 0.0),
+        body_rates_rad_s=(0.0, 0.0, 0.0),
+        fresh_position=True,
+    )
+    assert admit_command(encode(state), LIMITS, guard, rejects) is None
+    assert admit_command(encode(torque(tick=12)), LIMITS, guard, rejects) is not None
+    assert rejects.counts == {"stale": 1, "range": 1, "size": 1, "wrong_message": 1}
+    assert rejects.total == 4
+
+
+def test_admit_returns_typed_message_or_none() -> None:
+    rejects = RejectCounter("controller")
+    assert isinstance(admit(encode(torque()), TorqueCommandMsg, rejects), TorqueCommandMsg)
+    assert admit(encode(torque()), RateCommandMsg, rejects) is None
+    assert rejects.counts == {"wrong_message": 1}
+
+
+def test_reject_counter_logs_once_per_burst_and_reports_suppressed(caplog: pytest.LogCaptureFixture) -> None:
+    clock = FakeClock()
+    rc = RejectCounter("plant", burst_gap_s=1.0, relog_s=10.0, clock=clock)
+    caplog.set_level(logging.WARNING, logger="bus.rejects")
+    logged = []
+    for _ in range(50):  # a 1 kHz burst of 50 ms
+        logged.append(rc.reject(ChecksumError("CRC-32 mismatch")))
+        clock.t += 0.001
+    assert logged[0] and not any(logged[1:])
+    assert len(caplog.records) == 1
+    clock.t += 5.0  # quiet for 5 s: the next one starts a new burst
+    assert rc.reject(ChecksumError("CRC-32 mismatch"))
+    assert "49 more suppressed" in caplog.records[-1].getMessage()
+    assert rc.counts == {"checksum": 51}
+
+
+def test_reject_counter_reminds_during_an_endless_burst() -> None:
+    clock = FakeClock()
+    rc = RejectCounter("plant", burst_gap_s=1.0, relog_s=10.0, clock=clock)
+    n_logged = 0
+    for _ in range(2500):  # 25 s of garbage at 100 Hz
+        n_logged += rc.reject(NonFiniteError("nan"))
+        clock.t += 0.01
+    assert n_logged == 3  # t = 0, 10, 20 s
+
+
+def test_reject_counter_counts_reasons_separately() -> None:
+    rc = RejectCounter("plant", clock=FakeClock())
+    assert rc.reject(ChecksumError("x"))
+    assert rc.reject(NonFiniteError("y"))  # another reason: its own burst, logged
+    assert rc.reject("link_lost", "no state for 0.2 s")
+    assert rc.summary() == "checksum=1 link_lost=1 non_finite=1"
+
+
+def test_latency_window_reports_percentiles_of_the_last_samples_only() -> None:
+    w = LatencyWindow(100)
+    assert math.isnan(w.stats().p50_us) and w.stats().count == 0
+    for x in range(1, 201):  # the window keeps 101..200
+        w.add(float(x))
+    st = w.stats()
+    assert st.count == 100 and st.max_us == 200.0
+    assert st.p50_us == pytest.approx(150.5) and st.p99_us == pytest.approx(199.01)
+    for bad in (math.nan, math.inf, -5.0):
+        w.add(bad)
+    assert w.stats() == st
+    w.add_ns(1_000_000, 1_250_000)
+    assert w.stats().max_us == 250.0 and w.stats().count == 100  # 101 rolled out, 250 us in

@@ -1,0 +1,339 @@
+"""Zenoh on loopback: pub/sub of bus messages, control queries, nobody-listening, ACL + auth, TLS."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from bench.zenoh_util import (
+    control,
+    open_session,
+    ready_reply,
+    request,
+    serve_control,
+    subscribe,
+)
+from bus import (
+    ControlError,
+    ControlReplyMsg,
+    ControlRequestMsg,
+    ControlVerb,
+    NobodyListening,
+    NodeState,
+    RejectCounter,
+    RequestTimeout,
+    StateMsg,
+    TorqueCommandMsg,
+    VehicleTopics,
+    decode_as,
+    encode,
+)
+from bus.config import TlsFiles, UserPassword, bench_acl, client_config, peer_config, router_config
+
+pytestmark = pytest.mark.sockets
+ROOT = Path(__file__).resolve().parents[1]
+T = VehicleTopics("uav1")
+DEADLINE_S = 10.0  # liveness bound only (no test asserts speed)
+
+
+def wait_for(pred: Callable[[], bool], what: str) -> None:
+    end = time.monotonic() + DEADLINE_S
+    while not pred():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+def matching(entity: Any) -> bool:
+    """Whether a publisher/querier has a matching subscriber/queryable (the zenoh stub says
+    ``bool``, the 1.10 runtime returns a ``MatchingStatus``; accept both)."""
+    status = entity.matching_status
+    return bool(getattr(status, "matching", status))
+
+
+def state_msg(seq: int = 1) -> StateMsg:
+    return StateMsg(
+        seq=seq,
+        t_sim_us=1000 * seq,
+        t_mono_ns=time.monotonic_ns(),
+        position_ned_m=(0.0, 0.0, -1.0),
+        velocity_ned_m_s=(float("nan"),) * 3,
+        euler_rad=(0.0, 0.0, 0.1),
+        body_rates_rad_s=(0.0, 0.0, 0.0),
+        fresh_position=True,
+    )
+
+
+def cmd_msg(tick: int) -> TorqueCommandMsg:
+    return TorqueCommandMsg(
+        seq=tick,
+        t_sim_us=1000 * tick,
+        t_mono_ns=time.monotonic_ns(),
+        tick=tick,
+        state_seq=tick,
+        armed=True,
+        thrust_n=17.7,
+        torque_nm=(0.0, 0.0, 0.0),
+    )
+
+
+class Node:
+    """A plant-like node: collects commands, serves ctl with a recorded handler."""
+
+    def __init__(self, session: zenoh.Session, name: str = "plant") -> None:
+        self.name = name
+        self.commands: list[TorqueCommandMsg] = []
+        self.requests: list[ControlRequestMsg] = []
+        self.rejects = RejectCounter(name)
+        self.state: NodeState = NodeState.READY
+        self._lock = threading.Lock()
+        self.sub = subscribe(session, T.cmd, TorqueCommandMsg, self._on_cmd, self.rejects)
+        self.ctl = serve_control(session, T.ctl(name), self._on_ctl, self.rejects)
+
+    def _on_cmd(self, _key: str, msg: TorqueCommandMsg) -> None:
+        with self._lock:
+            self.commands.append(msg)
+
+    def _on_ctl(self, req: ControlRequestMsg) -> ControlReplyMsg:
+        with self._lock:
+            self.requests.append(req)
+            if req.verb is ControlVerb.ARM and self.state is NodeState.READY:
+                self.state = NodeState.ARMED
+        reply = ready_reply(self.name, self.state, req.verb)
+        return reply
+
+
+@pytest.fixture
+def pair(free_port: Callable[[], int]) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    port = free_port()
+    with open_session(peer_config(port)) as a, open_session(peer_config(None, [port])) as b:
+        wait_for(lambda: len(b.info.peers_zid()) == 1, "peers to connect")
+        yield a, b
+
+
+def test_state_and_command_messages_cross_between_two_peers(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    plant_s, ctrl_s = pair
+    plant = Node(plant_s)
+    got_states: list[StateMsg] = []
+    ctrl_rejects = RejectCounter("controller")
+    subscribe(ctrl_s, T.state, StateMsg, lambda _k, m: got_states.append(m), ctrl_rejects)
+    state_pub = plant_s.declare_publisher(T.state)
+    cmd_pub = ctrl_s.declare_publisher(T.cmd)
+    wait_for(lambda: matching(state_pub) and matching(cmd_pub), "matching")
+    state_pub.put(encode(state_msg(1)))
+    wait_for(lambda: len(got_states) == 1, "the state message")
+    assert got_states[0].seq == 1 and got_states[0].euler_rad == (0.0, 0.0, 0.1)
+    cmd_pub.put(b"not a message")  # dropped and counted by the plant, never delivered as a command
+    cmd_pub.put(encode(cmd_msg(1)))
+    wait_for(lambda: len(plant.commands) == 1, "the command message")
+    assert plant.commands[0].tick == 1 and plant.commands[0].thrust_n == 17.7
+    wait_for(lambda: plant.rejects.total == 1, "the garbage to be counted")
+    assert plant.rejects.counts == {"size": 1}
+
+
+def test_control_query_gets_the_nodes_typed_reply(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    plant_s, op_s = pair
+    plant = Node(plant_s)
+    querier = op_s.declare_querier(T.ctl("plant"))
+    wait_for(lambda: matching(querier), "queryable")
+    reply = control(op_s, T.ctl("plant"), ControlVerb.ARM, requester="operator", timeout_s=5.0)
+    assert reply.accepted and reply.state is NodeState.ARMED and reply.node == "plant"
+    assert [r.verb for r in plant.requests] == [ControlVerb.ARM]
+
+
+def test_query_with_nobody_listening_raises_nobody_listening(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    _, op_s = pair
+    with pytest.raises(NobodyListening):
+        request(op_s, T.ctl("ghost"), b"", timeout_s=1.0)
+    with pytest.raises(NobodyListening):
+        control(op_s, T.ctl("ghost"), ControlVerb.KILL, requester="operator", timeout_s=1.0)
+
+
+def test_silent_queryable_raises_request_timeout(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    a, b = pair
+    held: list[zenoh.Query] = []
+    a.declare_queryable(T.ctl("sleepy"), held.append)  # never answers
+    querier = b.declare_querier(T.ctl("sleepy"))
+    wait_for(lambda: matching(querier), "queryable")
+    with pytest.raises(RequestTimeout):
+        request(b, T.ctl("sleepy"), b"", timeout_s=0.3)
+    for q in held:
+        q.drop()  # type: ignore[no-untyped-call]
+
+
+def test_malformed_control_request_gets_an_error_reply_and_is_counted(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    plant_s, op_s = pair
+    plant = Node(plant_s)
+    querier = op_s.declare_querier(T.ctl("plant"))
+    wait_for(lambda: matching(querier), "queryable")
+    replies = request(op_s, T.ctl("plant"), b"ARM!", timeout_s=5.0)
+    assert replies[0].err is not None and b"size" in replies[0].err.payload.to_bytes()
+    assert plant.requests == [] and plant.rejects.counts == {"size": 1}
+
+
+# --------------------------------------------------------------------------- ACL + auth
+USERS = {"controller": "pw-ctrl", "operator": "pw-op", "plant": "pw-plant", "intruder": "pw-intruder"}
+
+
+@pytest.fixture
+def acl_router(free_port: Callable[[], int], tmp_path: Path) -> Iterator[str]:
+    users = tmp_path / "users.txt"
+    users.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    users.chmod(0o600)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    acl = bench_acl(
+        controllers=["controller"], operators=["operator"], plants=["plant"], observers=["intruder"]
+    )
+    with open_session(router_config([endpoint], users_file=str(users), acl=acl)):
+        yield endpoint
+
+
+def as_user(endpoint: str, user: str, password: str | None = None) -> zenoh.Session:
+    auth = UserPassword(user, USERS[user] if password is None else password)
+    return open_session(client_config([endpoint], auth=auth))
+
+
+def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
+    with (
+        as_user(acl_router, "plant") as plant_s,
+        as_user(acl_router, "controller") as ctrl_s,
+        as_user(acl_router, "operator") as op_s,
+        as_user(acl_router, "intruder") as bad_s,
+    ):
+        plant = Node(plant_s)
+        good_pub = ctrl_s.declare_publisher(T.cmd)
+        bad_pub = bad_s.declare_publisher(T.cmd)
+        wait_for(lambda: matching(good_pub) and matching(bad_pub), "matching")
+        bad_pub.put(encode(cmd_msg(1000)))
+        good_pub.put(encode(cmd_msg(1)))
+        wait_for(lambda: len(plant.commands) >= 1, "the controller's command")
+        time.sleep(0.3)  # give the intruder's put every chance to (wrongly) arrive
+        assert [c.tick for c in plant.commands] == [1]
+
+        with pytest.raises(NobodyListening):  # the router drops the intruder's query
+            control(bad_s, T.ctl("plant"), ControlVerb.ARM, requester="intruder", timeout_s=1.0)
+        assert plant.requests == [] and plant.state is NodeState.READY
+        reply = control(op_s, T.ctl("plant"), ControlVerb.ARM, requester="operator", timeout_s=5.0)
+        assert reply.accepted and plant.state is NodeState.ARMED
+        # the controller may command but not arm/kill
+        with pytest.raises(NobodyListening):
+            control(ctrl_s, T.ctl("plant"), ControlVerb.KILL, requester="controller", timeout_s=1.0)
+        assert [r.requester for r in plant.requests] == ["operator"]
+
+
+def test_sessions_without_valid_credentials_cannot_connect(acl_router: str) -> None:
+    with pytest.raises(zenoh.ZError):
+        as_user(acl_router, "controller", password="wrong")
+    with pytest.raises(zenoh.ZError):
+        open_session(client_config([acl_router]))  # anonymous
+
+
+# --------------------------------------------------------------------------- TLS + CN ACL
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not installed")
+    out = tmp_path_factory.mktemp("certs")
+    subprocess.run(
+        ["bash", str(ROOT / "tools" / "bench_ca.sh"), str(out), "router", "plant", "controller", "intruder"],
+        check=True,
+        capture_output=True,
+    )
+    return out
+
+
+def tls(certs: Path, name: str) -> TlsFiles:
+    return TlsFiles(str(certs / "ca.crt"), str(certs / f"{name}.crt"), str(certs / f"{name}.key"))
+
+
+def test_mutual_tls_identities_gate_the_command_key(certs: Path, free_port: Callable[[], int]) -> None:
+    endpoint = f"tls/localhost:{free_port()}"
+    acl = bench_acl(
+        controllers=["controller"],
+        operators=["operator"],
+        plants=["plant"],
+        observers=["intruder"],
+        by="cert_common_names",
+    )
+    router_cfg: dict[str, Any] = router_config([endpoint], tls=tls(certs, "router"), acl=acl)
+    with (
+        open_session(router_cfg),
+        open_session(client_config([endpoint], tls=tls(certs, "plant"))) as plant_s,
+        open_session(client_config([endpoint], tls=tls(certs, "controller"))) as ctrl_s,
+        open_session(client_config([endpoint], tls=tls(certs, "intruder"))) as bad_s,
+    ):
+        plant = Node(plant_s)
+        good_pub = ctrl_s.declare_publisher(T.cmd)
+        bad_pub = bad_s.declare_publisher(T.cmd)
+        wait_for(lambda: matching(good_pub) and matching(bad_pub), "matching")
+        bad_pub.put(encode(cmd_msg(1000)))
+        good_pub.put(encode(cmd_msg(2)))
+        wait_for(lambda: len(plant.commands) >= 1, "the controller's command")
+        time.sleep(0.3)
+        assert [c.tick for c in plant.commands] == [2]
+
+
+# --------------------------------------------------------------------------- router CLI
+def test_python_hosted_router_cli_relays_between_clients(free_port: Callable[[], int]) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.zenoh_util", "router", "--listen", endpoint],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        assert "[router] listening" in proc.stdout.readline()
+
+        def connect() -> zenoh.Session:
+            end = time.monotonic() + DEADLINE_S
+            while True:
+                try:
+                    return open_session(client_config([endpoint]))
+                except zenoh.ZError:
+                    if time.monotonic() > end:
+                        raise
+                    time.sleep(0.05)
+
+        with connect() as a, connect() as b:
+            got: list[bytes] = []
+            a.declare_subscriber(T.state, lambda s: got.append(s.payload.to_bytes()))
+            pub = b.declare_publisher(T.state)
+            wait_for(lambda: matching(pub), "matching through the router")
+            pub.put(encode(state_msg(3)))
+            wait_for(lambda: len(got) == 1, "the relayed state")
+            assert decode_as(got[0], StateMsg).seq == 3
+    finally:
+        proc.terminate()
+        proc.wait(timeout=DEADLINE_S)
+    assert proc.returncode == 0
+
+
+def test_control_error_reply_raises_control_error(pair: tuple[zenoh.Session, zenoh.Session]) -> None:
+    a, b = pair
+
+    def broken(_req: ControlRequestMsg) -> ControlReplyMsg:
+        raise RuntimeError("actuator driver not loaded")
+
+    serve_control(a, T.ctl("rig"), broken)
+    querier = b.declare_querier(T.ctl("rig"))
+    wait_for(lambda: matching(querier), "queryable")
+    with pytest.raises(ControlError, match="actuator driver not loaded"):
+        control(b, T.ctl("rig"), ControlVerb.ARM, requester="operator", timeout_s=5.0)
