@@ -70,9 +70,9 @@ class MetricAccumulator:
         last_out = t.shape[0] - 1 - np.argmax(outside[::-1], axis=0)  # (n, m) index of last outside tick
         self._last_outside_t = np.where(any_out, t[last_out], self._last_outside_t)
         # is the vehicle's last active tick of this block outside the band?
-        any_active = active.any(axis=0)
+        any_active = np.asarray(active.any(axis=0), dtype=bool)
         last_act = t.shape[0] - 1 - np.argmax(active[::-1], axis=0)  # (n,)
-        out_at_last = outside[last_act, np.arange(self.n)]  # (n, m)
+        out_at_last = np.asarray(outside)[last_act, np.arange(self.n)]  # (n, m)
         self._outside_last = np.where(any_active[:, None], out_at_last, self._outside_last)
         self._ticks.append(t.copy())
         self._prev = (float(t[-1]), e[-1].copy(), u[-1].copy())

@@ -33,6 +33,8 @@ F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 VARY = ("ic", "params", "wind", "seed")
+#: PX4 MPC_THR_HOVER of the emulated autopilot = NominalModel.hover_thrust_normalized default.
+HOVER_THRUST = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,7 +143,9 @@ class PlantSide:
                 else None
             ),
             load=(
-                LoadConfig(mass_kg=d.load.mass_kg, position_body_m=d.load.position_body_m, attach_s=d.load.attach_s)
+                LoadConfig(
+                    mass_kg=d.load.mass_kg, position_body_m=d.load.position_body_m, attach_s=d.load.attach_s
+                )
                 if d.load.enabled
                 else None
             ),
@@ -186,6 +190,8 @@ class PlantSide:
             x0[i, ROTORS] = pp.hover_rotor_speed_rad_s(q)
         self.plant.reset(x0)
         self._alive = np.ones(n, dtype=bool)
+        self._all_alive = True
+        self._u = np.zeros((n, 4))
         self._last_u = np.tile([quads[0].mass_kg * quads[0].gravity_m_s2, 0.0, 0.0, 0.0], (n, 1))
         self._saturating = np.zeros(n, dtype=bool)
         self.autopilot = _RateLoop(quads, n) if self.capability is Capability.RATES_THRUST else None
@@ -193,7 +199,9 @@ class PlantSide:
         self._ground = 0.0 if lim.ground else None
         self._max_dist = lim.max_distance_m
         self._max_rate = math.radians(lim.max_body_rate_deg_s)
-        self._joint = (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
+        self._joint = (
+            (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
+        )
         self._last_info: StepInfo | None = None
 
     # -- tick interface -------------------------------------------------------------
@@ -211,20 +219,22 @@ class PlantSide:
         return PlantMeasurement(meas, m.fresh_position)
 
     def plant_input(self, cmd: Command) -> F:
-        """(n, 4) plant input from a command; non-finite rows fall back to the last valid one."""
+        """(n, 4) plant input from a command; non-finite rows (or negative thrust) fall back to the
+        last valid input and are counted: they never reach the rotors."""
+        u = self._u
         if self.capability is Capability.RATES_THRUST:
             assert self.autopilot is not None
-            u = self.autopilot.target(cmd.rates_sp_rad_s, cmd.thrust_normalized)
+            self.autopilot.target(cmd.rates_sp_rad_s, cmd.thrust_normalized, u)
         else:
-            u = np.empty((self.n, 4))
             u[:, 0] = cmd.thrust_n
             u[:, 1:] = cmd.torque_nm
-        bad = ~np.all(np.isfinite(u), axis=1) | (u[:, 0] < 0)
-        if bad.any():
+        if not (np.isfinite(u).all() and (u[:, 0] >= 0).all()):
+            bad = ~np.isfinite(u).all(axis=1) | ~(u[:, 0] >= 0)
             self.rejected_commands += int(bad.sum())
             u[bad] = self._last_u[bad]
-        u[~self._alive] = 0.0
-        self._last_u = u.copy()
+        if not self._all_alive:
+            u[~self._alive] = 0.0
+        self._last_u[:] = u
         return u
 
     def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
@@ -232,20 +242,26 @@ class PlantSide:
         u = self.plant_input(cmd)
         if not advance:
             return self._last_info if self._last_info is not None else _empty_info(self.n)
-        t = t_s
-        sat = np.zeros(self.n, dtype=bool)
-        info = _empty_info(self.n)
-        for _ in range(self.steps_per_tick):
-            uu = self.autopilot.torque(u, self.plant.state, self.dt_physics) if self.autopilot else u
-            info = self.plant.step(t, self.dt_physics, uu)
-            sat |= info.saturated
+        info: StepInfo
+        if self.autopilot is None and hasattr(self.plant, "step_many"):
+            info = self.plant.step_many(t_s, self.dt_physics, u, self.steps_per_tick)
             for ev in info.events:
-                self.events.append(Event(t, ev, _EVENT_TEXT.get(ev, ev)))
-            t += self.dt_physics
-        info = replace(info, saturated=sat)
-        if (sat & ~self._saturating)[0]:
+                self.events.append(Event(t_s, ev, _EVENT_TEXT.get(ev, ev)))
+        else:
+            t = t_s
+            sat = np.zeros(self.n, dtype=bool)
+            info = _empty_info(self.n)
+            for _ in range(self.steps_per_tick):
+                uu = self.autopilot.torque(u, self.plant.state, self.dt_physics) if self.autopilot else u
+                info = self.plant.step(t, self.dt_physics, uu)
+                sat |= info.saturated
+                for ev in info.events:
+                    self.events.append(Event(t, ev, _EVENT_TEXT.get(ev, ev)))
+                t += self.dt_physics
+            info = replace(info, saturated=sat)
+        if info.saturated[0] and not self._saturating[0]:
             self.events.append(Event(t_s, "saturation", "rotor saturation began (vehicle 0)"))
-        self._saturating = sat
+        self._saturating = info.saturated
         self._last_info = info
         return info
 
@@ -281,6 +297,7 @@ class PlantSide:
 
     def freeze(self, mask: B) -> None:
         self._alive &= ~mask
+        self._all_alive = bool(self._alive.all())
 
     @staticmethod
     def exit_message(reason: str) -> str:
@@ -320,19 +337,21 @@ class _RateLoop:
         self._target_rates = np.zeros((n, 3))
         self._thrust_n = np.zeros(n)
         self._torque_max = np.array([pp.max_torque_nm(q) for q in quads])
+        # thrust calibration as the PX4-like emulator (flight/px4_emulator.py): the vehicle hovers at
+        # MPC_THR_HOVER = 0.5, i.e. u_z = thrust_normalized * m g / 0.5, capped at the rotors' maximum
+        self._thrust_full = np.array([q.mass_kg * q.gravity_m_s2 / HOVER_THRUST for q in quads])
         self._thrust_max = np.array([pp.max_thrust_n(q) for q in quads])
 
-    def target(self, rates_sp: F, thrust_norm: F) -> F:
-        u = np.empty((len(self.loops), 4))
-        u[:, 0] = np.clip(thrust_norm, 0.0, 1.0) * self._thrust_max
-        u[:, 1:] = rates_sp
-        return u
+    def target(self, rates_sp: F, thrust_norm: F, out: F) -> None:
+        """Write (thrust [N], rate set-points [rad/s]) into ``out`` (n, 4)."""
+        out[:, 0] = np.minimum(np.clip(thrust_norm, 0.0, 1.0) * self._thrust_full, self._thrust_max)
+        out[:, 1:] = rates_sp
 
     def torque(self, u: F, state: F, dt: float) -> F:
         out = np.empty_like(u)
         out[:, 0] = u[:, 0]
         for i, loop in enumerate(self.loops):
-            norm = loop.update(state[i, RATES], u[i, 1:], dt)
+            norm = loop.update(state[i, RATES], u[i, 1:], dt, False)
             out[i, 1:] = np.asarray(norm) * self._torque_max[i]
         return out
 
@@ -350,7 +369,7 @@ class ControllerSide:
         self.attitude_only = self.capability is Capability.ATTITUDE_ONLY
         self.dt = 1.0 / scenario.rates.controller_hz
         k_total = int(math.floor(scenario.duration_s * scenario.rates.controller_hz + 1e-9)) + 1
-        self.t_ticks: F = np.arange(k_total) * self.dt
+        self.t_ticks: F = np.arange(k_total, dtype=np.float64) * self.dt
         self.ref: ReferenceSamples = sample_reference(scenario.reference, self.t_ticks)
         self.controller = make_controller(controller, nominal_model(scenario), self.capability, n=n)
         self.events: list[Event] = []
@@ -361,7 +380,7 @@ class ControllerSide:
             s = scenario.sensors
             sd = (max(s.position_noise_xy_m, 1e-3),) * 2 + (max(s.position_noise_z_m, 1e-3),)
             acc = scenario.prefilter.process_accel_std_m_s2
-            noise = PrefilterNoise(meas_std_m=sd, process_std=(acc, acc, acc))  # type: ignore[arg-type]
+            noise = PrefilterNoise(meas_std_m=sd, process_std=(acc, acc, acc))
             self.prefilter = PositionPrefilter(self.dt, noise, n=n)
         self._started = False
 
@@ -388,5 +407,7 @@ class ControllerSide:
         return self.controller.step(t, self.dt, meas, self.reference_at(k))
 
 
-def build_sides(scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None) -> tuple[PlantSide, ControllerSide]:
+def build_sides(
+    scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None
+) -> tuple[PlantSide, ControllerSide]:
     return PlantSide(scenario, n, vary=vary), ControllerSide(scenario, controller, n)

@@ -24,12 +24,16 @@ class UsageError(Exception):
 def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
     p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
     if controller:
-        p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
+        p.add_argument(
+            "--controller", help="controller name (see `bench controllers`); default: the scenario's"
+        )
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
     )
-    p.add_argument("--out", help="directory for recordings and reports (default: runs/<scenario>-<controller>)")
+    p.add_argument(
+        "--out", help="directory for recordings and reports (default: runs/<scenario>-<controller>)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of a summary")
 
 
@@ -42,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p)
     p.add_argument("--no-record", action="store_true", help="skip writing the .rrd / .parquet recording")
 
-    p = sub.add_parser("compare", help="fly one scenario with several controllers; seed-style table and plots")
+    p = sub.add_parser(
+        "compare", help="fly one scenario with several controllers; seed-style table and plots"
+    )
     _add_run_flags(p, controller=False)
     p.add_argument("--controllers", help="comma-separated names (default: the scenario's list)")
 
@@ -50,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p)
     p.add_argument("--samples", type=int, required=True, help="number of vehicles flown in one batch")
     p.add_argument(
-        "--vary", default="seed", choices=("ic", "params", "wind", "seed"), help="what differs between samples"
+        "--vary",
+        default="seed",
+        choices=("ic", "params", "wind", "seed"),
+        help="what differs between samples",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 

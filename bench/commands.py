@@ -61,7 +61,10 @@ def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
     s = o.scenario
     print(f"scenario   {s.name}: {s.description}")
     print(f"controller {o.controller}   seed {s.seed}   target {s.target}   exit: {o.exit_reasons[0]}")
-    print(f"flew {o.sim_s:.2f} s simulated in {o.wall_s:.2f} s wall ({o.sim_s / max(o.wall_s, 1e-9):.1f}x real time)")
+    print(
+        f"flew {o.sim_s:.2f} s simulated in {o.wall_s:.2f} s wall "
+        f"({o.sim_s / max(o.wall_s, 1e-9):.1f}x real time)"
+    )
     m = o.metrics_for(0)
     axes = AXES[3:] if s.attitude_only else AXES
     print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle[s]':>10s}")
@@ -98,9 +101,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from bench.report import comparison_table, write_figures
 
     scenario = _scenario(args)
-    names = [c.strip() for c in args.controllers.split(",")] if args.controllers else list(scenario.controllers)
+    names = (
+        [c.strip() for c in args.controllers.split(",")] if args.controllers else list(scenario.controllers)
+    )
     if not names:
-        raise UsageError("no controllers: pass --controllers a,b or list them in the scenario's `controllers`")
+        raise UsageError(
+            "no controllers: pass --controllers a,b or list them in the scenario's `controllers`"
+        )
     names = [_controller_name(n) for n in names]
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
     outcomes = []
@@ -114,8 +121,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     figures = write_figures(scenario, [o.log for o in outcomes if o.log is not None], out)
     (out / "report.md").write_text(table["markdown"] + "\n")
     if args.json:
-        emit_json({"scenario": scenario.name, "runs": [outcome_json(o, None) for o in outcomes],
-                   "table": table["rows"], "figures": [str(f) for f in figures], "report": str(out / "report.md")})
+        emit_json(
+            {
+                "scenario": scenario.name,
+                "runs": [outcome_json(o, None) for o in outcomes],
+                "table": table["rows"],
+                "figures": [str(f) for f in figures],
+                "report": str(out / "report.md"),
+            }
+        )
     else:
         print(table["markdown"])
         for f in figures:
@@ -142,11 +156,18 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         f = x[np.isfinite(x)]
         if f.size == 0:
             return {"median": None, "p95": None, "worst": None, "finite": 0}
-        return {"median": float(np.median(f)), "p95": float(np.percentile(f, 95)), "worst": float(np.max(f)),
-                "finite": int(f.size)}
+        return {
+            "median": float(np.median(f)),
+            "p95": float(np.percentile(f, 95)),
+            "worst": float(np.max(f)),
+            "finite": int(f.size),
+        }
 
     result: dict[str, Any] = {
-        "scenario": scenario.name, "controller": name, "samples": args.samples, "vary": args.vary,
+        "scenario": scenario.name,
+        "controller": name,
+        "samples": args.samples,
+        "vary": args.vary,
         "completed": int(completed.sum()),
         "exit_reasons": {r: o.exit_reasons.count(r) for r in sorted(set(o.exit_reasons))},
         "convergence_time_s": dist(conv),
@@ -163,29 +184,47 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.json:
         emit_json(result)
     else:
-        print(f"campaign {scenario.name} x{args.samples} ({args.vary}) with {name}: "
-              f"{result['completed']} completed, wall {o.wall_s:.1f} s")
+        print(
+            f"campaign {scenario.name} x{args.samples} ({args.vary}) with {name}: "
+            f"{result['completed']} completed, wall {o.wall_s:.1f} s"
+        )
         print(f"exit reasons: {result['exit_reasons']}")
         d = result["convergence_time_s"]
-        print(f"convergence time [s]: median {_fmt(d['median'])}  p95 {_fmt(d['p95'])}  worst {_fmt(d['worst'])}")
+        print(
+            f"convergence time [s]: median {_fmt(d['median'])}  p95 {_fmt(d['p95'])}  "
+            f"worst {_fmt(d['worst'])}"
+        )
         for a in axes:
             r = result["rmse"][a]
-            print(f"  RMSE {a:5s}: median {_fmt(r['median'])}  p95 {_fmt(r['p95'])}  worst {_fmt(r['worst'])}")
+            print(
+                f"  RMSE {a:5s}: median {_fmt(r['median'])}  p95 {_fmt(r['p95'])}  worst {_fmt(r['worst'])}"
+            )
         if "bound_s" in result:
-            print(f"fixed-time bound {result['bound_s']:.3f} s: {100 * result['within_bound_fraction']:.1f} % within")
+            print(
+                f"fixed-time bound {result['bound_s']:.3f} s: "
+                f"{100 * result['within_bound_fraction']:.1f} % within"
+            )
     return EXIT_OK if completed.all() else EXIT_BAD_RUN
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
     from controller.registry import CONTROLLERS
 
-    rows = [{"name": k, "description": v.description, "supports": sorted(c.value for c in v.supports)}
-            for k, v in sorted(CONTROLLERS.items())]
+    rows = [
+        {
+            "name": k,
+            "description": v.description,
+            "source": v.source,
+            "gains": v.gains_origin,
+            "supports": sorted(c.value for c in v.cls.supports),
+        }
+        for k, v in sorted(CONTROLLERS.items())
+    ]
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
         for r in rows:
-            print(f"{r['name']:12s} {r['description']}  [{', '.join(r['supports'])}]")
+            print(f"{r['name']:12s} {r['description']}\n{'':12s} source: {r['source']}; gains: {r['gains']}")
     return EXIT_OK
 
 
@@ -210,8 +249,13 @@ def cmd_bounds(args: argparse.Namespace) -> int:
 def cmd_session(args: argparse.Namespace) -> int:
     """The default bench session: the seed's §4.2 trajectory on the simulated plant."""
     ns = argparse.Namespace(
-        scenario="seed_4_2_trajectory", controller=None, seed=None, overrides=[], out=args.out,
-        json=args.json, no_record=False,
+        scenario="seed_4_2_trajectory",
+        controller=None,
+        seed=None,
+        overrides=[],
+        out=args.out,
+        json=args.json,
+        no_record=False,
     )
     scenario_path(ns.scenario)
     return cmd_run(ns)

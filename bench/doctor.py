@@ -41,7 +41,9 @@ def check_zenoh() -> Check:
         conf.insert_json5("scouting/multicast/enabled", "false")
         with zenoh.open(conf) as session:
             zid = str(session.info.zid())
-        return Check("zenoh loopback session", True, f"eclipse-zenoh opened a peer on 127.0.0.1:{port} ({zid})", "")
+        return Check(
+            "zenoh loopback session", True, f"eclipse-zenoh opened a peer on 127.0.0.1:{port} ({zid})", ""
+        )
     except Exception as exc:  # noqa: BLE001 - doctor reports every failure
         return Check("zenoh loopback session", False, f"{type(exc).__name__}: {exc}", fix)
 
@@ -51,9 +53,13 @@ def check_mavsdk() -> Check:
         import mavsdk
         from mavsdk.asyncio import Mavsdk  # noqa: F401  (loads libcmavsdk through ctypes)
 
-        return Check("mavsdk library", True, f"mavsdk {getattr(mavsdk, '__version__', '?')} loaded libcmavsdk", "")
+        return Check(
+            "mavsdk library", True, f"mavsdk {getattr(mavsdk, '__version__', '?')} loaded libcmavsdk", ""
+        )
     except Exception as exc:  # noqa: BLE001
-        return Check("mavsdk library", False, f"{type(exc).__name__}: {exc}", "pip install -c constraints.txt mavsdk")
+        return Check(
+            "mavsdk library", False, f"{type(exc).__name__}: {exc}", "pip install -c constraints.txt mavsdk"
+        )
 
 
 def check_pymavlink() -> Check:
@@ -62,13 +68,17 @@ def check_pymavlink() -> Check:
 
         return Check("pymavlink", True, "pymavlink (MAVLink 2 common dialect) imports", "")
     except Exception as exc:  # noqa: BLE001
-        return Check("pymavlink", False, f"{type(exc).__name__}: {exc}", "pip install -c constraints.txt pymavlink")
+        return Check(
+            "pymavlink", False, f"{type(exc).__name__}: {exc}", "pip install -c constraints.txt pymavlink"
+        )
 
 
 def check_rerun() -> Check:
     exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
     if not Path(exe).exists():
-        return Check("rerun viewer", False, "no `rerun` binary next to the interpreter", "pip install rerun-sdk")
+        return Check(
+            "rerun viewer", False, "no `rerun` binary next to the interpreter", "pip install rerun-sdk"
+        )
     try:
         out = subprocess.run([exe, "analytics", "config"], capture_output=True, text=True, timeout=30)
         text = out.stdout + out.stderr

@@ -6,6 +6,8 @@ column when given 2-D arrays (``(K,)`` or ``(K, m)`` → scalar or ``(m,)``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -17,7 +19,7 @@ def _as2d(x: ArrayLike) -> tuple[F, bool]:
     return (a[:, None], True) if a.ndim == 1 else (a, False)
 
 
-def _ret(v: F, squeeze: bool) -> F | float:
+def _ret(v: Any, squeeze: bool) -> F | float:
     return float(v[0]) if squeeze else v
 
 

@@ -74,16 +74,16 @@ def sample(spec: ReferenceSpec, t: F) -> ReferenceSamples:
         acc = np.where(inside, spline(tc, 2), 0.0)
     elif kind == "attitude_sine":
         amp = np.radians(spec.attitude_amplitude_deg)
-        w = 2 * np.pi * spec.attitude_frequency_hz
+        wa = 2 * np.pi * spec.attitude_frequency_hz
         for i, wave in enumerate(spec.attitude_wave):
             if wave == "sin":
-                euler[:, i] = amp[i] * np.sin(w * t)
-                euler_rate[:, i] = amp[i] * w * np.cos(w * t)
-                euler_acc[:, i] = -amp[i] * w * w * np.sin(w * t)
+                euler[:, i] = amp[i] * np.sin(wa * t)
+                euler_rate[:, i] = amp[i] * wa * np.cos(wa * t)
+                euler_acc[:, i] = -amp[i] * wa * wa * np.sin(wa * t)
             else:
-                euler[:, i] = amp[i] * np.cos(w * t)
-                euler_rate[:, i] = -amp[i] * w * np.sin(w * t)
-                euler_acc[:, i] = -amp[i] * w * w * np.cos(w * t)
+                euler[:, i] = amp[i] * np.cos(wa * t)
+                euler_rate[:, i] = -amp[i] * wa * np.sin(wa * t)
+                euler_acc[:, i] = -amp[i] * wa * wa * np.cos(wa * t)
     elif kind == "attitude_hold":
         euler[:] = np.radians(spec.attitude_hold_deg)
     else:  # pragma: no cover - the schema's Literal makes this unreachable

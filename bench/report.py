@@ -23,7 +23,7 @@ def _g(v: float | None) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v:.4g}"
 
 
-def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, float | None]:
+def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, Any]:
     if table in ("table2", "table3"):
         src = seed_tables.TABLE2 if table == "table2" else seed_tables.TABLE3
         return {"seed_settling_s": src.get(controller, {}).get(scenario.name)}
@@ -31,20 +31,20 @@ def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, flo
         row = seed_tables.TABLE5.get(controller)
         if not row:
             return {}
-        out: dict[str, float | None] = {f"seed_rmse_{a}": v for a, v in zip("xyz", row["rmse"])}
-        out |= {f"seed_ise_{a}": v for a, v in zip("xyz", row["ise"])}
+        out: dict[str, float | None] = {f"seed_rmse_{a}": v for a, v in zip("xyz", row["rmse"], strict=True)}
+        out |= {f"seed_ise_{a}": v for a, v in zip("xyz", row["ise"], strict=True)}
         out["seed_iadu_z"] = row.get("iadu_uz")
         return out
     if table == "table6":
         row6 = seed_tables.TABLE6.get(controller)
         if not row6:
             return {}
-        return {f"seed_ise_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["ise"])} | {
-            f"seed_iadu_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["iadu"])
+        return {f"seed_ise_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["ise"], strict=True)} | {
+            f"seed_iadu_{a}": v for a, v in zip(("phi", "theta", "psi"), row6["iadu"], strict=True)
         }
     if table == "table7":
         row7 = seed_tables.TABLE7.get(controller)
-        return {f"seed_ise_{a}": v for a, v in zip("xyz", row7["ise"])} if row7 else {}
+        return {f"seed_ise_{a}": v for a, v in zip("xyz", row7["ise"], strict=True)} if row7 else {}
     return {}
 
 
@@ -160,7 +160,7 @@ def write_figures(scenario: Scenario, logs: list[RunLog], out: Path) -> list[Pat
         axs[0].plot(log.t_s, log.thrust_n, lw=1, label=log.controller)
         for i in range(3):
             axs[i + 1].plot(log.t_s, log.torque_nm[:, i], lw=1)
-    for a, lab in zip(axs, ("u_z [N]", "u_phi [N m]", "u_theta [N m]", "u_psi [N m]")):
+    for a, lab in zip(axs, ("u_z [N]", "u_phi [N m]", "u_theta [N m]", "u_psi [N m]"), strict=True):
         a.set_ylabel(lab)
     axs[0].legend(fontsize=8)
     axs[-1].set_xlabel("t [s]")
@@ -172,7 +172,9 @@ def write_figures(scenario: Scenario, logs: list[RunLog], out: Path) -> list[Pat
             axs[0, i].plot(log.t_s, log.disturbance_est_position[:, i], lw=1, label=log.controller)
             axs[1, i].plot(log.t_s, log.disturbance_est_attitude[:, i], lw=1)
     for i in range(3):
-        axs[0, i].plot(logs[0].t_s, logs[0].disturbance_true_position[:, i], "k:", lw=1, label="injected (truth)")
+        axs[0, i].plot(
+            logs[0].t_s, logs[0].disturbance_true_position[:, i], "k:", lw=1, label="injected (truth)"
+        )
         axs[1, i].plot(logs[0].t_s, logs[0].disturbance_true_attitude[:, i], "k:", lw=1)
         axs[0, i].set_title(f"d_hat {'xyz'[i]} [m/s^2]", fontsize=9)
         axs[1, i].set_title(f"d_hat {('phi', 'theta', 'psi')[i]} [rad/s^2]", fontsize=9)

@@ -118,7 +118,9 @@ def fly(
     n = plant.n
     t_ticks = ctrl.t_ticks
     k_total = t_ticks.shape[0]
-    acc = MetricAccumulator(n, band_frac=scenario.metrics.settling_band, abs_floor=scenario.metrics.settling_abs)
+    acc = MetricAccumulator(
+        n, band_frac=scenario.metrics.settling_band, abs_floor=scenario.metrics.settling_abs
+    )
     buf = _Block(block, n, record)
     rec = LogBuilder(scenario, name, k_total) if record else None
     exit_reason = ["completed"] * n
@@ -136,11 +138,15 @@ def fly(
         b = buf.view()
         euler = euler_from_quat(b["state"][..., QUAT])
         e = tracking_errors(
-            b["state"][..., POS], euler, ctrl.ref.position_ned_m[sl][:, None, :], b["euler_sp"], ctrl.attitude_only
+            b["state"][..., POS],
+            euler,
+            ctrl.ref.position_ned_m[sl][:, None, :],
+            b["euler_sp"],
+            ctrl.attitude_only,
         )
         u = iadu_inputs(b["thrust"], b["torque"], b["rates_sp"], b["euler_sp"], rates_mode)
         keep = b["t"] >= metrics_start - 1e-12
-        acc.add_block(b["t"][keep], e[keep], u[keep], b["active"][keep])
+        acc.add_block(b["t"][keep], e[keep], u[keep], b["active"][keep].astype(bool))
         if rec is not None:
             rec.add_block(sl, b, euler[:, 0], ctrl)
         buf.reset(buf.k0 + buf.size)

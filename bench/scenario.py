@@ -26,10 +26,18 @@ Target = Literal["sim", "rig", "flight"]
 
 @dataclass(frozen=True)
 class Rates:
-    physics_hz: float = spec(1000.0, doc="plant integration rate (fixed-step RK4)", unit="Hz", min=100, max=20000)
-    controller_hz: float = spec(500.0, doc="control loop rate (zero-order hold between ticks)", unit="Hz", min=10, max=5000)
-    position_xy_hz: float = spec(10.0, doc="GPS x/y sample rate (held between samples)", unit="Hz", min=0.1, max=5000)
-    position_z_hz: float = spec(50.0, doc="lidar/baro z sample rate (held between samples)", unit="Hz", min=0.1, max=5000)
+    physics_hz: float = spec(
+        1000.0, doc="plant integration rate (fixed-step RK4)", unit="Hz", min=100, max=20000
+    )
+    controller_hz: float = spec(
+        500.0, doc="control loop rate (zero-order hold between ticks)", unit="Hz", min=10, max=5000
+    )
+    position_xy_hz: float = spec(
+        10.0, doc="GPS x/y sample rate (held between samples)", unit="Hz", min=0.1, max=5000
+    )
+    position_z_hz: float = spec(
+        50.0, doc="lidar/baro z sample rate (held between samples)", unit="Hz", min=0.1, max=5000
+    )
 
     def __post_init__(self) -> None:
         if self.controller_hz > self.physics_hz:
@@ -48,7 +56,9 @@ class Vehicle:
 
     mass_kg: float | None = spec(None, doc="true mass override", unit="kg", min=0.2, max=20)
     inertia_kg_m2: Vec3 | None = spec(None, doc="true Jxx, Jyy, Jzz override", unit="kg m^2", min=1e-4, max=5)
-    motor_time_constant_s: float | None = spec(None, doc="rotor speed first-order lag", unit="s", min=0.0, max=0.5)
+    motor_time_constant_s: float | None = spec(
+        None, doc="rotor speed first-order lag", unit="s", min=0.0, max=0.5
+    )
 
 
 @dataclass(frozen=True)
@@ -62,7 +72,9 @@ class Uncertainty:
 
 @dataclass(frozen=True)
 class Initial:
-    position_ned_m: Vec3 = spec((0.0, 0.0, 0.0), doc="initial position (NED; z = -altitude)", unit="m", min=-1e4, max=1e4)
+    position_ned_m: Vec3 = spec(
+        (0.0, 0.0, 0.0), doc="initial position (NED; z = -altitude)", unit="m", min=-1e4, max=1e4
+    )
     velocity_ned_m_s: Vec3 = spec((0.0, 0.0, 0.0), doc="initial velocity", unit="m/s", min=-100, max=100)
     euler_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="initial roll, pitch, yaw", unit="deg", min=-180, max=180)
     body_rates_deg_s: Vec3 = spec((0.0, 0.0, 0.0), doc="initial p, q, r", unit="deg/s", min=-2000, max=2000)
@@ -73,10 +85,12 @@ class Reference:
     """The desired motion. ``kind`` selects the family; keys of other families are ignored
     only if left at their defaults (setting one for the wrong kind is an error)."""
 
-    kind: Literal["hover", "seed_trajectory", "lissajous", "waypoints", "attitude_sine", "attitude_hold"] = spec(
-        "hover", doc="reference family"
+    kind: Literal["hover", "seed_trajectory", "lissajous", "waypoints", "attitude_sine", "attitude_hold"] = (
+        spec("hover", doc="reference family")
     )
-    position_ned_m: Vec3 = spec((0.0, 0.0, -1.0), doc="hover set-point (kind=hover)", unit="m", min=-1e4, max=1e4)
+    position_ned_m: Vec3 = spec(
+        (0.0, 0.0, -1.0), doc="hover set-point (kind=hover)", unit="m", min=-1e4, max=1e4
+    )
     yaw_deg: float = spec(0.0, doc="yaw set-point for position references", unit="deg", min=-180, max=180)
     # lissajous / figure-eight: p_i(t) = offset_i + amplitude_i sin(2 pi f_i t + phase_i)
     amplitude_m: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous amplitudes (x, y, z)", unit="m", min=0, max=1000)
@@ -88,12 +102,16 @@ class Reference:
         (), doc="waypoints [[t_s, x_m, y_m, z_m], ...] (kind=waypoints), strictly increasing t"
     )
     # attitude references (rig): a_i sin(2 pi f t) or a_i cos(...) per axis, plus hold values
-    attitude_amplitude_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="attitude sine amplitudes", unit="deg", min=-60, max=60)
+    attitude_amplitude_deg: Vec3 = spec(
+        (0.0, 0.0, 0.0), doc="attitude sine amplitudes", unit="deg", min=-60, max=60
+    )
     attitude_frequency_hz: float = spec(0.0, doc="attitude sine frequency f", unit="Hz", min=0, max=5)
     attitude_wave: tuple[Literal["sin", "cos"], Literal["sin", "cos"], Literal["sin", "cos"]] = spec(
         ("sin", "sin", "cos"), doc="per-axis wave of the attitude reference"
     )
-    attitude_hold_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="attitude_hold set-point", unit="deg", min=-60, max=60)
+    attitude_hold_deg: Vec3 = spec(
+        (0.0, 0.0, 0.0), doc="attitude_hold set-point", unit="deg", min=-60, max=60
+    )
 
 
 @dataclass(frozen=True)
@@ -101,11 +119,15 @@ class Dryden:
     """Dryden turbulence (MIL-F-8785C), applied as the seed's §4.2(a) drag force."""
 
     enabled: bool = spec(False, doc="switch the wind on")
-    start_s: float = spec(32.0, doc="time the vehicle enters the windy area (seed: 32 s)", unit="s", min=0, max=1e5)
+    start_s: float = spec(
+        32.0, doc="time the vehicle enters the windy area (seed: 32 s)", unit="s", min=0, max=1e5
+    )
     wind_speed_20ft_m_s: float = spec(
         7.5, doc="wind speed at 6 m (W20) setting the low-altitude intensities", unit="m/s", min=0, max=30
     )
-    mean_wind_ned_m_s: Vec3 = spec((0.0, 0.0, 0.0), doc="steady wind added to the turbulence", unit="m/s", min=-30, max=30)
+    mean_wind_ned_m_s: Vec3 = spec(
+        (0.0, 0.0, 0.0), doc="steady wind added to the turbulence", unit="m/s", min=-30, max=30
+    )
 
 
 @dataclass(frozen=True)
@@ -127,7 +149,11 @@ class Load:
     enabled: bool = spec(False, doc="attach the load")
     mass_kg: float = spec(0.14, doc="load mass", unit="kg", min=0, max=5)
     position_body_m: Vec3 = spec(
-        (0.159, -0.159, 0.0), doc="load position in body FRD (front-left arm tip of a 0.225 m arm)", unit="m", min=-2, max=2
+        (0.159, -0.159, 0.0),
+        doc="load position in body FRD (front-left arm tip of a 0.225 m arm)",
+        unit="m",
+        min=-2,
+        max=2,
     )
     attach_s: float = spec(0.0, doc="time the load is attached", unit="s", min=0, max=1e5)
 
@@ -144,7 +170,9 @@ class Sensors:
     """Seed §4.1.2(b) measurement models."""
 
     noise: bool = spec(False, doc="add sensor noise and bias")
-    gyro_bias_rad_s: Vec3 = spec((0.002, -0.002, 0.001), doc="constant gyro bias zeta_mb", unit="rad/s", min=-1, max=1)
+    gyro_bias_rad_s: Vec3 = spec(
+        (0.002, -0.002, 0.001), doc="constant gyro bias zeta_mb", unit="rad/s", min=-1, max=1
+    )
     gyro_noise_rad_s: float = spec(0.005, doc="gyro noise level N_sd", unit="rad/s", min=0, max=1)
     position_noise_xy_m: float = spec(0.05, doc="GPS deviation xi_e (x, y)", unit="m", min=0, max=10)
     position_noise_z_m: float = spec(0.02, doc="lidar/baro deviation xi_e (z)", unit="m", min=0, max=10)
@@ -156,8 +184,12 @@ class Sensors:
 
 @dataclass(frozen=True)
 class Prefilter:
-    kind: Literal["none", "kalman"] = spec("none", doc="position pre-filter before the controller (seed §5.2)")
-    process_accel_std_m_s2: float = spec(2.0, doc="Kalman white-acceleration process noise", unit="m/s^2", min=1e-4, max=100)
+    kind: Literal["none", "kalman"] = spec(
+        "none", doc="position pre-filter before the controller (seed §5.2)"
+    )
+    process_accel_std_m_s2: float = spec(
+        2.0, doc="Kalman white-acceleration process noise", unit="m/s^2", min=1e-4, max=100
+    )
 
 
 @dataclass(frozen=True)
@@ -165,15 +197,21 @@ class Limits:
     """Why a run ends early (besides completing)."""
 
     ground: bool = spec(False, doc="a ground plane at z = 0: touching it while descending is a crash")
-    max_distance_m: float = spec(1e4, doc="diverged when farther than this from the origin", unit="m", min=1, max=1e6)
+    max_distance_m: float = spec(
+        1e4, doc="diverged when farther than this from the origin", unit="m", min=1, max=1e6
+    )
     max_body_rate_deg_s: float = spec(2000.0, doc="spin too high above this", unit="deg/s", min=10, max=1e5)
 
 
 @dataclass(frozen=True)
 class Metrics:
-    settling_band: float = spec(0.02, doc="settling: error stays within band x initial error (2 %)", min=1e-4, max=0.5)
+    settling_band: float = spec(
+        0.02, doc="settling: error stays within band x initial error (2 %)", min=1e-4, max=0.5
+    )
     settling_abs: float = spec(0.0, doc="absolute floor of the settling band (m or rad)", min=0, max=10)
-    start_s: float = spec(0.0, doc="metrics (ISE, RMSE, IADU) integrate from this time", unit="s", min=0, max=1e5)
+    start_s: float = spec(
+        0.0, doc="metrics (ISE, RMSE, IADU) integrate from this time", unit="s", min=0, max=1e5
+    )
 
 
 @dataclass(frozen=True)
@@ -181,8 +219,12 @@ class Scenario:
     name: str = spec(doc="scenario name (file stem by convention)")
     description: str = spec(doc="one line: what the experiment is and where it comes from")
     duration_s: float = spec(doc="simulated duration", unit="s", min=0.01, max=1e5)
-    seed: int = spec(1, doc="random seed for wind and sensor noise (one Generator per run)", min=0, max=2**63 - 1)
-    target: Target = spec("sim", doc="sim | rig | flight (rig/flight: emulated or real hardware via `bench up`)")
+    seed: int = spec(
+        1, doc="random seed for wind and sensor noise (one Generator per run)", min=0, max=2**63 - 1
+    )
+    target: Target = spec(
+        "sim", doc="sim | rig | flight (rig/flight: emulated or real hardware via `bench up`)"
+    )
     controller: str = spec("fnhntsmc", doc="controller used by `bench run` (see `bench controllers`)")
     controllers: tuple[str, ...] = spec((), doc="controllers compared by `bench compare` by default")
     seed_table: str = spec("", doc="the seed table this scenario reproduces (e.g. 'table5'), for reports")
@@ -257,10 +299,12 @@ def _check_reference_keys(s: Scenario, raw: dict[str, Any], source: str) -> None
             raise SchemaError(source, f"reference.{k}", f"not used by reference kind '{s.reference.kind}'")
     if s.reference.kind == "waypoints":
         ts = [w[0] for w in s.reference.waypoints]
-        if len(ts) < 2 or any(b <= a for a, b in zip(ts, ts[1:])):
+        if len(ts) < 2 or any(b <= a for a, b in zip(ts, ts[1:], strict=False)):
             raise SchemaError(source, "reference.waypoints", "need >= 2 rows with strictly increasing t_s")
     if s.target == "rig" and s.reference.kind not in ("attitude_sine", "attitude_hold"):
-        raise SchemaError(source, "reference.kind", "the rig (attitude only) needs attitude_sine or attitude_hold")
+        raise SchemaError(
+            source, "reference.kind", "the rig (attitude only) needs attitude_sine or attitude_hold"
+        )
     if s.target == "flight" and s.reference.kind in ("attitude_sine", "attitude_hold"):
         raise SchemaError(source, "reference.kind", "flight targets take position references")
 

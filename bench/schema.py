@@ -112,7 +112,9 @@ def _convert(tp: Any, value: Any, source: str, key: str, f: Field[Any] | None) -
             return tuple(_convert(args[0], v, source, f"{key}[{i}]", f) for i, v in enumerate(value))
         if len(value) != len(args):
             raise SchemaError(source, key, f"expected {len(args)} values {expected}, got {len(value)}")
-        return tuple(_convert(a, v, source, f"{key}[{i}]", f) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _convert(a, v, source, f"{key}[{i}]", f) for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise SchemaError(source, key, f"expected a table, got {type(value).__name__} {value!r}")
@@ -211,5 +213,5 @@ def describe(cls: type[Any], prefix: str = "") -> list[FieldDoc]:
             FieldDoc(key, _type_name(tp), default, f.metadata.get("unit", ""), rng, f.metadata.get("doc", ""))
         )
         for sub in inner:
-            out.extend(describe(sub, key))
+            out.extend(describe(sub, key))  # type: ignore[arg-type]
     return out

@@ -10,7 +10,12 @@ from typing import Any
 #: Table 2: convergence time [s] of the position error, per initial-position case.
 TABLE2: dict[str, dict[str, float]] = {
     "finite_time": {"seed_4_1_1_case1": 15.0, "seed_4_1_1_case2": 21.0},
-    "fnhntsmc": {"seed_4_1_1_case1": 10.22, "seed_4_1_1_case2": 10.22, "seed_4_1_2_case1": 10.85, "seed_4_1_2_case2": 10.85},
+    "fnhntsmc": {
+        "seed_4_1_1_case1": 10.22,
+        "seed_4_1_1_case2": 10.22,
+        "seed_4_1_2_case1": 10.85,
+        "seed_4_1_2_case2": 10.85,
+    },
 }
 #: Table 3: convergence time [s] of the roll angle, per roll IC case.
 TABLE3: dict[str, dict[str, float]] = {

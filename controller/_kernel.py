@@ -91,7 +91,9 @@ S_RDFILT = 61  # 61..63
 S_T0 = 64
 S_INIT = 65
 S_SPF = 66  # 66..67 previous roll/pitch set-point, 68..69 filtered rate, 70..71 filtered accel
-SW = 72
+S_PTIME = 72  # 72..74 time of the last fresh position sample per axis (sample-and-hold sensors)
+S_ACCF = 75  # 75..77 acceleration estimate: difference of the velocity estimate at fresh samples
+SW = 78
 
 # output layout
 O_THRUST = 0
@@ -359,6 +361,7 @@ def cascade_reset(P, S, pos, vel, eul, rates, t):  # type: ignore[no-untyped-def
             S[i, S_POBS + 3 + j] = v
             S[i, S_PREV_POS + j] = y
             S[i, S_VFILT + j] = v
+            S[i, S_PTIME + j] = t
             a = eul[i, j] if math.isfinite(eul[i, j]) else 0.0
             S[i, S_AOBS + j] = a
             w = rates[i, j] if math.isfinite(rates[i, j]) else 0.0
@@ -423,11 +426,21 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         vm = np.empty(3)
         for j in range(3):
             if mode != MODE_ATTITUDE_ONLY:
-                if S[i, S_INIT] > 0.0 and dt > 0.0:
-                    raw = (pos[i, j] - S[i, S_PREV_POS + j]) / dt
-                    a_f = dt / (L[L_VTAU] + dt)
-                    S[i, S_VFILT + j] += a_f * (raw - S[i, S_VFILT + j])
-                S[i, S_PREV_POS + j] = pos[i, j]
+                # GPS / lidar are sample-and-hold: differentiate only across fresh samples, over the
+                # time between them (a tick-rate difference of a held signal is a train of spikes)
+                if S[i, S_INIT] > 0.0 and pos[i, j] != S[i, S_PREV_POS + j]:
+                    h = t - S[i, S_PTIME + j]
+                    if h > 0.0:
+                        raw = (pos[i, j] - S[i, S_PREV_POS + j]) / h
+                        a_f = h / (L[L_VTAU] + h)
+                        v_old = S[i, S_VFILT + j]
+                        S[i, S_VFILT + j] += a_f * (raw - v_old)
+                        S[i, S_ACCF + j] = (S[i, S_VFILT + j] - v_old) / h
+                    S[i, S_PREV_POS + j] = pos[i, j]
+                    S[i, S_PTIME + j] = t
+                elif S[i, S_INIT] == 0.0:
+                    S[i, S_PREV_POS + j] = pos[i, j]
+                    S[i, S_PTIME + j] = t
                 vm[j] = vel[i, j] if math.isfinite(vel[i, j]) else S[i, S_VFILT + j]
             else:
                 vm[j] = 0.0
@@ -484,7 +497,9 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                     sb = S_PLAW + 4 * j
                     ev = vsp[j] - vm[j]
                     vdot = 0.0
-                    if S[i, S_INIT] > 0.0 and dt > 0.0:
+                    if not math.isfinite(vel[i, j]):
+                        vdot = S[i, S_ACCF + j]  # derivative across fresh samples (see above)
+                    elif S[i, S_INIT] > 0.0 and dt > 0.0:
                         vdot = (vm[j] - S[i, sb + 2]) / dt
                     S[i, sb + 2] = vm[j]
                     S[i, sb + 1] = ev

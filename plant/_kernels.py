@@ -82,7 +82,8 @@ O_DANG = 10  # injected external angular acceleration body (3)
 O_SAT = 13
 O_INVALID = 14
 NO = 16
-SCRATCH_W = 23  # width of a scratch row (derivative + truth outputs)
+SCRATCH_W = 23  # width of a scratch row (derivative + truth outputs; >= NO)
+SCRATCH_ROWS = 6  # k1, k2, k3, k4, RK4 stage state, output record
 
 # rotor signs (plant/params.py): roll, pitch, yaw rows of eq. (9), spin directions
 _SR = (-1.0, 1.0, 1.0, -1.0)
@@ -449,10 +450,12 @@ def _project_joint_limits(xi, p):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, out):  # type: ignore[no-untyped-def]
-    """One ZOH step of vehicle ``i``: inverse mixer, wind, truth outputs, RK4, constraints."""
+def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o):  # type: ignore[no-untyped-def]
+    """One ZOH step of vehicle ``i``: inverse mixer, wind, truth outputs, RK4, constraints.
+
+    ``o`` is the vehicle's output record (layout ``O_*``), overwritten.
+    """
     p = P[i]
-    o = out[i]
     sat, invalid = inverse_mix(u[i, 0], u[i, 1], u[i, 2], u[i, 3], p, o)
     o[O_SAT] = 1.0 if sat else 0.0
     o[O_INVALID] = 1.0 if invalid else 0.0
@@ -500,15 +503,43 @@ def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, out):  # type: ignore[no
 
 
 @njit(cache=True, error_model="numpy")
-def step_serial(x, u, P, dt, rig, rs, ds, dc, scr, out):  # type: ignore[no-untyped-def]
+def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """``steps`` ZOH steps of vehicle ``i`` under the held ``u[i]``; vehicles are independent,
+    so running one vehicle's sub-steps back to back equals ``steps`` sweeps over the batch.
+
+    Outputs (of the last sub-step): ``cmd[i]`` rotor commands, ``b3[0, i]`` wind,
+    ``b3[1, i]`` injected acceleration, ``b3[2, i]`` injected angular acceleration,
+    ``flags[1, i]`` invalid command; ``flags[0, i]`` is OR-ed with every sub-step's saturation.
+    """
+    o = scr[i, 5]
+    sat = False
+    for _ in range(steps):
+        _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o)
+        if o[O_SAT] > 0.5:
+            sat = True
+    if sat:
+        flags[0, i] = True
+    flags[1, i] = o[O_INVALID] > 0.5
+    for j in range(4):
+        cmd[i, j] = o[O_CMD + j]
+    for j in range(3):
+        b3[0, i, j] = o[O_WIND + j]
+        b3[1, i, j] = o[O_DACC + j]
+        b3[2, i, j] = o[O_DANG + j]
+
+
+@njit(cache=True, error_model="numpy")
+def step_serial(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """``steps`` plant steps of every vehicle (``scr``: (N, 6, SCRATCH_W) scratch)."""
     for i in range(x.shape[0]):
-        _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, out)
+        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, out):  # type: ignore[no-untyped-def]
+def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """Multi-threaded :func:`step_serial` (same results, bit for bit)."""
     for i in prange(x.shape[0]):
-        _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, out)
+        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
 
 
 @njit(cache=True, error_model="numpy")

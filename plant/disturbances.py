@@ -298,9 +298,19 @@ class Disturbances:
         if (dryden is not None or fan is not None) and rng is None:
             raise ValueError("Disturbances: a numpy Generator is required for Dryden or fan turbulence")
         self._rng = rng
-        self.dryden = dryden
-        self.fan = fan
-        self.load = load
+        self._dryden = dryden
+        self._fan = fan
+        self._load = load
+        thresholds = [c.start_s for c in (dryden,) if c is not None]
+        thresholds += [t for c in (fan,) if c is not None for t in (c.on_s, c.off_s)]
+        thresholds += [c.attach_s for c in (load,) if c is not None]
+        #: Every switching time: each switch is a function of ``t >= threshold`` only.
+        self._thresholds = tuple(sorted(thresholds))
+        # [lo, hi): the window of sim times in which nothing switches, around the last
+        # prepared time; empty until the first prepare
+        self._lo = math.inf
+        self._hi = -math.inf
+        self.load_on = False
         self.n = 0
         self._dt = -1.0
         self.dc = np.zeros(K.ND)
@@ -308,6 +318,30 @@ class Disturbances:
         self.ds = np.zeros((0, K.NS))
         self._wind_was_on = False
         self._fan_was_on = False
+
+    @property
+    def dryden(self) -> DrydenConfig | None:
+        """The Dryden configuration (fixed at construction)."""
+        return self._dryden
+
+    @property
+    def fan(self) -> FanConfig | None:
+        """The fan configuration (fixed at construction)."""
+        return self._fan
+
+    @property
+    def load(self) -> LoadConfig | None:
+        """The load configuration (fixed at construction)."""
+        return self._load
+
+    @property
+    def valid_until_s(self) -> float:
+        """First switching time after the last prepared step start [s] (``inf``: none left).
+
+        Every step starting in ``[t_prepared, valid_until_s)`` sees the same switches, so a plant
+        may advance through it without calling :meth:`prepare` again.
+        """
+        return self._hi
 
     @property
     def is_bound(self) -> bool:
@@ -369,11 +403,20 @@ class Disturbances:
             dc[K.D_FAN_SIG] = sig_f
 
     def prepare(self, t_s: float, dt_s: float) -> list[str]:
-        """Set the switches for the step starting at ``t_s``; return new event kinds."""
+        """Set the switches for the step starting at ``t_s``; return new event kinds.
+
+        Also sets :attr:`load_on` (the load is attached at ``t_s``) and :attr:`valid_until_s`.
+        """
+        if self._lo <= t_s < self._hi and dt_s == self._dt:
+            # no switching time since the last call: the switches are already set
+            return []
         if not self.n:
             raise RuntimeError("Disturbances.prepare before bind()")
         if dt_s != self._dt:
             self._configure(dt_s)
+        self._lo = max((th for th in self._thresholds if th <= t_s), default=-math.inf)
+        self._hi = min((th for th in self._thresholds if th > t_s), default=math.inf)
+        self.load_on = self.load_active(t_s)
         events: list[str] = []
         if self.dryden is not None:
             on = t_s >= self.dryden.start_s

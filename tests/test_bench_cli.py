@@ -1,0 +1,118 @@
+"""The `bench` CLI: documented JSON shape, exit codes, determinism, compare/campaign/bounds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bench.cli import main
+
+AXES = ("x", "y", "z", "phi", "theta", "psi")
+
+
+def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, dict]:  # type: ignore[type-arg]
+    code = main(argv)
+    out = capsys.readouterr().out
+    return code, json.loads(out)
+
+
+def test_run_json_has_the_documented_shape(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, d = _json(capsys, ["run", "hover_smoke", "--set", "duration_s=1", "--out", str(tmp_path), "--json"])
+    assert code == 0
+    assert {
+        "scenario",
+        "controller",
+        "seed",
+        "exit_reason",
+        "metrics",
+        "recording",
+        "sim_s",
+        "wall_s",
+    } <= d.keys()
+    assert (
+        d["scenario"] == "hover_smoke" and d["controller"] == "fnhntsmc" and d["exit_reason"] == "completed"
+    )
+    assert set(d["metrics"]) == set(AXES)
+    for ax in AXES:
+        assert set(d["metrics"][ax]) == {"rmse", "ise", "iadu", "settling_time"}
+        assert all(v is None or isinstance(v, float) for v in d["metrics"][ax].values())
+    assert d["sim_s"] == pytest.approx(1.0)
+    assert Path(d["recording"]["parquet"]).exists() and Path(d["recording"]["rrd"]).exists()
+
+
+def test_same_seed_gives_identical_json_twice(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["run", "one_of_everything", "--set", "duration_s=1.5", "--no-record", "--json"]
+    _, a = _json(capsys, argv)
+    _, b = _json(capsys, argv)
+    a.pop("wall_s"), b.pop("wall_s")
+    assert a == b
+    _, c = _json(capsys, [*argv, "--seed", "1234"])
+    assert c["metrics"] != a["metrics"]
+
+
+def test_bad_input_exits_2_with_a_message_naming_the_key(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "hover_smoke", "--set", "rates.controler_hz=100", "--no-record"]) == 2
+    assert "rates.controler_hz" in capsys.readouterr().err
+    assert main(["run", "hover_smoke", "--controller", "nosuchlaw", "--no-record"]) == 2
+    assert "nosuchlaw" in capsys.readouterr().err
+    assert main(["run", "no_such_scenario"]) == 2
+
+
+def test_a_run_that_crashes_exits_1(capsys: pytest.CaptureFixture[str]) -> None:
+    # the take-off scenario with a ground plane, started 1 cm above ground with a 90 deg roll: it falls
+    code, d = _json(
+        capsys,
+        ["run", "takeoff_hover_land", "--set", "initial.euler_deg=[90, 0, 0]",
+         "--set", "initial.position_ned_m=[0,0,-0.01]", "--set", "target='sim'", "--no-record", "--json"],
+    )  # fmt: skip
+    assert code == 1
+    assert d["exit_reason"] == "crashed"
+
+
+def test_compare_writes_a_seed_style_table_and_figures(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, d = _json(
+        capsys,
+        ["compare", "seed_4_2_trajectory", "--controllers", "pid,fnhntsmc", "--set", "duration_s=2",
+         "--out", str(tmp_path), "--json"],
+    )  # fmt: skip
+    assert code == 0
+    assert [r["controller"] for r in d["table"]] == ["pid", "fnhntsmc"]
+    assert d["table"][1]["seed_rmse_x"] == 0.113  # the seed's Table 5 value printed beside ours
+    report = Path(d["report"]).read_text()
+    assert "seed 0.113" in report and "Ordering" in report
+    assert {Path(f).name for f in d["figures"]} >= {
+        "tracking_errors.png",
+        "path_3d.png",
+        "control_inputs.png",
+    }
+
+
+def test_campaign_reports_distributions_and_the_bound_fraction(capsys: pytest.CaptureFixture[str]) -> None:
+    code, d = _json(
+        capsys,
+        ["campaign", "seed_4_1_3_case1", "--samples", "8", "--vary", "ic", "--set", "duration_s=1", "--json",
+         "--no-progress"],
+    )  # fmt: skip
+    assert (
+        d["samples"] == 8
+        and d["completed"] + sum(v for k, v in d["exit_reasons"].items() if k != "completed") == 8
+    )
+    assert {"median", "p95", "worst"} <= d["convergence_time_s"].keys()
+    assert 0.0 <= d["within_bound_fraction"] <= 1.0 and d["bound_s"] > 0
+    assert code in (0, 1)
+
+
+def test_bounds_controllers_and_scenarios_list(capsys: pytest.CaptureFixture[str]) -> None:
+    code, d = _json(capsys, ["bounds", "--json"])
+    assert code == 0 and {"attitude", "position"} <= d.keys()
+    assert all(v > 0 for v in d["position"]["total"])
+    assert main(["controllers", "--json"]) == 0
+    names = {r["name"] for r in json.loads(capsys.readouterr().out)}
+    assert {"fnhntsmc", "pid", "ibsmc", "cntsmc_ctc", "finite_time", "ranftsmc", "rbssmc"} <= names
+    assert main(["scenarios", "--json"]) == 0
+    assert any(s["name"] == "seed_4_2_trajectory" for s in json.loads(capsys.readouterr().out))
+    assert main(["bounds", "--controller", "pid"]) == 2
