@@ -58,6 +58,8 @@ class PlantMeasurement:
 
     measurement: Measurement
     fresh_position: B  # (n,)
+    #: (n, 3) per-axis freshness (GPS x/y and lidar z run at different rates); None = use fresh_position
+    fresh_axes: B | None = None
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:
@@ -203,20 +205,23 @@ class PlantSide:
             (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
         )
         self._last_info: StepInfo | None = None
+        self._nan3 = np.full((n, 3), np.nan)
+        self._nan3.flags.writeable = False
 
     # -- tick interface -------------------------------------------------------------
     def measure(self, t_s: float) -> PlantMeasurement:
         m: MeasuredState = self.sensors.sample(t_s, self.plant.state)
-        pos = m.position_ned_m
-        if self.rig:
-            pos = np.full_like(pos, np.nan)
         meas = Measurement(
-            position_ned_m=pos,
-            velocity_ned_m_s=np.full((self.n, 3), np.nan),
+            position_ned_m=self._nan3 if self.rig else m.position_ned_m,  # the rig measures no position
+            velocity_ned_m_s=self._nan3,  # no velocity sensor: EFESO / the pre-filter reconstruct it
             euler_rad=m.euler_rad,
             body_rates_rad_s=m.body_rates_rad_s,
         )
-        return PlantMeasurement(meas, m.fresh_position)
+        fresh_axes = np.empty((self.n, 3), dtype=bool)
+        fresh_axes[:, 0] = m.fresh_xy
+        fresh_axes[:, 1] = m.fresh_xy
+        fresh_axes[:, 2] = m.fresh_z
+        return PlantMeasurement(meas, m.fresh_position, fresh_axes)
 
     def plant_input(self, cmd: Command) -> F:
         """(n, 4) plant input from a command; non-finite rows (or negative thrust) fall back to the
@@ -399,7 +404,8 @@ class ControllerSide:
         t = float(self.t_ticks[k])
         meas = pm.measurement
         if self.prefilter is not None:
-            pos, vel = self.prefilter.update(meas.position_ned_m, pm.fresh_position)
+            fresh = pm.fresh_axes if pm.fresh_axes is not None else pm.fresh_position
+            pos, vel = self.prefilter.update(meas.position_ned_m, fresh)
             meas = Measurement(pos, vel, meas.euler_rad, meas.body_rates_rad_s)
         if not self._started:
             self.controller.reset(t, meas)

@@ -78,6 +78,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/session", help="output directory")
     p.add_argument("--json", action="store_true")
 
+    p = sub.add_parser("view", help="open recordings (.rrd or run directories) in the dashboard layout")
+    p.add_argument("paths", nargs="+", help="one .rrd / run directory, or two with --compare")
+    p.add_argument("--compare", action="store_true", help="overlay the runs (e.g. FNHNTSMC vs PID)")
+    p.add_argument(
+        "--mode", default="auto", choices=("auto", "web", "native", "none"),
+        help="auto: native viewer with a display, else the web viewer served on 127.0.0.1",
+    )  # fmt: skip
+    p.add_argument("--port", type=int, help="web viewer port (default: a free one)")
+    p.add_argument("--timeout", type=float, help="stop the viewer after this many seconds")
+
     sub.add_parser("doctor", help="check zenoh, mavsdk, pymavlink and rerun on this machine")
     return parser
 
@@ -128,6 +138,7 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
         "compare": commands.cmd_compare,
         "campaign": commands.cmd_campaign,
         "session": commands.cmd_session,
+        "view": commands.cmd_view,
     }
 
 

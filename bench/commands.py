@@ -259,3 +259,23 @@ def cmd_session(args: argparse.Namespace) -> int:
     )
     scenario_path(ns.scenario)
     return cmd_run(ns)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from dashboards.view import view
+
+    paths = [Path(p) for p in args.paths]
+    missing = [str(p) for p in paths if not p.exists()]
+    if missing:
+        raise UsageError(f"no such recording: {', '.join(missing)}")
+    if args.compare and len(paths) < 2:
+        raise UsageError("--compare needs two or more recordings")
+    handle = view(paths, mode=args.mode, compare=args.compare, port=args.port, block=False)
+    print(f"viewer ({handle.mode}): {handle.url}" if handle.url else f"viewer started ({handle.mode})", flush=True)
+    try:
+        handle.wait(args.timeout)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
+    return EXIT_OK

@@ -78,5 +78,21 @@ def write_run(log: RunLog, out_dir: Path, *, rrd: bool = True) -> dict[str, str]
     if rrd:
         from dashboards.record import write_rrd
 
-        paths["rrd"] = str(write_rrd(log, out_dir / "run.rrd"))
+        paths["rrd"] = str(write_rrd(log, out_dir / "run.rrd", geometry=vehicle_geometry()))
     return paths
+
+
+def vehicle_geometry() -> object:
+    """The dashboard's drawing geometry from the plant's own parameters (c_t, l, rig stops)."""
+    from dashboards.record import VehicleGeometry
+    from plant.params import RigParams, nominal
+
+    p, rig = nominal(), RigParams()
+    return VehicleGeometry(
+        thrust_coeff_n_per_rad2_s2=p.thrust_coeff,
+        arm_length_m=p.arm_length_m,
+        rig_joint_limits_rad=(
+            (-rig.roll_limit_rad, rig.roll_limit_rad),
+            (-rig.pitch_limit_rad, rig.pitch_limit_rad),
+        ),
+    )
