@@ -88,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="web viewer port (default: a free one)")
     p.add_argument("--timeout", type=float, help="stop the viewer after this many seconds")
 
+    p = sub.add_parser("tune", help="re-tune the laws the seed gives no gains for on the tuning scenario")
+    p.add_argument("--only", action="append", help="tune only this controller (repeatable)")
+    p.add_argument("--budget", type=int, default=48, help="simulations per controller")
+    p.add_argument("--seed", type=int, default=20240611, help="search seed")
+
     sub.add_parser("doctor", help="check zenoh, mavsdk, pymavlink and rerun on this machine")
     return parser
 
@@ -139,6 +144,7 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
         "campaign": commands.cmd_campaign,
         "session": commands.cmd_session,
         "view": commands.cmd_view,
+        "tune": commands.cmd_tune,
     }
 
 

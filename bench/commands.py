@@ -26,7 +26,6 @@ def _scenario(args: argparse.Namespace) -> Scenario:
 def _controller_name(name: str) -> str:
     from controller.registry import CONTROLLERS
 
-    name = {"ctc": "cntsmc_ctc"}.get(name, name)  # the seed's Table 6 "CTC" is FCS3's attitude loop
     if name not in CONTROLLERS:
         raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
     return name
@@ -271,11 +270,23 @@ def cmd_view(args: argparse.Namespace) -> int:
     if args.compare and len(paths) < 2:
         raise UsageError("--compare needs two or more recordings")
     handle = view(paths, mode=args.mode, compare=args.compare, port=args.port, block=False)
-    print(f"viewer ({handle.mode}): {handle.url}" if handle.url else f"viewer started ({handle.mode})", flush=True)
+    where = handle.url or "(native window)"
+    print(f"viewer ({handle.mode}): {where}", flush=True)
     try:
         handle.wait(args.timeout)
     except KeyboardInterrupt:
         pass
     finally:
         handle.stop()
+    return EXIT_OK
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Re-run the one tuning procedure (bench/tune.py) and rewrite controller/tuned_gains.toml."""
+    from bench.tune import main as tune_main
+
+    argv = ["--budget", str(args.budget), "--seed", str(args.seed)]
+    for name in args.only or []:
+        argv += ["--only", name]
+    tune_main(argv)
     return EXIT_OK

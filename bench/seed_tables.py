@@ -29,9 +29,10 @@ TABLE5: dict[str, dict[str, Any]] = {
     "cntsmc_ctc": {"rmse": (0.164, 0.101, 0.178), "ise": (2.171, 1.198, 2.544)},
     "fnhntsmc": {"rmse": (0.113, 0.074, 0.100), "ise": (1.029, 0.438, 0.813), "iadu_uz": 1.15},
 }
-#: Table 6 (rig, 140 g load): ISE and IADU of phi, theta, psi.
+#: Table 6 (rig, 140 g load): ISE and IADU of phi, theta, psi. The seed's "CTC" [14] is our
+#: cntsmc_ctc run attitude-only (its attitude loop is the continuous twisting controller).
 TABLE6: dict[str, dict[str, tuple[float, float, float]]] = {
-    "ctc": {"ise": (0.089, 0.076, 0.023), "iadu": (3.02, 1.82, 0.81)},
+    "cntsmc_ctc": {"ise": (0.089, 0.076, 0.023), "iadu": (3.02, 1.82, 0.81)},
     "rbssmc": {"ise": (0.091, 0.082, 0.035), "iadu": (4.92, 2.18, 1.01)},
     "ranftsmc": {"ise": (0.048, 0.034, 0.013), "iadu": (1.52, 1.35, 0.65)},
     "fnhntsmc": {"ise": (0.033, 0.032, 0.012), "iadu": (1.12, 1.33, 0.25)},

@@ -1,6 +1,7 @@
 """Wall time of `bench run` on the seed's §4.2 trajectory (100 s) and of a 1000-sample campaign.
 
-Run by hand: ``./bench.sh`` once (installs), then ``.venv/bin/python -m benchmarks.bench_run`` (as a module: ``benchmarks/controller.py`` would shadow the ``controller`` package if run as a script).
+Run by hand: ``./bench.sh`` once (installs), then ``.venv/bin/python -m benchmarks.bench_run``
+(as a module: run as a script, ``benchmarks/controller.py`` would shadow the ``controller`` package).
 Ends with one JSON line: ``flight_100s_wall_s``, ``campaign_1000x20s_wall_s`` (medians).
 Aims (issue #5): a 100 s flight in < 5 s, a 1000 x 20 s campaign in < 2 min on 2 cores.
 """

@@ -2,7 +2,8 @@
 
 Run by hand: ``.venv/bin/python benchmarks/plant.py [--quick]``. Prints medians of several
 repeats, then ONE JSON line with ``single_step_us``, ``realtime_factor_1khz``,
-``batched_vehicle_steps_per_s`` (keyed by N) and ``peak_rss_mb``. The machine is shared:
+``batched_vehicle_steps_per_s`` (keyed by N), ``step_many2_vehicle_steps_per_s`` (two
+sub-steps per call, as the bench's 500 Hz / 1 kHz loop) and ``peak_rss_mb``. The machine is shared:
 the figures are wall-clock medians and include other users' load (``load_avg`` is reported).
 """
 
@@ -63,11 +64,27 @@ def main() -> None:
         per_step = _time_steps(quad, u, steps, 5)
         batched[str(n)] = n / per_step
         print(f"N={n:>5}: {per_step * 1e6:10.1f} us/step, {n / per_step / 1e6:.3f} M vehicle-steps/s")
+    # the bench's lockstep loop: 2 physics steps per 500 Hz control tick in one call
+    many: dict[str, float] = {}
+    for n in (1, 10000):
+        quad, u = _plant(n)
+        quad.step_many(0.0, DT, u, 2)
+        calls = max(5, int(scale * 50000 / n))
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for k in range(calls):
+                quad.step_many(2 * k * DT, DT, u, 2)
+            runs.append((time.perf_counter() - t0) / calls)
+        per_call = statistics.median(runs)
+        many[str(n)] = rate = 2 * n / per_call
+        print(f"step_many(2) N={n:>5}: {per_call * 1e6:10.1f} us/call, {rate / 1e6:.3f} M vehicle-steps/s")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result = {
         "single_step_us": round(single * 1e6, 3),
         "realtime_factor_1khz": round(DT / single, 1),
         "batched_vehicle_steps_per_s": {k: round(v) for k, v in batched.items()},
+        "step_many2_vehicle_steps_per_s": {k: round(v) for k, v in many.items()},
         "peak_rss_mb": round(peak_mb, 1),
         "load_avg": os.getloadavg()[0],
         "cpus": os.cpu_count(),

@@ -503,13 +503,16 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                         vdot = (vm[j] - S[i, sb + 2]) / dt
                     S[i, sb + 2] = vm[j]
                     S[i, sb + 1] = ev
+                    # PX4 filters v_dot with a first-order low-pass (MPC_VELD_LP), time constant p[8]
+                    if dt > 0.0:
+                        S[i, sb + 3] += dt / (p[8] + dt) * (vdot - S[i, sb + 3])
                     # PX4: acc = K_P e_v + int(K_I e_v) - K_D v_dot (+ feed-forward)
-                    a = p[1] * ev + S[i, sb] - p[3] * vdot + _row(racc, i, j)
+                    a = p[1] * ev + S[i, sb] - p[3] * S[i, sb + 3] + _row(racc, i, j)
                     fd[j] = a
                     out[i, O_SPOS + j] = math.nan
                 # velocity-error feedback of the integrator with anti-windup after limiting
                 fx0, fy0, fz0 = fd[0], fd[1], fd[2]
-                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fx0, fy0, fz0, _row(reul, i, 2), L)
+                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fx0, fy0, fz0, ps, L)  # measured yaw
                 lim = (fx, fy, fz)
                 for j in range(3):
                     sb = S_PLAW + 4 * j
@@ -527,7 +530,7 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                     fd[j] = v
                     out[i, O_SPOS + j] = s
                     out[i, O_DPOS + j] = dh if use_obs else math.nan
-                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fd[0], fd[1], fd[2], _row(reul, i, 2), L)
+                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fd[0], fd[1], fd[2], ps, L)  # measured yaw
             eu_ref[0] = phd
             eu_ref[1] = thd
             eu_ref[2] = _row(reul, i, 2)

@@ -18,6 +18,7 @@ Capabilities:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -126,6 +127,45 @@ def _as_n3(a: FloatArray, n: int | None, what: str) -> FloatArray:
     return arr
 
 
+_F8 = np.dtype(np.float64)
+_ROW13 = (1, 3)
+
+# Command fields as pre-built index tuples into the kernel output (n, OW): no slice objects
+# are built per tick
+_IX_THRUST = (slice(None), K.O_THRUST)
+_IX_TAU = (slice(None), slice(K.O_TAU, K.O_TAU + 3))
+_IX_RATES = (slice(None), slice(K.O_RATES, K.O_RATES + 3))
+_IX_TNORM = (slice(None), K.O_TNORM)
+_IX_EUSP = (slice(None), slice(K.O_EUSP, K.O_EUSP + 3))
+_IX_SATT = (slice(None), slice(K.O_SATT, K.O_SATT + 3))
+_IX_SPOS = (slice(None), slice(K.O_SPOS, K.O_SPOS + 3))
+_IX_DATT = (slice(None), slice(K.O_DATT, K.O_DATT + 3))
+_IX_DPOS = (slice(None), slice(K.O_DPOS, K.O_DPOS + 3))
+_IX_VEST = (slice(None), slice(K.O_VEST, K.O_VEST + 3))
+
+
+def _meas(a: FloatArray, shape: tuple[int, int], what: str) -> FloatArray:
+    """``a`` itself if it is already a C-contiguous float64 array of ``shape``, else validated."""
+    if a.__class__ is np.ndarray and a.dtype is _F8 and a.shape == shape and a.flags.c_contiguous:
+        return a
+    return _as_n3(a, shape[0], what)
+
+
+def _refrow(a: FloatArray, shape: tuple[int, int], what: str) -> FloatArray:
+    """A reference array: (1, 3) or ``shape`` = (N, 3); fast path as :func:`_meas`."""
+    if (
+        a.__class__ is np.ndarray
+        and a.dtype is _F8
+        and (a.shape == _ROW13 or a.shape == shape)
+        and a.flags.c_contiguous
+    ):
+        return a
+    arr = _as_n3(a, None, what)
+    if arr.shape[0] not in (1, shape[0]):
+        raise ControllerInputError(f"{what} has {arr.shape[0]} rows, expected 1 or {shape[0]}")
+    return arr
+
+
 class CascadeController:
     """Base of every law: owns the packed parameters and the per-vehicle state.
 
@@ -189,6 +229,8 @@ class CascadeController:
         self._P = P
         self._S = np.zeros((n, K.SW))
         self._reset_done = False
+        self._shape = (n, 3)
+        self._out_shape = (n, K.OW)
 
     # -- per-law packing
     def _rows(self) -> Rows:
@@ -214,19 +256,22 @@ class CascadeController:
 
         A vehicle whose measurement is non-finite gets the safe reaction (m g thrust, zero
         torque/rates, level attitude set-point) and its controller state is left untouched.
+        The returned arrays are fresh views of one new output block (never overwritten later).
+        Inputs that are already C-contiguous float64 arrays of the right shape are used as they
+        are (no copy); anything else is converted and checked.
         """
-        if not (np.isfinite(dt_s) and 0.0 < dt_s <= 1.0):
+        if not (0.0 < dt_s <= 1.0):  # also rejects NaN
             raise ControllerInputError(f"dt_s={dt_s} must be in (0, 1] s")
-        if not np.isfinite(t_s):
+        if not math.isfinite(t_s):
             raise ControllerInputError(f"t_s={t_s} must be finite")
-        n = self.n
-        pos = _as_n3(measurement.position_ned_m, n, "position_ned_m")
-        vel = _as_n3(measurement.velocity_ned_m_s, n, "velocity_ned_m_s")
-        eul = _as_n3(measurement.euler_rad, n, "euler_rad")
-        rates = _as_n3(measurement.body_rates_rad_s, n, "body_rates_rad_s")
+        shape = self._shape
+        pos = _meas(measurement.position_ned_m, shape, "position_ned_m")
+        vel = _meas(measurement.velocity_ned_m_s, shape, "velocity_ned_m_s")
+        eul = _meas(measurement.euler_rad, shape, "euler_rad")
+        rates = _meas(measurement.body_rates_rad_s, shape, "body_rates_rad_s")
         if not self._reset_done:
             self.reset(t_s, measurement)
-        out = np.empty((n, K.OW))
+        out = np.empty(self._out_shape)
         status = K.cascade_step(
             float(t_s),
             float(dt_s),
@@ -236,37 +281,31 @@ class CascadeController:
             vel,
             eul,
             rates,
-            self._ref(reference.position_ned_m, "reference.position_ned_m"),
-            self._ref(reference.velocity_ned_m_s, "reference.velocity_ned_m_s"),
-            self._ref(reference.acceleration_ned_m_s2, "reference.acceleration_ned_m_s2"),
-            self._ref(reference.euler_rad, "reference.euler_rad"),
-            self._ref(reference.euler_rate_rad_s, "reference.euler_rate_rad_s"),
-            self._ref(reference.euler_accel_rad_s2, "reference.euler_accel_rad_s2"),
+            _refrow(reference.position_ned_m, shape, "reference.position_ned_m"),
+            _refrow(reference.velocity_ned_m_s, shape, "reference.velocity_ned_m_s"),
+            _refrow(reference.acceleration_ned_m_s2, shape, "reference.acceleration_ned_m_s2"),
+            _refrow(reference.euler_rad, shape, "reference.euler_rad"),
+            _refrow(reference.euler_rate_rad_s, shape, "reference.euler_rate_rad_s"),
+            _refrow(reference.euler_accel_rad_s2, shape, "reference.euler_accel_rad_s2"),
             out,
         )
         if status < 0:
             raise ControllerInputError("reference contains non-finite values")
-        self.safe_reactions = int(status)
+        self.safe_reactions = status
         return Command(
-            thrust_n=out[:, K.O_THRUST],
-            torque_nm=out[:, K.O_TAU : K.O_TAU + 3],
-            rates_sp_rad_s=out[:, K.O_RATES : K.O_RATES + 3],
-            thrust_normalized=out[:, K.O_TNORM],
-            euler_sp_rad=out[:, K.O_EUSP : K.O_EUSP + 3],
-            sliding_attitude=out[:, K.O_SATT : K.O_SATT + 3],
-            sliding_position=out[:, K.O_SPOS : K.O_SPOS + 3],
-            disturbance_est_attitude=out[:, K.O_DATT : K.O_DATT + 3],
-            disturbance_est_position=out[:, K.O_DPOS : K.O_DPOS + 3],
-            velocity_est_ned_m_s=out[:, K.O_VEST : K.O_VEST + 3],
+            out[_IX_THRUST],
+            out[_IX_TAU],
+            out[_IX_RATES],
+            out[_IX_TNORM],
+            out[_IX_EUSP],
+            out[_IX_SATT],
+            out[_IX_SPOS],
+            out[_IX_DATT],
+            out[_IX_DPOS],
+            out[_IX_VEST],
         )
 
     safe_reactions: int = 0
-
-    def _ref(self, a: FloatArray, what: str) -> FloatArray:
-        arr = _as_n3(a, None, what)
-        if arr.shape[0] not in (1, self.n):
-            raise ControllerInputError(f"{what} has {arr.shape[0]} rows, expected 1 or {self.n}")
-        return arr
 
 
 # ----------------------------------------------------------------------------- row builders
@@ -370,7 +409,7 @@ class Pid(CascadeController):
         pos = np.zeros((3, K.PW))
         for j in range(3):
             xy = j < 2
-            pos[j, :8] = (
+            pos[j, :9] = (
                 g.xy_p if xy else g.z_p,
                 g.xy_vel_p if xy else g.z_vel_p,
                 g.xy_vel_i if xy else g.z_vel_i,
@@ -379,6 +418,7 @@ class Pid(CascadeController):
                 g.z_vel_max_up,
                 g.z_vel_max_dn,
                 g.vel_int_limit,
+                1.0 / (2.0 * np.pi * g.vel_deriv_lp_hz),
             )
         att = np.zeros((3, K.PW))
         for j in range(3):

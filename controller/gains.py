@@ -295,6 +295,7 @@ class PidGains:
     z_vel_max_up: float = 3.0  # MPC_Z_VEL_MAX_UP [m/s]
     z_vel_max_dn: float = 1.5  # MPC_Z_VEL_MAX_DN [m/s]
     vel_int_limit: float = 9.81  # PX4 clamps the vertical velocity integral at g [m/s^2]
+    vel_deriv_lp_hz: float = 5.0  # MPC_VELD_LP [Hz]: low-pass cutoff of the velocity derivative (D term)
     att_p: Triple = (6.5, 6.5, 2.8)  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s]
     rate_p: Triple = (0.15, 0.15, 0.2)  # MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P [s/rad, normalized]
     rate_i: Triple = (0.2, 0.2, 0.1)  # MC_*RATE_I [1/rad, normalized]
@@ -304,7 +305,7 @@ class PidGains:
     def __post_init__(self) -> None:
         _triples(self)
         _positive(self, "xy_p", "z_p", "xy_vel_p", "z_vel_p", "xy_vel_max", "z_vel_max_up", "z_vel_max_dn")
-        _positive(self, "vel_int_limit", "att_p", "rate_p", "rate_int_limit")
+        _positive(self, "vel_int_limit", "vel_deriv_lp_hz", "att_p", "rate_p", "rate_int_limit")
         _positive(self, "xy_vel_i", "xy_vel_d", "z_vel_i", "z_vel_d", "rate_i", "rate_d", allow_zero=True)
 
 

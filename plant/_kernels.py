@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from plant._rng import normal_pair, std_normal, uniform01
@@ -83,7 +84,7 @@ O_SAT = 13
 O_INVALID = 14
 NO = 16
 SCRATCH_W = 23  # width of a scratch row (derivative + truth outputs; >= NO)
-SCRATCH_ROWS = 6  # k1, k2, k3, k4, RK4 stage state, output record
+SCRATCH_ROWS = 5  # k1, k2, k3, k4, RK4 stage state
 
 # rotor signs (plant/params.py): roll, pitch, yaw rows of eq. (9), spin directions
 _SR = (-1.0, 1.0, 1.0, -1.0)
@@ -502,8 +503,8 @@ def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o):  # type: ignore[no-u
         _project_joint_limits(xi, p)
 
 
-@njit(cache=True, error_model="numpy")
-def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+@njit(cache=True, inline="always", error_model="numpy")
+def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
     """``steps`` ZOH steps of vehicle ``i`` under the held ``u[i]``; vehicles are independent,
     so running one vehicle's sub-steps back to back equals ``steps`` sweeps over the batch.
 
@@ -511,7 +512,7 @@ def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):
     ``b3[1, i]`` injected acceleration, ``b3[2, i]`` injected angular acceleration,
     ``flags[1, i]`` invalid command; ``flags[0, i]`` is OR-ed with every sub-step's saturation.
     """
-    o = scr[i, 5]
+    o = out[i]
     sat = False
     for _ in range(steps):
         _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o)
@@ -530,16 +531,18 @@ def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):
 
 @njit(cache=True, error_model="numpy")
 def step_serial(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
-    """``steps`` plant steps of every vehicle (``scr``: (N, 6, SCRATCH_W) scratch)."""
+    """``steps`` plant steps of every vehicle (``scr``: (N, SCRATCH_ROWS, SCRATCH_W) scratch)."""
+    out = np.empty((x.shape[0], NO))
     for i in range(x.shape[0]):
-        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
+        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
     """Multi-threaded :func:`step_serial` (same results, bit for bit)."""
+    out = np.empty((x.shape[0], NO))
     for i in prange(x.shape[0]):
-        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
+        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags)
 
 
 @njit(cache=True, error_model="numpy")
@@ -580,8 +583,17 @@ def _noise(rs, i, mode):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, rates, euler):  # type: ignore[no-untyped-def]
-    """Seed Sec. 4.1.2(b) measurement models; 9 draws per vehicle per call (fixed order)."""
+def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ignore[no-untyped-def]
+    """Seed Sec. 4.1.2(b) measurement models; 9 draws per vehicle per call (fixed order).
+
+    Writes ``out[0]`` the held position (a copy of ``held`` after the update), ``out[1]`` the
+    Euler angles, ``out[2]`` the gyro rates, each (N, 3), and ``flags`` (3, N): fresh position,
+    fresh x/y, fresh z.
+    """
+    held_out = out[0]
+    euler = out[1]
+    rates = out[2]
+    any_fresh = fresh_xy or fresh_z
     mode = int(cfg[SC_MODE])
     two_pi = 2.0 * math.pi
     for i in range(x.shape[0]):
@@ -615,3 +627,8 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, rates, euler):  # type: i
             held[i, 1] = x[i, 1] + cfg[SC_EXY] * p1
         if fresh_z:
             held[i, 2] = x[i, 2] + cfg[SC_EZ] * p2
+        for j in range(3):
+            held_out[i, j] = held[i, j]
+        flags[0, i] = any_fresh
+        flags[1, i] = fresh_xy
+        flags[2, i] = fresh_z

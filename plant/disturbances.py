@@ -414,8 +414,11 @@ class Disturbances:
             raise RuntimeError("Disturbances.prepare before bind()")
         if dt_s != self._dt:
             self._configure(dt_s)
-        self._lo = max((th for th in self._thresholds if th <= t_s), default=-math.inf)
-        self._hi = min((th for th in self._thresholds if th > t_s), default=math.inf)
+        if t_s == t_s:
+            self._lo = max((th for th in self._thresholds if th <= t_s), default=-math.inf)
+            self._hi = min((th for th in self._thresholds if th > t_s), default=math.inf)
+        else:  # NaN time: no window, every call takes this path
+            self._lo, self._hi = math.inf, -math.inf
         self.load_on = self.load_active(t_s)
         events: list[str] = []
         if self.dryden is not None:

@@ -10,7 +10,9 @@ and rotor-acceleration torques, aerodynamic friction, drag, wind, payload.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -60,6 +62,33 @@ class StepInfo:
     disturbance_ang_accel_rad_s2: FloatArray
     invalid_command: BoolArray
     events: tuple[str, ...] = ()
+
+
+_SET_SAT, _SET_CMD, _SET_WIND, _SET_DACC, _SET_DANG, _SET_INV, _SET_EV = (
+    getattr(StepInfo, f.name).__set__ for f in dataclasses.fields(StepInfo)
+)
+
+
+def _new_info(
+    sat: BoolArray,
+    cmd: FloatArray,
+    wind: FloatArray,
+    dacc: FloatArray,
+    dang: FloatArray,
+    inv: BoolArray,
+    events: tuple[str, ...],
+) -> StepInfo:
+    """A :class:`StepInfo` built without the frozen-dataclass ``__init__`` (one
+    ``object.__setattr__`` per field, ~2 us a step); same fields, same immutability."""
+    info: StepInfo = object.__new__(StepInfo)
+    _SET_SAT(info, sat)
+    _SET_CMD(info, cmd)
+    _SET_WIND(info, wind)
+    _SET_DACC(info, dacc)
+    _SET_DANG(info, dang)
+    _SET_INV(info, inv)
+    _SET_EV(info, events)
+    return info
 
 
 def _inertia_point(mass: float, r: FloatArray) -> FloatArray:
@@ -117,6 +146,9 @@ def quad_param_row(p: QuadrotorParams, load: LoadConfig | None = None) -> FloatA
     return row
 
 
+_F8 = np.dtype(np.float64)
+
+
 def _check_u(u: ArrayLike, n: int) -> FloatArray:
     ua = np.asarray(u, dtype=np.float64)
     if ua.shape != (n, 4):
@@ -125,6 +157,20 @@ def _check_u(u: ArrayLike, n: int) -> FloatArray:
         else:
             raise ValueError(f"u must have shape ({n}, 4) = (u_z, u_phi, u_theta, u_psi), got {ua.shape}")
     return np.ascontiguousarray(ua)
+
+
+def _substeps(t_s: float, dt_s: float, steps: int, t_stop: float) -> tuple[int, float]:
+    """Leading sub-steps that start before ``t_stop``, and the start time of the next one.
+
+    Sub-step ``k`` starts at ``t_k = t_{k-1} + dt_s`` (``t_0 = t_s``, accumulated as a caller's
+    ``t += dt`` loop would); sub-step 0 is always taken.
+    """
+    m = 1
+    t = t_s + dt_s
+    while m < steps and t < t_stop:
+        m += 1
+        t = t + dt_s
+    return m, t
 
 
 class _RigidBodyPlant:
@@ -142,8 +188,11 @@ class _RigidBodyPlant:
         self._rows_free = rows
         self._P = rows.copy()
         self._load_on = False
-        self._scr = np.zeros((n, 5, K.SCRATCH_W))
+        self._scr = np.zeros((n, K.SCRATCH_ROWS, K.SCRATCH_W))
         self._tau_min = min(q.motor_time_constant_s for q in quads)
+        self._dt_max = min(self._tau_min, 0.02)
+        self._ushape = (n, 4)
+        self._kernel = K.step_parallel if n >= PARALLEL_MIN_N else K.step_serial
         self.state: FloatArray = make_state(n, params=quads[0])
         for i, q in enumerate(quads):
             self.state[i, ROTORS] = math.sqrt(q.mass_kg * q.gravity_m_s2 / (4.0 * q.thrust_coeff))
@@ -199,43 +248,100 @@ class _RigidBodyPlant:
         Returns
         -------
         StepInfo
+            Fresh arrays (never overwritten by a later call).
         """
-        if not (dt_s > 0.0 and dt_s <= min(self._tau_min, 0.02)):
+        return self.step_many(t_s, dt_s, u, 1)
+
+    def step_many(self, t_s: float, dt_s: float, u: ArrayLike, steps: int) -> StepInfo:
+        """``steps`` consecutive :meth:`step` calls under the same held ``u``, in one kernel call.
+
+        Bit for bit the same as ``for _ in range(steps): info = step(t, dt_s, u); t += dt_s``
+        starting from ``t = t_s``: disturbance switching times (Dryden start, fan on/off, load
+        attachment) take effect at the same sub-step, because the kernel call is split there.
+
+        Parameters
+        ----------
+        t_s : float
+            Sim time at the start of the first sub-step [s].
+        dt_s : float
+            Sub-step [s], as in :meth:`step`.
+        u : array_like, shape (n, 4)
+            Command held over all sub-steps (ZOH), as in :meth:`step`.
+        steps : int
+            Number of sub-steps, >= 1 (e.g. physics rate / control rate).
+
+        Returns
+        -------
+        StepInfo
+            ``saturated`` is the OR over the sub-steps, ``events`` the concatenation of every
+            sub-step's events; the other fields are those of the last sub-step.
+
+        Raises
+        ------
+        ValueError
+            Bad ``dt_s`` or ``steps``, or ``u`` of the wrong shape.
+        """
+        if not (dt_s > 0.0 and dt_s <= self._dt_max):
             raise ValueError(
-                f"dt_s={dt_s!r} must be in (0, {min(self._tau_min, 0.02):g}] s "
+                f"dt_s={dt_s!r} must be in (0, {self._dt_max:g}] s "
                 "(RK4 stability with the motor time constant)"
             )
-        ua = _check_u(u, self.n)
-        events = self._dist.prepare(t_s, dt_s)
-        load_on = self._dist.load_active(t_s)
-        if load_on != self._load_on:
-            load = self._dist.load
-            self._P = self._rows_with_load(load) if (load_on and load is not None) else self._rows_free.copy()
-            self._load_on = load_on
-            events.append("load_attached" if load_on else "load_detached")
-        out = np.empty((self.n, K.NO))
-        kernel = K.step_parallel if self.n >= PARALLEL_MIN_N else K.step_serial
-        kernel(
-            self.state,
-            ua,
-            self._P,
-            float(dt_s),
-            self._rig,
-            self._dist.rs,
-            self._dist.ds,
-            self._dist.dc,
-            self._scr,
-            out,
-        )
-        return StepInfo(
-            saturated=out[:, K.O_SAT] > 0.5,
-            rotor_cmd_rad_s=out[:, K.O_CMD : K.O_CMD + 4],
-            wind_ned_m_s=out[:, K.O_WIND : K.O_WIND + 3],
-            disturbance_accel_ned_m_s2=out[:, K.O_DACC : K.O_DACC + 3],
-            disturbance_ang_accel_rad_s2=out[:, K.O_DANG : K.O_DANG + 3],
-            invalid_command=out[:, K.O_INVALID] > 0.5,
-            events=tuple(events),
-        )
+        if dt_s.__class__ is not float:
+            dt_s = float(dt_s)
+        if steps.__class__ is not int:
+            steps = operator.index(steps)
+        if steps < 1:
+            raise ValueError(f"steps={steps!r} must be >= 1")
+        if (
+            u.__class__ is np.ndarray and u.dtype is _F8 and u.shape == self._ushape and u.flags.c_contiguous
+        ):
+            ua: FloatArray = u
+        else:
+            ua = _check_u(u, self.n)
+        n = self.n
+        dist = self._dist
+        cmd = np.empty((n, 4))
+        b3 = np.empty((3, n, 3))
+        flags = np.zeros((2, n), dtype=np.bool_)
+        events: list[str] = []
+        t = t_s
+        left = steps
+        while True:
+            ev = dist.prepare(t, dt_s)
+            if ev:
+                events += ev
+            if dist.load_on != self._load_on:
+                self._switch_load(dist.load_on)
+                events.append("load_attached" if dist.load_on else "load_detached")
+            m = left
+            t_stop = dist.valid_until_s
+            if left > 1 and t_stop < math.inf:
+                m, t_next = _substeps(t, dt_s, left, t_stop)
+            self._kernel(
+                self.state,
+                ua,
+                self._P,
+                dt_s,
+                self._rig,
+                dist.rs,
+                dist.ds,
+                dist.dc,
+                self._scr,
+                m,
+                cmd,
+                b3,
+                flags,
+            )
+            left -= m
+            if left == 0:
+                break
+            t = t_next
+        return _new_info(flags[0], cmd, b3[0], b3[1], b3[2], flags[1], tuple(events) if events else ())
+
+    def _switch_load(self, load_on: bool) -> None:
+        load = self._dist.load
+        self._P = self._rows_with_load(load) if (load_on and load is not None) else self._rows_free.copy()
+        self._load_on = load_on
 
 
 class Quadrotor(_RigidBodyPlant):

@@ -13,6 +13,7 @@ implements it as stated, ``noise="gaussian"`` uses zero-mean unit-variance norma
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from plant.state import STATE_DIM
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+_F8 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +142,7 @@ class Sensors:
         self._next_xy = -math.inf
         self._next_z = -math.inf
         self._eps = 1e-9
+        self._xshape = (n, STATE_DIM)
 
     def _due(self, t_s: float, next_t: float, rate_hz: float) -> tuple[bool, float]:
         if t_s + self._eps < next_t:
@@ -154,24 +157,49 @@ class Sensors:
         """Measure the true ``state`` (n, 17) at sim time ``t_s`` [s].
 
         The first call samples every sensor; afterwards x, y refresh at
-        ``position_xy_rate_hz`` and z at ``position_z_rate_hz`` (sample-and-hold).
+        ``position_xy_rate_hz`` and z at ``position_z_rate_hz`` (sample-and-hold). Every
+        returned array is fresh (never overwritten by a later call).
         """
-        x = np.ascontiguousarray(state, dtype=np.float64)
-        if x.shape != (self.n, STATE_DIM):
-            raise ValueError(f"state must have shape ({self.n}, {STATE_DIM}), got {x.shape}")
+        if (
+            state.__class__ is np.ndarray
+            and state.dtype is _F8
+            and state.shape == self._xshape
+            and state.flags.c_contiguous
+        ):
+            x: FloatArray = state
+        else:
+            x = np.ascontiguousarray(state, dtype=np.float64)
+            if x.shape != (self.n, STATE_DIM):
+                raise ValueError(f"state must have shape ({self.n}, {STATE_DIM}), got {x.shape}")
         if not math.isfinite(t_s):
             raise ValueError(f"t_s={t_s!r} must be finite")
-        fxy, self._next_xy = self._due(t_s, self._next_xy, self.cfg.position_xy_rate_hz)
-        fz, self._next_z = self._due(t_s, self._next_z, self.cfg.position_z_rate_hz)
-        rates = np.empty((self.n, 3))
-        euler = np.empty((self.n, 3))
-        K.sensor_sample(x, self._rs, self._c, fxy, fz, self._held, rates, euler)
-        ones = np.ones(self.n, dtype=np.bool_)
-        return MeasuredState(
-            position_ned_m=self._held.copy(),
-            euler_rad=euler,
-            body_rates_rad_s=rates,
-            fresh_position=ones if (fxy or fz) else ~ones,
-            fresh_xy=ones if fxy else ~ones,
-            fresh_z=ones if fz else ~ones,
-        )
+        te = t_s + self._eps
+        if te < self._next_xy and te < self._next_z:
+            fxy = fz = False  # neither sensor due (most calls)
+        else:
+            fxy, self._next_xy = self._due(t_s, self._next_xy, self.cfg.position_xy_rate_hz)
+            fz, self._next_z = self._due(t_s, self._next_z, self.cfg.position_z_rate_hz)
+        out = np.empty((3, self.n, 3))
+        flags = np.empty((3, self.n), dtype=np.bool_)
+        K.sensor_sample(x, self._rs, self._c, fxy, fz, self._held, out, flags)
+        return _new_measured(out[0], out[1], out[2], flags[0], flags[1], flags[2])
+
+
+_SET_POS, _SET_EUL, _SET_RATES, _SET_FP, _SET_FXY, _SET_FZ = (
+    getattr(MeasuredState, f.name).__set__ for f in dataclasses.fields(MeasuredState)
+)
+
+
+def _new_measured(
+    pos: FloatArray, eul: FloatArray, rates: FloatArray, fp: BoolArray, fxy: BoolArray, fz: BoolArray
+) -> MeasuredState:
+    """A :class:`MeasuredState` built without the frozen-dataclass ``__init__`` (one
+    ``object.__setattr__`` per field); same fields, same immutability."""
+    m: MeasuredState = object.__new__(MeasuredState)
+    _SET_POS(m, pos)
+    _SET_EUL(m, eul)
+    _SET_RATES(m, rates)
+    _SET_FP(m, fp)
+    _SET_FXY(m, fxy)
+    _SET_FZ(m, fz)
+    return m

@@ -1,0 +1,93 @@
+"""Closed-loop regressions on the 6-DoF plant (bench runs), one per bug fixed in the fairness pass."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.build import build_sides
+from bench.runner import run
+from bench.scenario import load_scenario
+from controller.interface import Capability, Measurement, NominalModel, Reference
+from controller.registry import make_controller
+
+ALL = ("fnhntsmc", "finite_time", "pid", "ibsmc", "rbssmc", "cntsmc_ctc", "ranftsmc")
+
+
+def _final_offset(name: str, overrides: list[str]) -> tuple[str, float]:
+    sc = load_scenario("hover_smoke", overrides)
+    out = run(sc, name)
+    assert out.log is not None
+    err = out.log.position_ned_m - out.log.ref_position_ned_m
+    last = out.log.t_s >= sc.duration_s - 2.0
+    return out.exit_reasons[0], float(np.abs(err[last]).max())
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_every_controller_hovers_from_1m_offset_with_10hz_gps(name: str) -> None:
+    # bug 1: the dirty derivative of a 10 Hz sample-and-hold GPS at the tick rate gave velocity
+    # spikes; PID flew 37 m away in 5 s, finite_time / ibsmc / cntsmc_ctc drifted metres.
+    reason, worst = _final_offset(name, ["duration_s=8"])
+    assert reason == "completed"
+    assert worst < 0.5, f"{name}: |e| up to {worst:.2f} m over the last 2 s"
+
+
+def test_pid_velocity_derivative_ignores_held_gps_samples() -> None:
+    # bug 1 at unit level: between GPS samples the velocity estimate is held, not zeroed/spiked.
+    c = make_controller("pid", NominalModel(), _torque())
+    nan3 = np.full((1, 3), np.nan)
+    z3 = np.zeros((1, 3))
+    ref = Reference(np.array([[0.0, 0.0, -2.0]]), z3, z3, z3, z3, z3)
+    pos = np.array([[0.0, 0.0, -2.0]])
+    c.reset(0.0, Measurement(pos, nan3, z3, z3))
+    dt = 0.002
+    vx = []
+    for k in range(1, 200):
+        t = k * dt
+        if k % 50 == 0:  # 10 Hz GPS moving at 1 m/s along x
+            pos = np.array([[t * 1.0, 0.0, -2.0]])
+        cmd = c.step(t, dt, Measurement(pos, nan3, z3, z3), ref)
+        vx.append(float(cmd.velocity_est_ned_m_s[0, 0]))
+    v = np.asarray(vx[120:])  # after the second GPS sample
+    assert np.all(v > 0.5) and np.all(v < 1.5)
+
+
+def _torque() -> Capability:
+    return Capability.TORQUE_THRUST
+
+
+def test_prefilter_updates_gps_axes_only_on_gps_samples() -> None:
+    # bug 2: the Kalman pre-filter took every lidar (50 Hz) tick as a fresh GPS x/y sample.
+    plant, _ = build_sides(load_scenario("seed_5_2_outdoor"), "pid")
+    fresh = []
+    for k in range(20):
+        pm = plant.measure(k * 0.01)
+        assert pm.fresh_axes is not None
+        fresh.append(pm.fresh_axes[0].copy())
+    f = np.asarray(fresh)
+    assert f[:, 0].sum() == 2 and f[:, 2].sum() == 10  # 10 Hz x/y, 50 Hz z over 0.2 s at 100 Hz ticks
+
+
+def test_tilt_setpoint_uses_measured_yaw_so_a_yaw_error_does_not_misdirect_thrust() -> None:
+    # bug 3: phi_d, theta_d were built with the reference yaw; with the vehicle yawed 90 deg the
+    # thrust then pointed 90 deg off and fnhntsmc left the tuning step scenario by > 10 m.
+    c = make_controller("finite_time", NominalModel(), _torque())
+    z3 = np.zeros((1, 3))
+    nan3 = np.full((1, 3), np.nan)
+    eul = np.array([[0.0, 0.0, np.pi / 2]])  # yawed east, reference yaw 0
+    pos = np.array([[1.0, 0.0, -2.0]])  # 1 m north of the set-point: must accelerate south
+    ref = Reference(np.array([[0.0, 0.0, -2.0]]), z3, z3, z3, z3, z3)
+    c.reset(0.0, Measurement(pos, nan3, eul, z3))
+    cmd = c.step(0.0, 0.002, Measurement(pos, nan3, eul, z3), ref)
+    phi_d, theta_d = cmd.euler_sp_rad[0, 0], cmd.euler_sp_rad[0, 1]
+    # facing east, "south" is to the right: roll right (phi > 0), no pitch
+    assert phi_d > 0.05 and abs(theta_d) < 1e-6
+
+
+@pytest.mark.parametrize("name", ("pid", "fnhntsmc"))
+def test_rates_thrust_flight_tracks_the_seed_trajectory_within_a_metre(name: str) -> None:
+    # bugs 2 + 4 (pre-filter freshness, PID v_dot low-pass MPC_VELD_LP): both laws tracked 1.4-4.7 m off.
+    sc = load_scenario("seed_5_2_outdoor", ["duration_s=20", "sensors.noise=false"])
+    out = run(sc, name, record=False)
+    assert out.exit_reasons[0] == "completed"
+    assert float(out.metrics["rmse"][0, 0]) < 1.0
