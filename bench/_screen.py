@@ -65,3 +65,26 @@ def screen(
         out,
     )
     return out
+
+
+@njit(cache=True)
+def sanitize_inputs(u, last_u, alive):  # type: ignore[no-untyped-def]
+    """In place: rows of ``u`` (n, 4) with a non-finite value or negative thrust take the last
+    valid row; rows of ended vehicles become 0; ``last_u`` is updated. Returns the rejected count."""
+    rejected = 0
+    for i in range(u.shape[0]):
+        if not alive[i]:
+            for j in range(4):
+                u[i, j] = 0.0
+        else:
+            ok = u[i, 0] >= 0.0
+            for j in range(4):
+                if not math.isfinite(u[i, j]):
+                    ok = False
+            if not ok:
+                rejected += 1
+                for j in range(4):
+                    u[i, j] = last_u[i, j]
+        for j in range(4):
+            last_u[i, j] = u[i, j]
+    return rejected

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench._screen import screen
+from bench._screen import sanitize_inputs, screen
 from bench.references import ReferenceSamples
 from bench.references import sample as sample_reference
 from bench.runlog import Event
@@ -192,7 +192,6 @@ class PlantSide:
             x0[i, ROTORS] = pp.hover_rotor_speed_rad_s(q)
         self.plant.reset(x0)
         self._alive = np.ones(n, dtype=bool)
-        self._all_alive = True
         self._u = np.zeros((n, 4))
         self._last_u = np.tile([quads[0].mass_kg * quads[0].gravity_m_s2, 0.0, 0.0, 0.0], (n, 1))
         self._saturating = np.zeros(n, dtype=bool)
@@ -205,6 +204,7 @@ class PlantSide:
             (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
         )
         self._last_info: StepInfo | None = None
+        self._no_exit = ExitCheck(np.zeros(n, dtype=bool), [""] * n)
         self._nan3 = np.full((n, 3), np.nan)
         self._nan3.flags.writeable = False
 
@@ -233,13 +233,7 @@ class PlantSide:
         else:
             u[:, 0] = cmd.thrust_n
             u[:, 1:] = cmd.torque_nm
-        if not (np.isfinite(u).all() and (u[:, 0] >= 0).all()):
-            bad = ~np.isfinite(u).all(axis=1) | ~(u[:, 0] >= 0)
-            self.rejected_commands += int(bad.sum())
-            u[bad] = self._last_u[bad]
-        if not self._all_alive:
-            u[~self._alive] = 0.0
-        self._last_u[:] = u
+        self.rejected_commands += int(sanitize_inputs(u, self._last_u, self._alive))
         return u
 
     def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
@@ -285,6 +279,8 @@ class PlantSide:
             ground_z=self._ground,
             joint=self._joint,
         )
+        if not sus.any():
+            return self._no_exit
         reasons = [""] * self.n
         ended = np.zeros(self.n, dtype=bool)
         for i in np.flatnonzero(sus):
@@ -302,7 +298,6 @@ class PlantSide:
 
     def freeze(self, mask: B) -> None:
         self._alive &= ~mask
-        self._all_alive = bool(self._alive.all())
 
     @staticmethod
     def exit_message(reason: str) -> str:

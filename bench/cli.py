@@ -78,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/session", help="output directory")
     p.add_argument("--json", action="store_true")
 
+    from bench.up import add_node_parser, add_up_parser
+
+    add_up_parser(sub)
+    add_node_parser(sub)
+
     p = sub.add_parser("view", help="open recordings (.rrd or run directories) in the dashboard layout")
     p.add_argument("paths", nargs="+", help="one .rrd / run directory, or two with --compare")
     p.add_argument("--compare", action="store_true", help="overlay the runs (e.g. FNHNTSMC vs PID)")
@@ -132,7 +137,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
-    from bench import commands
+    from bench import commands, up
 
     return {
         "doctor": _cmd_doctor,
@@ -145,6 +150,8 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
         "session": commands.cmd_session,
         "view": commands.cmd_view,
         "tune": commands.cmd_tune,
+        "up": up.cmd_up,
+        "node": up.cmd_node,
     }
 
 

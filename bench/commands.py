@@ -246,18 +246,19 @@ def cmd_bounds(args: argparse.Namespace) -> int:
 
 
 def cmd_session(args: argparse.Namespace) -> int:
-    """The default bench session: the seed's §4.2 trajectory on the simulated plant."""
-    ns = argparse.Namespace(
-        scenario="seed_4_2_trajectory",
-        controller=None,
-        seed=None,
-        overrides=[],
-        out=args.out,
-        json=args.json,
-        no_record=False,
-    )
-    scenario_path(ns.scenario)
-    return cmd_run(ns)
+    """The default bench session: the seed's §4.2 experiment on the simulated plant, flown by the
+    controller, plant and recorder as separate Zenoh processes (``bench up``, lockstep)."""
+    from bench.up import cmd_up
+
+    ns = build_session_args(args)
+    return cmd_up(ns)
+
+
+def build_session_args(args: argparse.Namespace) -> argparse.Namespace:
+    from bench.cli import build_parser
+
+    argv = ["up", "seed_4_2_trajectory", "--out", args.out] + (["--json"] if args.json else [])
+    return build_parser().parse_args(argv)
 
 
 def cmd_view(args: argparse.Namespace) -> int:

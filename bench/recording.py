@@ -9,12 +9,16 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bench.runlog import Event, RunLog
+
+if TYPE_CHECKING:
+    from dashboards.record import VehicleGeometry
 
 _SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
 _META = ("scenario", "controller", "seed", "target", "exit_reason")
@@ -82,7 +86,7 @@ def write_run(log: RunLog, out_dir: Path, *, rrd: bool = True) -> dict[str, str]
     return paths
 
 
-def vehicle_geometry() -> object:
+def vehicle_geometry() -> VehicleGeometry:
     """The dashboard's drawing geometry from the plant's own parameters (c_t, l, rig stops)."""
     from dashboards.record import VehicleGeometry
     from plant.params import RigParams, nominal

@@ -211,7 +211,10 @@ class NodeControl:
                 elif s is NodeState.RUNNING:
                     pass
                 else:
-                    ok, why = False, f"cannot start in state {s.name}" + (" (arm first)" if s is NodeState.READY else "")
+                    ok, why = (
+                        False,
+                        f"cannot start in state {s.name}" + (" (arm first)" if s is NodeState.READY else ""),
+                    )
             elif v is ControlVerb.STOP:
                 self._state = NodeState.STOPPED
             self._cond.notify_all()
@@ -280,7 +283,9 @@ class Heartbeat:
         t_sim_s: Callable[[], float],
         period_s: float = 0.5,
     ) -> None:
-        self._pub = session.declare_publisher(topics.health(node))
+        self._pub = session.declare_publisher(
+            topics.health(node), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._args = (node, control, counters, latency, rejects, t_sim_s)
         self._lock = threading.Lock()
         self._seq = 0
@@ -327,7 +332,7 @@ class EventPublisher:
     """``EventMsg`` on ``bench/<vehicle>/event`` with this node's own sequence numbers."""
 
     def __init__(self, session: zenoh.Session, topics: VehicleTopics) -> None:
-        self._pub = session.declare_publisher(topics.event)
+        self._pub = session.declare_publisher(topics.event, congestion_control=zenoh.CongestionControl.BLOCK)
         self._seq = 0
         self._lock = threading.Lock()
 
@@ -482,7 +487,9 @@ def command_msg(
     )
 
 
-def command_limits(max_thrust_n: float, max_torque_nm: tuple[float, float, float], margin: float = 2.0) -> CommandLimits:
+def command_limits(
+    max_thrust_n: float, max_torque_nm: tuple[float, float, float], margin: float = 2.0
+) -> CommandLimits:
     """Receiver-side range limits: ``margin`` x the actuator's capacity.
 
     Engineering choice: the plant's rotors saturate anything above capacity (as in the

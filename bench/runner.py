@@ -197,62 +197,74 @@ def fly(
 
 
 class _Block:
-    """Pre-allocated buffers for ``size`` ticks of ``n`` vehicles (vehicle-0 extras when logging)."""
+    """Up to ``size`` ticks of ``n`` vehicles, kept as references and stacked once per block.
+
+    Controllers and sensors hand out fresh arrays every tick, so keeping references is safe; the
+    plant's state is updated in place, so it is copied.
+    """
 
     def __init__(self, size: int, n: int, log: bool) -> None:
         self.cap, self.n, self.log = size, n, log
         self.k0 = 0
-        self.size = 0
-        self.a: dict[str, F] = {
-            "t": np.zeros(size),
-            "state": np.zeros((size, n, 17)),
-            "thrust": np.zeros((size, n)),
-            "torque": np.zeros((size, n, 3)),
-            "rates_sp": np.zeros((size, n, 3)),
-            "euler_sp": np.zeros((size, n, 3)),
-            "active": np.zeros((size, n), dtype=bool),
-        }
-        if log:
-            for key in _LOG3:
-                self.a[key] = np.zeros((size, 3))
-            self.a["sat"] = np.zeros(size, dtype=bool)
+        self.t: list[float] = []
+        self.states: list[F] = []
+        self.cmds: list[Command] = []
+        self.meas: list[PlantMeasurement] = []
+        self.infos: list[StepInfo] = []
+        self.alive: list[NDArray[np.bool_]] = []
+
+    @property
+    def size(self) -> int:
+        return len(self.t)
 
     def add(self, t: float, state: F, cmd: Command, pm: PlantMeasurement, alive: NDArray[np.bool_]) -> None:
-        i, a = self.size, self.a
-        a["t"][i] = t
-        a["state"][i] = state
-        a["thrust"][i] = cmd.thrust_n
-        a["torque"][i] = cmd.torque_nm
-        a["rates_sp"][i] = cmd.rates_sp_rad_s
-        a["euler_sp"][i] = cmd.euler_sp_rad
-        a["active"][i] = alive
-        if self.log:
-            m = pm.measurement
-            a["meas_position_ned_m"][i] = m.position_ned_m[0]
-            a["meas_euler_rad"][i] = m.euler_rad[0]
-            a["meas_body_rates_rad_s"][i] = m.body_rates_rad_s[0]
-            a["sliding_attitude"][i] = cmd.sliding_attitude[0]
-            a["sliding_position"][i] = cmd.sliding_position[0]
-            a["disturbance_est_attitude"][i] = cmd.disturbance_est_attitude[0]
-            a["disturbance_est_position"][i] = cmd.disturbance_est_position[0]
-            a["velocity_est_ned_m_s"][i] = cmd.velocity_est_ned_m_s[0]
+        self.t.append(t)
+        self.states.append(state.copy())
+        self.cmds.append(cmd)
+        self.meas.append(pm)
+        self.alive.append(alive.copy())
 
     def add_info(self, info: StepInfo) -> None:
-        if self.log:
-            i, a = self.size, self.a
-            a["wind_ned_m_s"][i] = info.wind_ned_m_s[0]
-            a["disturbance_true_position"][i] = info.disturbance_accel_ned_m_s2[0]
-            a["disturbance_true_attitude"][i] = info.disturbance_ang_accel_rad_s2[0]
-            a["sat"][i] = info.saturated[0]
-        self.size += 1
+        self.infos.append(info)
 
     def view(self) -> dict[str, F]:
-        return {k: v[: self.size] for k, v in self.a.items()}
+        c = self.cmds
+        out: dict[str, F] = {
+            "t": np.asarray(self.t),
+            "state": np.stack(self.states),
+            "thrust": np.stack([x.thrust_n for x in c]),
+            "torque": np.stack([x.torque_nm for x in c]),
+            "rates_sp": np.stack([x.rates_sp_rad_s for x in c]),
+            "euler_sp": np.stack([x.euler_sp_rad for x in c]),
+            "active": np.stack(self.alive),
+        }
+        if self.log:
+            m = [p.measurement for p in self.meas]
+            out["meas_position_ned_m"] = np.stack([x.position_ned_m[0] for x in m])
+            out["meas_euler_rad"] = np.stack([x.euler_rad[0] for x in m])
+            out["meas_body_rates_rad_s"] = np.stack([x.body_rates_rad_s[0] for x in m])
+            for name in _TELEMETRY:
+                out[name] = np.stack([getattr(x, name)[0] for x in c])
+            i = self.infos
+            out["wind_ned_m_s"] = np.stack([x.wind_ned_m_s[0] for x in i])
+            out["disturbance_true_position"] = np.stack([x.disturbance_accel_ned_m_s2[0] for x in i])
+            out["disturbance_true_attitude"] = np.stack([x.disturbance_ang_accel_rad_s2[0] for x in i])
+            out["sat"] = np.asarray([bool(x.saturated[0]) for x in i])
+        return out
 
     def reset(self, k0: int) -> None:
-        self.k0, self.size = k0, 0
+        self.k0 = k0
+        for lst in (self.t, self.states, self.cmds, self.meas, self.infos, self.alive):
+            lst.clear()
 
 
+_TELEMETRY = (
+    "sliding_attitude",
+    "sliding_position",
+    "disturbance_est_attitude",
+    "disturbance_est_position",
+    "velocity_est_ned_m_s",
+)
 _LOG3 = (
     "meas_position_ned_m",
     "meas_euler_rad",

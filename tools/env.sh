@@ -12,8 +12,11 @@ stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | s
 if [ ! -f "$stamp" ]; then
   echo "[setup] creating/updating $VENV (one-time, about a minute)" >&2
   [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
-  "$VENV/bin/python" -m pip install -q --upgrade pip >&2
-  "$VENV/bin/python" -m pip install -q -c "$ROOT/constraints.txt" -e "$ROOT[dev]" >&2
+  log="$ROOT/.cache/install.log"; mkdir -p "$ROOT/.cache"
+  if ! { "$VENV/bin/python" -m pip install -q --upgrade pip &&
+         "$VENV/bin/python" -m pip install -q -c "$ROOT/constraints.txt" -e "$ROOT[dev]"; } >"$log" 2>&1; then
+    cat "$log" >&2; echo "[setup] installation failed (log above, also in $log)" >&2; exit 1
+  fi
   rm -f "$VENV"/.installed-*
   touch "$stamp"
 fi

@@ -1,0 +1,305 @@
+"""The controller as a Zenoh node: a real :class:`~bench.build.ControllerSide` on the bus.
+
+It loads the same scenario (file, ``--set`` overrides, seed) as the plant, so it builds the
+same reference, pre-filter and law. For every admitted ``StateMsg`` (tick ``k = seq``) it calls
+``ControllerSide.step(k, measurement)`` and publishes, in this order, the command
+(``TorqueCommandMsg`` or ``RateCommandMsg``, by the plant's declared capability) with its own
+tick ``k`` and ``state_seq = k``, the ``ObserverMsg`` (sliding variables, disturbance and velocity
+estimates, attitude set-point) and the ``ReferenceMsg``. A re-sent state (same ``seq``) is
+answered with the same bytes; older states are dropped (counted). The truth block of the
+state is never read. Before declaring itself READY the node warms its law up (JIT) and checks
+that the plant's capability (its ready reply) is the one the scenario needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from bench.build import ControllerSide, PlantMeasurement
+from bench.remote import (
+    CAPABILITY_PREFIX,
+    Counters,
+    EventPublisher,
+    Heartbeat,
+    NodeControl,
+    add_common_args,
+    command_msg,
+    observer_msg,
+    plant_measurement,
+    scenario_overrides,
+    session_config,
+    setup_logging,
+)
+from bench.scenario import Scenario, load_scenario
+from bench.zenoh_util import request, subscribe
+from bus import (
+    ControlReplyMsg,
+    EventMsg,
+    LatencyWindow,
+    NodeState,
+    ReferenceMsg,
+    RejectCounter,
+    StateMsg,
+    VehicleTopics,
+    decode_as,
+    encode,
+)
+from bus.errors import BusError, EncodeError, FieldError
+from controller.interface import Capability, Measurement
+
+_LOG = logging.getLogger("bench.controller_node")
+
+
+class CapabilityMismatch(RuntimeError):
+    """The plant declares a capability other than the one the scenario's loops need."""
+
+
+def warm_up(scenario: Scenario, controller: str) -> None:
+    """Run one tick of a throw-away copy of the law (loads the JIT cache before the run)."""
+    side = ControllerSide(scenario, controller)
+    ic = scenario.initial
+    meas = Measurement(
+        position_ned_m=np.array([ic.position_ned_m], dtype=np.float64),
+        velocity_ned_m_s=np.full((1, 3), np.nan),
+        euler_rad=np.radians(np.array([ic.euler_deg], dtype=np.float64)),
+        body_rates_rad_s=np.radians(np.array([ic.body_rates_deg_s], dtype=np.float64)),
+    )
+    pm = PlantMeasurement(meas, np.array([True]))
+    side.step(0, pm)
+    if side.t_ticks.shape[0] > 1:
+        side.step(1, pm)
+
+
+def plant_capability(session: zenoh.Session, topics: VehicleTopics, plant: str, timeout_s: float) -> str:
+    """Poll the plant's ready queryable until it answers accepted; return its capability."""
+    t_end = time.monotonic() + timeout_s
+    last = "no answer"
+    while time.monotonic() < t_end:
+        try:
+            r = request(session, topics.ready(plant), b"", 0.5)
+            if r[0].ok is not None:
+                rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
+                if rep.accepted:
+                    if not rep.message.startswith(CAPABILITY_PREFIX):
+                        raise CapabilityMismatch(f"plant '{plant}' declares no capability ({rep.message!r})")
+                    return rep.message[len(CAPABILITY_PREFIX) :]
+                last = f"state {rep.state.name}"
+        except BusError as exc:
+            last = str(exc)
+        time.sleep(0.02)
+    raise TimeoutError(f"plant node '{plant}' not ready within {timeout_s} s ({last})")
+
+
+class ControllerNode:
+    """State subscriber -> law -> command/observer/reference publishers (see module docstring)."""
+
+    def __init__(
+        self, session: zenoh.Session, topics: VehicleTopics, scenario: Scenario, controller: str, node: str
+    ) -> None:
+        self.side = ControllerSide(scenario, controller)
+        self.rates_mode = self.side.capability is Capability.RATES_THRUST
+        self.k_total = int(self.side.t_ticks.shape[0])
+        self.control = NodeControl(session, topics, node, start_needs_arm=False)
+        self.events = EventPublisher(session, topics)
+        self.rejects = RejectCounter(node)
+        self.counters = Counters()
+        self.window = LatencyWindow(1000)
+        self._lock = threading.Lock()
+        self._last_seq = -1
+        self._cached: tuple[bytes, bytes, bytes] | None = None
+        self._seq = 0
+        self._faulted = False
+        self.t_now = 0.0
+        self.finished = threading.Event()
+        self._pub_cmd = session.declare_publisher(
+            topics.cmd, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._pub_obs = session.declare_publisher(
+            topics.observer, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._pub_ref = session.declare_publisher(
+            topics.ref, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.heartbeat = Heartbeat(
+            session, topics, node, self.control, self.counters, self.window, self.rejects, lambda: self.t_now
+        )
+        self._sub_state = subscribe(session, topics.state, StateMsg, self._on_state, self.rejects)
+        self._sub_event = subscribe(
+            session, topics.event, EventMsg, self._on_event, RejectCounter(node + "-events")
+        )
+
+    def _on_event(self, _key: str, ev: EventMsg) -> None:
+        if ev.kind == "exit":
+            self.finished.set()
+
+    def _on_state(self, _key: str, msg: StateMsg) -> None:
+        if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
+            return
+        with self._lock:
+            k = msg.seq
+            if k == self._last_seq and self._cached is not None:
+                for pub, data in zip(
+                    (self._pub_cmd, self._pub_obs, self._pub_ref), self._cached, strict=True
+                ):
+                    pub.put(data)
+                return
+            if k < self._last_seq:
+                self.counters.dropped += 1
+                return
+            if k >= self.k_total or abs(msg.t_sim_us - round(float(self.side.t_ticks[k]) * 1e6)) > 1:
+                self.rejects.reject(
+                    FieldError(f"state seq {k} / t_sim_us {msg.t_sim_us} is not a tick of this scenario")
+                )
+                return
+            if self._last_seq >= 0 and k > self._last_seq + 1:
+                self.counters.dropped += k - self._last_seq - 1
+            self._last_seq = k
+            t = float(self.side.t_ticks[k])
+            self.t_now = t
+            cmd = self.side.step(k, plant_measurement(msg))
+            try:
+                c = encode(command_msg(self._seq, k, k, t, cmd, self.rates_mode))
+                o = encode(observer_msg(self._seq, k, t, cmd))
+                r = self.side.reference_at(k)
+                ref = encode(
+                    ReferenceMsg(
+                        seq=self._seq,
+                        t_sim_us=msg.t_sim_us,
+                        t_mono_ns=time.monotonic_ns(),
+                        tick=k,
+                        position_ned_m=_t(r.position_ned_m[0]),
+                        velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
+                        acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
+                        euler_rad=_t(r.euler_rad[0]),
+                        euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
+                        euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
+                    )
+                )
+            except EncodeError as exc:
+                # A non-finite command never leaves this node: the plant's watchdog takes over.
+                self._faulted = True
+                self.control.set_state(NodeState.FAULT)
+                self.events.publish(
+                    t, "controller_fault", f"tick {k}: law produced an invalid command ({exc})"
+                )
+                return
+            self._pub_cmd.put(c)
+            self._pub_obs.put(o)
+            self._pub_ref.put(ref)
+            self._cached = (c, o, ref)
+            self._seq += 1
+            self.counters.ticks += 1
+            self.window.add_ns(msg.t_mono_ns, time.monotonic_ns())
+
+    def close(self) -> None:
+        for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self.heartbeat.close()
+        self.control.close()
+
+
+def _t(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def main(
+    conf: zenoh.Config,
+    scenario: Scenario,
+    controller: str | None = None,
+    *,
+    vehicle: str = "uav1",
+    node: str = "controller",
+    plant: str = "plant",
+    ready_timeout_s: float = 60.0,
+    run_timeout_s: float | None = None,
+) -> int:
+    """Serve ``scenario`` with ``controller`` until the run's exit event, STOP or KILL.
+
+    Parameters
+    ----------
+    conf : zenoh.Config
+        Session configuration.
+    scenario : Scenario
+        Same scenario (and seed) as the plant's.
+    controller : str, optional
+        Law name (``bench controllers``); default the scenario's.
+    vehicle, node, plant : str
+        Vehicle name, this node's name, the plant node's name (capability check).
+    ready_timeout_s : float
+        [s] How long to wait for the plant's ready reply.
+    run_timeout_s : float, optional
+        [s] Give up after this long (None: the scenario's duration x 20 + 60 s).
+
+    Returns
+    -------
+    int
+        0 after a finished run or a STOP, 2 on a capability mismatch, 1 otherwise.
+    """
+    name = controller or scenario.controller
+    warm_up(scenario, name)
+    topics = VehicleTopics(vehicle)
+    with zenoh.open(conf) as session:
+        cn = ControllerNode(session, topics, scenario, name, node)
+        try:
+            try:
+                cap = plant_capability(session, topics, plant, ready_timeout_s)
+            except TimeoutError as exc:
+                print(f"[controller] {exc}", file=sys.stderr, flush=True)
+                cn.control.set_state(NodeState.FAULT)
+                return 1
+            if cap != scenario.capability:
+                msg = f"plant capability {cap!r} but scenario '{scenario.name}' needs {scenario.capability!r}"
+                print(f"[controller] refusing to fly: {msg}", file=sys.stderr, flush=True)
+                cn.events.publish(0.0, "capability_mismatch", msg)
+                cn.control.set_state(NodeState.FAULT)
+                return 2
+            cn.control.set_state(NodeState.READY)
+            limit = run_timeout_s if run_timeout_s is not None else scenario.duration_s * 20 + 60.0
+            t_end = time.monotonic() + limit
+            while time.monotonic() < t_end:
+                if cn.finished.wait(0.05):
+                    break
+                if cn.control.state in (NodeState.STOPPED, NodeState.FAULT):
+                    break
+            return 0 if cn.finished.is_set() or cn.control.state is NodeState.STOPPED else 1
+        finally:
+            cn.close()
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m controller.node", description="a control law as a Zenoh node")
+    add_common_args(p, default_node="controller")
+    p.add_argument("--controller", help="law name (default: the scenario's)")
+    p.add_argument("--plant", default="plant", help="name of the plant node (capability check)")
+    return p
+
+
+def cli(argv: list[str] | None = None) -> int:
+    args = build_arg_parser().parse_args(argv)
+    setup_logging(args.log_level)
+    scenario = load_scenario(args.scenario, scenario_overrides(args))
+    return main(
+        session_config(args.zenoh),
+        scenario,
+        args.controller,
+        vehicle=args.vehicle,
+        node=args.node,
+        plant=args.plant,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
+
+
+__all__ = ["CapabilityMismatch", "ControllerNode", "main"]

@@ -1,0 +1,753 @@
+"""The simulated plant as a Zenoh node: ``bench.runner.fly`` with the controller on the bus.
+
+The node runs the very loop of ``bench run`` (``bench.runner.fly``) with the true
+:class:`~bench.build.PlantSide` and, in place of the in-process controller side, a
+:class:`RemoteControllerSide` whose ``step(k, measurement)`` publishes the tick's ``StateMsg``
+and returns the command the controller node sent back for that tick:
+
+- **lockstep**: the plant waits (wall clock) for the ``TorqueCommandMsg``/``RateCommandMsg`` whose
+  ``state_seq`` is ``k`` and for the ``ObserverMsg`` of the same tick (it carries the attitude
+  set-point the metrics need); the state is re-sent every ``resend_s`` while waiting. Same seed
+  -> bit-identical metrics to ``bench run``.
+- **realtime**: ticks are paced by ``time.perf_counter`` at the control rate; the command for
+  tick ``k`` is awaited until ``deadline_frac`` of the period, then the latest admitted command
+  is held (zero-order hold); late and missing commands are counted.
+
+Every command passes ``bus.admit_command`` (decode, range, tick) in the subscriber callback: no
+payload reaches ``actuate`` otherwise. If no valid command arrives for ``watchdog_s`` (wall), the
+node records a ``watchdog`` event and applies the failsafe: level attitude and hover thrust for
+``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
+``watchdog``. See ``docs/nodes.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from bench.build import ExitCheck, PlantMeasurement, PlantSide
+from bench.references import sample as sample_reference
+from bench.remote import (
+    CAPABILITY_PREFIX,
+    Counters,
+    EventPublisher,
+    Heartbeat,
+    NodeControl,
+    add_common_args,
+    command_from_msgs,
+    command_limits,
+    scenario_overrides,
+    session_config,
+    setup_logging,
+    state_msg,
+    write_json,
+)
+from bench.runlog import Event
+from bench.runner import RunOutcome, fly, wrap_angle
+from bench.scenario import Scenario, load_scenario
+from bench.zenoh_util import request
+from bus import (
+    LatencyWindow,
+    NodeState,
+    ObserverMsg,
+    RateCommandMsg,
+    RejectCounter,
+    TickGuard,
+    TorqueCommandMsg,
+    TruthState,
+    VehicleTopics,
+    admit,
+    admit_command,
+    decode_as,
+    encode,
+)
+from bus.errors import BusError
+from bus.messages import ControlReplyMsg
+from controller.interface import Capability, Command
+from plant import params as pp
+from plant.exit import ExitReason
+
+_LOG = logging.getLogger("bench.plant_node")
+
+#: Exit reasons of the node on top of ``plant.exit.ExitReason``.
+NODE_EXIT_MESSAGES = {
+    "watchdog": "no valid command within the watchdog timeout; failsafe applied",
+    "stopped": "the operator stopped the run",
+    "killed": "the operator killed the run (motors cut)",
+}
+
+
+@dataclass
+class PlantNodeConfig:
+    """Settings of the plant node (CLI flags of ``python -m plant.node``).
+
+    Parameters
+    ----------
+    mode : {"lockstep", "realtime"}
+        Time semantics (module docstring).
+    watchdog_s : float or None
+        [s, wall] Longest wait for a valid command before the failsafe. None: 0.1 s in
+        realtime (5-10 control periods), 1.0 s in lockstep (where a stall of the machine must not
+        end a simulated run; engineering choice).
+    first_command_s : float
+        [s, wall] Lockstep only: timeout for the very first command (the controller may still
+        be loading its JIT cache). Engineering choice 10 s.
+    failsafe_grace_s : float
+        [s, run time] Level-hold with hover thrust after a watchdog trip, then motors idle.
+        Engineering choice 0.5 s (what a multirotor autopilot does briefly before descending).
+    deadline_frac : float
+        Realtime: fraction of the control period the plant waits for tick k's command before
+        holding the previous one. Engineering choice 0.8 (the physics step fits in the rest).
+    resend_s : float
+        [s, wall] Lockstep: re-send the state after this long without an answer (covers a
+        subscription that had not yet propagated). Engineering choice 0.05 s.
+    peers : tuple of str
+        Nodes whose ready queryable is queried before the first tick (causal ordering of their
+        subscriptions on the peer links).
+    """
+
+    mode: str = "lockstep"
+    watchdog_s: float | None = None
+    first_command_s: float = 10.0
+    failsafe_grace_s: float = 0.5
+    deadline_frac: float = 0.8
+    resend_s: float = 0.05
+    peers: tuple[str, ...] = ("controller",)
+    truth: bool = True
+
+    @property
+    def watchdog(self) -> float:
+        if self.watchdog_s is not None:
+            return self.watchdog_s
+        return 0.1 if self.mode == "realtime" else 1.0
+
+
+class Pacer:
+    """Wall-clock pacing of run time ``t`` [s]: sleep, then spin for the last ``spin_s``."""
+
+    def __init__(self, spin_s: float = 200e-6) -> None:
+        self.spin_s = spin_s
+        self.t0: float | None = None
+
+    def target(self, t_s: float) -> float:
+        assert self.t0 is not None
+        return self.t0 + t_s
+
+    def wait(self, t_s: float) -> float:
+        """Block until ``t0 + t_s`` (the first call sets ``t0``); return the lateness [s]."""
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now - t_s
+            return 0.0
+        goal = self.t0 + t_s
+        rest = goal - now - self.spin_s
+        if rest > 0:
+            time.sleep(rest)
+        while time.perf_counter() < goal:
+            pass
+        return time.perf_counter() - goal
+
+
+class NodePlantSide(PlantSide):
+    """``PlantSide`` that can end the run for node reasons (watchdog, stop, kill) and paces
+    ``measure`` in realtime mode."""
+
+    def __init__(self, scenario: Scenario, pacer: Pacer | None = None) -> None:
+        super().__init__(scenario, 1)
+        self.pacer = pacer
+        self.end_reason: str | None = None
+
+    def measure(self, t_s: float) -> PlantMeasurement:
+        if self.pacer is not None:
+            self.pacer.wait(t_s)
+        return super().measure(t_s)
+
+    def check_exit(self, t_s: float) -> ExitCheck:
+        ex = super().check_exit(t_s)
+        if self.end_reason is not None and not ex.alive_mask_ended.any():
+            return ExitCheck(np.ones(self.n, dtype=bool), [self.end_reason] * self.n)
+        return ex
+
+    def exit_message(self, reason: str) -> str:  # type: ignore[override]
+        if reason in NODE_EXIT_MESSAGES:
+            return NODE_EXIT_MESSAGES[reason]
+        return ExitReason(reason).message
+
+
+def failsafe_command(
+    pm: PlantMeasurement, quad: pp.QuadrotorParams, capability: Capability, yaw_hold: float, idle: bool
+) -> Command:
+    """The target's own failsafe: level attitude hold with hover thrust (or motors idle).
+
+    PD on the *measured* attitude (no truth): torque = -J (w_n^2 e + 2 zeta w_n omega) with
+    w_n = 8 rad/s, zeta = 0.9 (engineering choice: well inside the seed's attitude bandwidth),
+    e = (phi, theta, psi - psi_hold); thrust = m g / max(cos phi cos theta, 0.5) [N]. On a
+    rates+thrust target: rate set-points -2 e [rad/s], hover thrust as a fraction of max.
+    """
+    m = pm.measurement
+    eul = np.nan_to_num(m.euler_rad[0])
+    rates = np.nan_to_num(m.body_rates_rad_s[0])
+    err = np.array([eul[0], eul[1], float(wrap_angle(np.array([eul[2] - yaw_hold]))[0])])
+    wn, zeta = 8.0, 0.9
+    j = np.asarray(quad.inertia_kg_m2, dtype=np.float64)
+    torque = -j * (wn**2 * err + 2 * zeta * wn * rates)
+    tilt = max(math.cos(eul[0]) * math.cos(eul[1]), 0.5)
+    thrust = quad.mass_kg * quad.gravity_m_s2 / tilt
+    tmax = pp.max_thrust_n(quad)
+    nan3 = np.full((1, 3), np.nan)
+    if idle:
+        thrust, torque = 0.0, np.zeros(3)
+    rates_mode = capability is Capability.RATES_THRUST
+    return Command(
+        thrust_n=np.array([thrust]),
+        torque_nm=nan3.copy() if rates_mode else torque[None, :],
+        rates_sp_rad_s=(np.zeros((1, 3)) if idle else -2.0 * err[None, :]) if rates_mode else nan3.copy(),
+        thrust_normalized=np.array([min(thrust / tmax, 1.0)]) if rates_mode else np.array([np.nan]),
+        euler_sp_rad=np.array([[0.0, 0.0, yaw_hold]]),
+    )
+
+
+@dataclass
+class LoopStats:
+    """What the plant measured about the loop (written into the outcome's ``loop`` object)."""
+
+    latency_us: list[float] = field(default_factory=list)
+    late_commands: int = 0
+    missed_deadlines: int = 0
+    resent_states: int = 0
+    duplicate_commands: int = 0
+    watchdog_tick: int | None = None
+    last_command_tick: int | None = None
+
+    def as_dict(self, rejects: RejectCounter, dropped: int) -> dict[str, Any]:
+        lat = np.asarray(self.latency_us)
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: None)
+        return {
+            "latency_p50_us": pct(50),
+            "latency_p99_us": pct(99),
+            "latency_max_us": float(lat.max()) if lat.size else None,
+            "latency_samples": int(lat.size),
+            "missed_deadlines": self.missed_deadlines,
+            "late_commands": self.late_commands,
+            "dropped_commands": dropped,
+            "rejected": rejects.total,
+            "rejected_by_reason": dict(rejects.counts),
+            "resent_states": self.resent_states,
+            "duplicate_commands": self.duplicate_commands,
+            "watchdog_tick": self.watchdog_tick,
+            "last_command_tick": self.last_command_tick,
+        }
+
+
+def _t3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+class RemoteControllerSide:
+    """Stand-in for :class:`bench.build.ControllerSide` whose law runs in the controller node.
+
+    Has the attributes ``fly`` reads (``t_ticks``, ``ref``, ``attitude_only``, ``events``) and
+    ``step(k, pm) -> Command``. Commands and observer records arrive on Zenoh callbacks,
+    are admitted (``bus.admit_command`` / ``bus.admit``) there and handed over under a lock.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        session: zenoh.Session,
+        topics: VehicleTopics,
+        plant: NodePlantSide,
+        control: NodeControl,
+        cfg: PlantNodeConfig,
+        events: EventPublisher,
+    ) -> None:
+        self.scenario, self.plant, self.control, self.cfg = scenario, plant, control, cfg
+        self.capability = Capability(scenario.capability)
+        self.attitude_only = self.capability is Capability.ATTITUDE_ONLY
+        self.rates_mode = self.capability is Capability.RATES_THRUST
+        dt = 1.0 / scenario.rates.controller_hz
+        self.dt = dt
+        k_total = int(math.floor(scenario.duration_s * scenario.rates.controller_hz + 1e-9)) + 1
+        self.t_ticks = np.arange(k_total, dtype=np.float64) * dt
+        self.ref = sample_reference(scenario.reference, self.t_ticks)
+        self.events: list[Event] = []
+        self._bus_events = events
+        self._published_plant_events = 0
+        quad = plant.quads[0]
+        self.quad = quad
+        self.max_thrust = pp.max_thrust_n(quad)
+        self.limits = command_limits(self.max_thrust, pp.max_torque_nm(quad))
+        self.rejects = RejectCounter("plant")
+        self.guard = TickGuard()
+        self.stats = LoopStats()
+        self.counters = Counters()
+        self.window = LatencyWindow(1000)
+        self._cond = threading.Condition()
+        self._cmd: TorqueCommandMsg | RateCommandMsg | None = None
+        self._cmd_applied = True
+        self._last_cmd_bytes = b""
+        self._dropped = 0
+        self._last_valid_ns = 0
+        self._obs: OrderedDict[int, ObserverMsg] = OrderedDict()
+        self._last_obs: ObserverMsg | None = None
+        self._failsafe_since: float | None = None
+        self._idle = False
+        self._yaw_hold = 0.0
+        self._t_now = 0.0
+        self._pub_state = session.declare_publisher(
+            topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
+        self._sub_obs = session.declare_subscriber(topics.observer, self._on_obs)
+        control.on_arm = self.on_arm
+
+    # -- callbacks (Zenoh threads) ------------------------------------------------------
+    def on_arm(self) -> None:
+        with self._cond:
+            self.guard.reset()
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        with self._cond:
+            if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
+                self.stats.duplicate_commands += 1
+                return
+            msg = admit_command(data, self.limits, self.guard, self.rejects)
+            if msg is None:
+                return
+            if not self._cmd_applied:
+                self._dropped += 1
+            self._cmd, self._cmd_applied = msg, False
+            self._last_cmd_bytes = data
+            self._last_valid_ns = time.monotonic_ns()
+            self._cond.notify_all()
+
+    def _on_obs(self, sample: zenoh.Sample) -> None:
+        msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
+        if msg is None:
+            return
+        with self._cond:
+            self._obs[msg.tick] = msg
+            self._last_obs = msg
+            while len(self._obs) > 64:
+                self._obs.popitem(last=False)
+            self._cond.notify_all()
+
+    # -- tick ---------------------------------------------------------------------------
+    @property
+    def dropped(self) -> int:
+        with self._cond:
+            return self._dropped
+
+    def _truth(self) -> TruthState | None:
+        if not self.cfg.truth:
+            return None
+        x = self.plant.truth()
+        info = self.plant._last_info
+        t3 = _t3
+        z3 = (0.0, 0.0, 0.0)
+        vals = (x.position[0], x.velocity[0], x.euler[0], x.rates[0], x.rotors[0])
+        if not all(np.isfinite(v).all() for v in vals):
+            return None
+        return TruthState(
+            position_ned_m=t3(x.position[0]),
+            velocity_ned_m_s=t3(x.velocity[0]),
+            euler_rad=t3(x.euler[0]),
+            body_rates_rad_s=t3(x.rates[0]),
+            rotor_speed_rad_s=tuple(float(w) for w in x.rotors[0]),  # type: ignore[arg-type]
+            rotor_saturated=bool(info.saturated[0]) if info is not None else False,
+            wind_ned_m_s=t3(info.wind_ned_m_s[0]) if info is not None else z3,
+            disturbance_position_m_s2=t3(info.disturbance_accel_ned_m_s2[0]) if info is not None else z3,
+            disturbance_attitude_rad_s2=t3(info.disturbance_ang_accel_rad_s2[0]) if info is not None else z3,
+        )
+
+    def _publish_new_events(self) -> None:
+        evs = self.plant.events
+        while self._published_plant_events < len(evs):
+            self._bus_events.publish_event(evs[self._published_plant_events])
+            self._published_plant_events += 1
+
+    def _event(self, t: float, kind: str, message: str) -> None:
+        ev = Event(t, kind, message)
+        self.events.append(ev)
+        self._bus_events.publish_event(ev)
+
+    def _end(self, reason: str) -> None:
+        if self.plant.end_reason is None:
+            self.plant.end_reason = reason
+
+    def _check_operator(self, t: float) -> bool:
+        """A STOP or KILL request ends the run at this tick with motors idle; True if so."""
+        st = self.control.state
+        if st not in (NodeState.FAULT, NodeState.STOPPED):
+            return False
+        if self.plant.end_reason is None:
+            killed = st is NodeState.FAULT
+            self._event(
+                t, "killed" if killed else "stopped", "operator " + ("kill: motors cut" if killed else "stop")
+            )
+            self._end("killed" if killed else "stopped")
+        self._idle = True
+        return True
+
+    def step(self, k: int, pm: PlantMeasurement) -> Command:
+        t = float(self.t_ticks[k])
+        self._t_now = t
+        self.counters.ticks = k + 1
+        self._publish_new_events()
+        self._check_operator(t)
+        if self._idle:
+            return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=True)
+        if self._failsafe_since is not None:
+            return self._failsafe(t, pm)
+        msg = state_msg(k, t, pm, self._truth())
+        data = encode(msg)
+        self._pub_state.put(data)
+        if self.cfg.mode == "lockstep":
+            got = self._wait_lockstep(k, data)
+        else:
+            got = self._wait_realtime(k)
+        if got is None and self._check_operator(t):
+            return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=True)
+        if got is None:
+            waited = (
+                (time.monotonic_ns() - self._last_valid_ns) / 1e9 if self._last_valid_ns else float("nan")
+            )
+            self.stats.watchdog_tick = k
+            self._yaw_hold = float(np.nan_to_num(pm.measurement.euler_rad[0, 2]))
+            self._event(
+                t,
+                "watchdog",
+                f"no valid command for tick {k} (last command tick {self.stats.last_command_tick}, "
+                f"{waited:.3f} s since the last valid one; timeout {self.cfg.watchdog} s): "
+                f"failsafe level hold "
+                f"with hover thrust for {self.cfg.failsafe_grace_s} s, then motors idle",
+            )
+            self._failsafe_since = t
+            return self._failsafe(t, pm)
+        cmd, obs = got
+        now = time.monotonic_ns()
+        lat = (now - msg.t_mono_ns) / 1e3
+        if cmd.state_seq == k:
+            self.stats.latency_us.append(lat)
+            self.window.add(lat)
+        if self.cfg.mode == "realtime" and self.plant.pacer is not None and self.plant.pacer.t0 is not None:
+            if time.perf_counter() > self.plant.pacer.target(t) + self.dt:
+                self.stats.missed_deadlines += 1
+                self.counters.missed_deadlines += 1
+        self.stats.last_command_tick = cmd.state_seq
+        return command_from_msgs(cmd, obs, max_thrust_n=self.max_thrust)
+
+    def _failsafe(self, t: float, pm: PlantMeasurement) -> Command:
+        assert self._failsafe_since is not None
+        if t - self._failsafe_since >= self.cfg.failsafe_grace_s - 1e-9:
+            self._event(t, "failsafe_idle", "failsafe grace period over: motors idle")
+            self._idle = True
+            self._end("watchdog")
+        return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=self._idle)
+
+    def _take(self) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None]:
+        cmd = self._cmd
+        assert cmd is not None
+        self._cmd_applied = True
+        obs = self._obs.get(cmd.tick, self._last_obs)
+        return cmd, obs
+
+    def _wait_lockstep(
+        self, k: int, data: bytes
+    ) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
+        first = self.stats.last_command_tick is None
+        timeout = self.cfg.first_command_s if first else self.cfg.watchdog
+        t_end = time.monotonic() + timeout
+        next_resend = time.monotonic() + self.cfg.resend_s
+
+        def ready() -> bool:
+            c = self._cmd
+            return c is not None and c.state_seq == k and c.tick in self._obs
+
+        with self._cond:
+            while not ready():
+                now = time.monotonic()
+                if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
+                    return None
+                if now >= next_resend:
+                    self._cond.release()
+                    try:
+                        self._pub_state.put(data)
+                        self.stats.resent_states += 1
+                    finally:
+                        self._cond.acquire()
+                    next_resend = now + self.cfg.resend_s
+                self._cond.wait(min(t_end, next_resend) - now)
+            return self._take()
+
+    def _wait_realtime(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
+        pacer = self.plant.pacer
+        assert pacer is not None and pacer.t0 is not None
+        t = float(self.t_ticks[k])
+        apply_at = pacer.target(t) + self.cfg.deadline_frac * self.dt
+        with self._cond:
+            while True:
+                c = self._cmd
+                if c is not None and c.state_seq >= k:
+                    break
+                rest = apply_at - time.perf_counter()
+                if rest <= 0:
+                    break
+                self._cond.wait(rest)
+            c = self._cmd
+            if c is None or c.state_seq < k:
+                self.stats.late_commands += 1
+                self.counters.late += 1
+            since_ns = self._last_valid_ns or self._start_ns
+            if (time.monotonic_ns() - since_ns) / 1e9 > self.cfg.watchdog:
+                return None
+            if c is None:
+                return self._hold(k)
+            return self._take()
+
+    _start_ns = 0
+
+    def _hold(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None]:
+        """Before the first command in realtime: a disarmed record (motors idle would drop the
+        vehicle), so hold hover thrust as a level command until the controller answers."""
+        hover = TorqueCommandMsg(
+            seq=0,
+            t_sim_us=0,
+            t_mono_ns=0,
+            tick=0,
+            state_seq=k - 1 if k else 0,
+            armed=True,
+            thrust_n=self.quad.mass_kg * self.quad.gravity_m_s2,
+            torque_nm=(0.0, 0.0, 0.0),
+        )
+        if self.rates_mode:
+            return RateCommandMsg(
+                seq=0,
+                t_sim_us=0,
+                t_mono_ns=0,
+                tick=0,
+                state_seq=hover.state_seq,
+                armed=True,
+                rates_sp_rad_s=(0.0, 0.0, 0.0),
+                thrust_normalized=hover.thrust_n / self.max_thrust,
+            ), None
+        return hover, None
+
+    def start_clock(self) -> None:
+        self._start_ns = time.monotonic_ns()
+
+    def close(self) -> None:
+        for d in (self._sub_cmd, self._sub_obs, self._pub_state):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+
+
+def wait_peers(
+    session: zenoh.Session, topics: VehicleTopics, peers: tuple[str, ...], timeout_s: float
+) -> dict[str, ControlReplyMsg]:
+    """Query each peer's ready key until it answers accepted (or ``timeout_s``).
+
+    A reply on a peer link arrives after the declarations the peer made before it, so its
+    subscriptions are known here before the first tick is published.
+    """
+    out: dict[str, ControlReplyMsg] = {}
+    t_end = time.monotonic() + timeout_s
+    for peer in peers:
+        while True:
+            try:
+                r = request(session, topics.ready(peer), b"", 0.5)
+                if r[0].ok is not None:
+                    rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
+                    if rep.accepted:
+                        out[peer] = rep
+                        break
+            except BusError:
+                pass
+            if time.monotonic() > t_end:
+                raise TimeoutError(f"peer node '{peer}' never became ready within {timeout_s} s")
+            time.sleep(0.02)
+    return out
+
+
+def outcome_record(o: RunOutcome, loop: dict[str, Any], mode: str) -> dict[str, Any]:
+    """JSON-able record of a node run: exact metrics (floats round-trip through JSON) + loop."""
+    return {
+        "scenario": o.scenario.name,
+        "controller": o.controller,
+        "mode": mode,
+        "exit_reasons": o.exit_reasons,
+        "exit_times_s": o.exit_times_s.tolist(),
+        "metrics": {k: v.tolist() for k, v in o.metrics.items()},
+        "sim_s": o.sim_s,
+        "wall_s": o.wall_s,
+        "rejected_commands": o.rejected_commands,
+        "events": [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in o.events],
+        "loop": loop,
+    }
+
+
+def outcome_from_record(rec: dict[str, Any], scenario: Scenario) -> RunOutcome:
+    """Inverse of :func:`outcome_record` (what ``bench up`` prints)."""
+    return RunOutcome(
+        scenario=scenario,
+        controller=rec["controller"],
+        n=len(rec["exit_reasons"]),
+        exit_reasons=list(rec["exit_reasons"]),
+        exit_times_s=np.asarray(rec["exit_times_s"], dtype=np.float64),
+        metrics={k: np.asarray(v, dtype=np.float64) for k, v in rec["metrics"].items()},
+        sim_s=float(rec["sim_s"]),
+        wall_s=float(rec["wall_s"]),
+        rejected_commands=int(rec["rejected_commands"]),
+        events=[Event(e["t_s"], e["kind"], e["message"]) for e in rec["events"]],
+    )
+
+
+def main(
+    conf: zenoh.Config,
+    scenario: Scenario,
+    *,
+    controller: str | None = None,
+    vehicle: str = "uav1",
+    node: str = "plant",
+    cfg: PlantNodeConfig | None = None,
+    out: Path | None = None,
+    start_timeout_s: float = 120.0,
+    autostart: bool = False,
+) -> RunOutcome | None:
+    """Serve one run of ``scenario`` as the plant node; return its outcome (None if never started).
+
+    Parameters
+    ----------
+    conf : zenoh.Config
+        Session configuration (``bench.remote.session_config``).
+    scenario : Scenario
+        The scenario (the controller node loads the same file, overrides and seed).
+    controller : str, optional
+        Controller name for the outcome's label (the law itself runs in the controller node).
+    vehicle, node : str
+        Key names (``bench/<vehicle>/...``, node name for ``ctl``/``ready``/``health``).
+    cfg : PlantNodeConfig
+        Mode, watchdog, failsafe and pacing settings.
+    out : Path, optional
+        Directory for ``plant_outcome.json``.
+    start_timeout_s : float
+        [s, wall] How long to wait for ARM + START before giving up.
+    autostart : bool
+        Arm and start without waiting for control requests (tests and single-node use).
+    """
+    cfg = cfg or PlantNodeConfig()
+    if cfg.mode not in ("lockstep", "realtime"):
+        raise ValueError(f"mode {cfg.mode!r}")
+    topics = VehicleTopics(vehicle)
+    pacer = Pacer() if cfg.mode == "realtime" else None
+    plant = NodePlantSide(scenario, pacer)
+    name = controller or scenario.controller
+    with zenoh.open(conf) as session:
+        control = NodeControl(
+            session, topics, node, ready_message=lambda: CAPABILITY_PREFIX + scenario.capability
+        )
+        events = EventPublisher(session, topics)
+        ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)
+        hb = Heartbeat(
+            session, topics, node, control, ctrl.counters, ctrl.window, ctrl.rejects, lambda: ctrl._t_now
+        )
+        try:
+            control.set_state(NodeState.READY)
+            if autostart:
+                control.set_state(NodeState.RUNNING)
+            st = control.wait_for({NodeState.RUNNING, NodeState.FAULT, NodeState.STOPPED}, start_timeout_s)
+            if st is not NodeState.RUNNING:
+                _LOG.warning("plant node: not started (state %s)", st.name)
+                return None
+            wait_peers(session, topics, cfg.peers, 30.0)
+            events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
+            ctrl.start_clock()
+            outcome = fly(scenario, name, plant, ctrl, record=False)  # type: ignore[arg-type]  # duck-typed side
+            ctrl._publish_new_events()
+            reason = outcome.exit_reasons[0]
+            t_end = float(outcome.exit_times_s[0])
+            events.publish(t_end, "exit", plant.exit_message(reason), exit_reason=reason)
+            loop = ctrl.stats.as_dict(ctrl.rejects, ctrl.dropped)
+            loop["rejected"] += control.rejects.total
+            loop["mode"] = cfg.mode
+            loop["rate_hz"] = scenario.rates.controller_hz
+            loop["watchdog_s"] = cfg.watchdog
+            outcome.rejected_commands += ctrl.rejects.total
+            if out is not None:
+                write_json(Path(out) / "plant_outcome.json", outcome_record(outcome, loop, cfg.mode))
+            outcome_loop[id(outcome)] = loop
+            if control.state is NodeState.RUNNING:
+                control.set_state(NodeState.STOPPED)
+            return outcome
+        finally:
+            hb.close()
+            ctrl.close()
+            control.close()
+
+
+#: Loop statistics of outcomes returned by :func:`main` in this process (tests read it).
+outcome_loop: dict[int, dict[str, Any]] = {}
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m plant.node", description="the simulated plant as a Zenoh node"
+    )
+    add_common_args(p, default_node="plant")
+    p.add_argument("--controller", help="controller name (label of the outcome; default: the scenario's)")
+    p.add_argument(
+        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
+    )
+    p.add_argument("--failsafe-grace-s", type=float, default=0.5)
+    p.add_argument(
+        "--peers", default="controller", help="comma-separated nodes to await before the first tick"
+    )
+    p.add_argument("--out", help="directory for plant_outcome.json")
+    p.add_argument("--autostart", action="store_true", help="run without waiting for arm/start requests")
+    p.add_argument("--no-truth", action="store_true", help="publish no ground truth (recorder gets none)")
+    return p
+
+
+def cli(argv: list[str] | None = None) -> int:
+    args = build_arg_parser().parse_args(argv)
+    setup_logging(args.log_level)
+    scenario = load_scenario(args.scenario, scenario_overrides(args))
+    cfg = PlantNodeConfig(
+        mode=args.mode,
+        watchdog_s=args.watchdog_s,
+        failsafe_grace_s=args.failsafe_grace_s,
+        peers=tuple(p for p in args.peers.split(",") if p),
+        truth=not args.no_truth,
+    )
+    o = main(
+        session_config(args.zenoh),
+        scenario,
+        controller=args.controller,
+        vehicle=args.vehicle,
+        node=args.node,
+        cfg=cfg,
+        out=Path(args.out) if args.out else None,
+        autostart=args.autostart,
+    )
+    if o is None:
+        return 1
+    print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s simulated", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -1,0 +1,445 @@
+"""`bench up`: launch plant, controller and recorder as separate processes over Zenoh, run, tear down.
+
+``bench up SCENARIO [--target sim] [--realtime] [--view [web|native]] [--controller C] [--seed N]
+[--set k=v] [--out DIR] [--json]``:
+
+1. opens its own loopback Zenoh peer (the rendezvous: every node connects to it; gossip makes the
+   peers a full mesh, so state and commands go plant <-> controller directly);
+2. starts ``python -m plant.node``, ``python -m controller.node`` and ``python -m bench.recorder``
+   with this interpreter (each in its own process group, killed if ``bench up`` dies);
+3. polls each node's ready queryable (``bench/<vehicle>/ready/<node>``) until all answer
+   accepted, or names the node that never came up;
+4. arms and starts the plant (control queries); waits for it to finish the run;
+5. stops controller and recorder (STOP), then SIGTERM, then SIGKILL after a timeout;
+6. prints the summary of ``bench run`` (``--json``: the same object plus ``loop``).
+
+``bench node plant|controller|recorder ARGS...`` runs one node in the foreground.
+The functions the lead's ``bench/cli.py`` registers: :func:`add_up_parser`, :func:`add_node_parser`,
+:func:`cmd_up`, :func:`cmd_node`. Standalone: ``python -m bench.up up hover_smoke``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
+NODES = ("plant", "controller", "recorder")
+
+
+class NodeNeverReady(RuntimeError):
+    """A node did not answer its ready query in time (or its process died first)."""
+
+
+def add_up_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``up`` on a sub-parsers object (``bench/cli.py``)."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "up", help="fly one scenario with plant, controller and recorder as separate Zenoh processes"
+    )
+    p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
+    p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
+    p.add_argument("--seed", type=int, help="override the scenario's random seed")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
+    )
+    p.add_argument(
+        "--out", help="directory for the recording and node logs (default: runs/<scenario>-<controller>-up)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (bench run's, plus `loop`)")
+    p.add_argument(
+        "--target", default="sim", choices=("sim", "rig", "flight"), help="plant process (sim only so far)"
+    )
+    p.add_argument(
+        "--realtime", action="store_true", help="pace the plant by the wall clock (default: lockstep)"
+    )
+    p.add_argument(
+        "--view", nargs="?", const="web", choices=("web", "native"), help="stream to a live Rerun viewer"
+    )
+    p.add_argument(
+        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
+    )
+    p.add_argument("--vehicle", default="uav1")
+    p.add_argument(
+        "--ready-timeout-s", type=float, default=90.0, help="[s] wait for every node's ready reply"
+    )
+    p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
+    return p
+
+
+def add_node_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``node`` (``bench node plant|controller|recorder ARGS...``)."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "node", help="run one bench node in the foreground (-h after the kind)"
+    )
+    p.add_argument("kind", choices=NODES)
+    p.add_argument("node_args", nargs=argparse.REMAINDER, help="the node's own arguments (e.g. --scenario X)")
+    return p
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    """Run one node with its own argument list."""
+    argv = list(args.node_args)
+    if args.kind == "plant":
+        from bench.plant_node import cli
+    elif args.kind == "controller":
+        from bench.controller_node import cli
+    else:
+        from bench.recorder import cli
+    return cli(argv)
+
+
+# ----------------------------------------------------------------------------- processes
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    os.setpgrp()
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class NodeProcess:
+    """One node's subprocess with its log file."""
+
+    def __init__(self, name: str, argv: list[str], log: Path) -> None:
+        self.name, self.log = name, log
+        log.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = log.open("wb")
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        self.proc = subprocess.Popen(
+            [sys.executable, *argv],
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent,
+            env=env,
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, n: int = 12) -> str:
+        try:
+            lines = self.log.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    def stop(self, grace_s: float = 5.0, term_s: float = 3.0) -> int:
+        """Wait ``grace_s`` for a clean exit, then SIGTERM the group, then SIGKILL it."""
+        try:
+            return self.proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            pass
+        for sig, wait in ((signal.SIGTERM, term_s), (signal.SIGKILL, 5.0)):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, sig)
+            try:
+                return self.proc.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.proc.wait()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeout_s: float) -> dict[str, Any]:
+    """Poll every node's ready queryable until accepted; raise :class:`NodeNeverReady` naming the node.
+
+    Uses control queries (``bench.zenoh_util.request``), never sleeps as a handshake: a short
+    pause between polls only spaces the queries.
+    """
+    from bench.zenoh_util import request
+    from bus import ControlReplyMsg, VehicleTopics, decode_as
+    from bus.errors import BusError
+
+    topics = VehicleTopics(vehicle)
+    replies: dict[str, Any] = {}
+    t_end = time.monotonic() + timeout_s
+    last: dict[str, str] = {n: "nobody listening" for n in procs}
+    while len(replies) < len(procs):
+        for name, p in procs.items():
+            if name in replies:
+                continue
+            if not p.alive():
+                raise NodeNeverReady(
+                    f"node '{name}' exited (code {p.proc.returncode}) before it was ready; "
+                    f"log {p.log}:\n{p.tail()}"
+                )
+            try:
+                r = request(session, topics.ready(name), b"", 0.5)
+                if r[0].ok is not None:
+                    rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
+                    if rep.accepted:
+                        replies[name] = rep
+                    else:
+                        last[name] = f"state {rep.state.name}"
+            except BusError as exc:
+                last[name] = type(exc).__name__ + ": " + str(exc)
+        if time.monotonic() > t_end:
+            missing = [n for n in procs if n not in replies]
+            raise NodeNeverReady(
+                "; ".join(
+                    f"node '{n}' never came up within {timeout_s:g} s ({last[n]}); log {procs[n].log}"
+                    for n in missing
+                )
+            )
+        if len(replies) < len(procs):
+            time.sleep(0.05)
+    return replies
+
+
+def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, str]:
+    from bench.zenoh_util import control
+    from bus import VehicleTopics
+    from bus.errors import BusError, NobodyListening
+
+    try:
+        rep = control(session, VehicleTopics(vehicle).ctl(node), verb, requester="operator", timeout_s=2.0)
+    except NobodyListening:
+        return False, f"{node}: nobody listening"
+    except BusError as exc:
+        return False, f"{node}: {exc}"
+    return rep.accepted, rep.message
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    """Launch, run and tear down one scenario over Zenoh (see the module docstring)."""
+    from bench.cli import UsageError, emit_json
+    from bench.commands import _controller_name, _scenario, outcome_json, print_summary
+    from bench.schema import SchemaError
+
+    if args.target != "sim":
+        print(
+            f"bench up: error: --target {args.target} is not yet supported by bench up "
+            "(the rig/flight adapters "
+            "exist, see docs/rig.md, docs/flight.md; use --target sim)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    try:
+        scenario = _scenario(args)
+        name = _controller_name(args.controller or scenario.controller)
+    except (SchemaError, UsageError) as exc:
+        print(f"bench up: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{name}-up"
+    out.mkdir(parents=True, exist_ok=True)
+    mode = "realtime" if args.realtime else "lockstep"
+    hub = _free_port()
+    common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
+    for ov in args.overrides:
+        common += ["--set", ov]
+    if args.seed is not None:
+        common += ["--seed", str(args.seed)]
+    plant_argv = [
+        "-m",
+        "plant.node",
+        *common,
+        "--zenoh",
+        f"{_free_port()}:{hub}",
+        "--controller",
+        name,
+        "--out",
+        str(out),
+        "--peers",
+        "controller" if args.no_recorder else "controller,recorder",
+    ]
+    if args.watchdog_s is not None:
+        plant_argv += ["--watchdog-s", str(args.watchdog_s)]
+    argvs = {
+        "plant": plant_argv,
+        "controller": [
+            "-m",
+            "controller.node",
+            *common,
+            "--zenoh",
+            f"{_free_port()}:{hub}",
+            "--controller",
+            name,
+        ],
+    }
+    if not args.no_recorder:
+        argvs["recorder"] = [
+            "-m",
+            "bench.recorder",
+            *common,
+            "--zenoh",
+            f"{_free_port()}:{hub}",
+            "--controller",
+            name,
+            "--out",
+            str(out / "recorder"),
+        ]
+        if args.view:
+            argvs["recorder"] += ["--view", args.view]
+    for f in ("plant_outcome.json",):
+        with contextlib.suppress(FileNotFoundError):
+            (out / f).unlink()
+
+    from bench.remote import session_config
+    from bench.zenoh_util import subscribe
+    from bus import ControlVerb, HealthMsg, RejectCounter
+
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    procs: dict[str, NodeProcess] = {}
+    health: dict[str, HealthMsg] = {}
+    notes: list[str] = []
+    import zenoh
+
+    try:
+        with zenoh.open(session_config(str(hub))) as session:
+            sub = subscribe(
+                session,
+                f"bench/{args.vehicle}/health/*",
+                HealthMsg,
+                lambda _k, m: health.__setitem__(m.node, m),
+                RejectCounter("bench-up"),
+            )
+            for node, argv in argvs.items():
+                procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
+            try:
+                wait_ready(session, args.vehicle, procs, args.ready_timeout_s)
+            except NodeNeverReady as exc:
+                print(f"bench up: error: {exc}", file=sys.stderr)
+                return EXIT_BAD_RUN
+            if "recorder" in procs:
+                _print_view_url(procs["recorder"])
+            for verb in (ControlVerb.ARM, ControlVerb.START):
+                ok, why = _control(session, args.vehicle, "plant", verb)
+                if not ok:
+                    print(f"bench up: error: plant refused {verb.name}: {why}", file=sys.stderr)
+                    return EXIT_BAD_RUN
+            limit = scenario.duration_s * (3.0 if args.realtime else 50.0) + 120.0
+            try:
+                procs["plant"].proc.wait(limit)
+            except subprocess.TimeoutExpired:
+                notes.append(f"plant did not finish within {limit:.0f} s; stopped")
+                _control(session, args.vehicle, "plant", ControlVerb.STOP)
+            for node in ("controller", "recorder"):
+                if node in procs and procs[node].alive():
+                    ok, why = _control(session, args.vehicle, node, ControlVerb.STOP)
+                    if not ok:
+                        notes.append(f"stop {why}")
+            time.sleep(0.0)
+            del sub
+    except KeyboardInterrupt:
+        print("bench up: interrupted; stopping the nodes", file=sys.stderr)
+        return 130
+    finally:
+        for p in procs.values():
+            p.stop(grace_s=10.0)
+            p.close()
+        signal.signal(signal.SIGTERM, old_term)
+    return _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
+
+
+def _raise_interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _print_view_url(p: NodeProcess) -> None:
+    for line in p.tail(50).splitlines():
+        if "live view:" in line:
+            print(line.strip(), flush=True)
+
+
+def _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json) -> int:  # type: ignore[no-untyped-def]
+    from bench.plant_node import outcome_from_record
+
+    path = out / "plant_outcome.json"
+    if not path.exists():
+        print(
+            f"bench up: error: the plant wrote no outcome ({path}); "
+            f"log {procs['plant'].log}:\n{procs['plant'].tail()}",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_RUN
+    rec = json.loads(path.read_text())
+    outcome = outcome_from_record(rec, scenario)
+    loop: dict[str, Any] = dict(rec["loop"])
+    ctrl_h = health.get("controller")
+    loop["dropped"] = int(loop.get("dropped_commands", 0)) + (ctrl_h.dropped if ctrl_h is not None else 0)
+    loop["controller_rejected"] = ctrl_h.rejected if ctrl_h is not None else None
+    recording: dict[str, str] = {}
+    summary_path = out / "recorder" / "recorder_summary.json"
+    if summary_path.exists():
+        rs = json.loads(summary_path.read_text())
+        loop["recorder_gaps"] = rs["total_gaps"]
+        loop["recorder_missing"] = rs["total_missing"]
+        loop["recorder_rejected"] = rs["rejected"]
+        if rs.get("rrd"):
+            recording["rrd"] = rs["rrd"]
+        recording["parquet"] = str(out / "recorder")
+    else:
+        loop["recorder_gaps"] = None
+    loop["exit_codes"] = {n: p.proc.returncode for n, p in procs.items()}
+    if notes:
+        loop["notes"] = notes
+    if args.json:
+        obj = outcome_json(outcome, recording)
+        obj["loop"] = _clean(loop)
+        emit_json(obj)
+    else:
+        print_summary(outcome, recording)
+        lat = loop
+        print(
+            f"loop ({lat['mode']}, {lat['rate_hz']:g} Hz): latency p50 {_us(lat['latency_p50_us'])} p99 "
+            f"{_us(lat['latency_p99_us'])} max {_us(lat['latency_max_us'])} us; "
+            f"missed deadlines {lat['missed_deadlines']}, "
+            f"late {lat['late_commands']}, dropped {lat['dropped']}, rejected {lat['rejected']}, "
+            f"recorder gaps {lat['recorder_gaps']}"
+        )
+        for n in notes:
+            print(f"note: {n}")
+    return EXIT_OK if outcome.exit_reasons[0] == "completed" else EXIT_BAD_RUN
+
+
+def _us(v: float | None) -> str:
+    return "-" if v is None else f"{v:.0f}"
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, float):
+        return o if o == o and abs(o) != float("inf") else None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_clean(v) for v in o]
+    return o
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m bench.up", description="bench up / bench node")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_up_parser(sub)
+    add_node_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return cmd_up(args) if args.command == "up" else cmd_node(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["NodeNeverReady", "add_node_parser", "add_up_parser", "cmd_node", "cmd_up", "main"]

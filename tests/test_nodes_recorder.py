@@ -1,0 +1,223 @@
+"""The recorder node: every sequence number on disk, gaps reported, readable after kill -9."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from bench import recorder
+from bench.remote import session_config
+from bench.scenario import load_scenario
+from bench.zenoh_util import request
+from bus import EventMsg, ObserverMsg, StateMsg, TorqueCommandMsg, TruthState, VehicleTopics, encode
+from bus.errors import BusError
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.sockets
+TOPICS = VehicleTopics("uav1")
+
+
+def _state(k: int) -> StateMsg:
+    t = k * 0.002
+    z3 = (0.0, 0.0, 0.0)
+    return StateMsg(
+        seq=k,
+        t_sim_us=round(t * 1e6),
+        t_mono_ns=time.monotonic_ns(),
+        position_ned_m=(0.1 * t, 0.0, -2.0),
+        velocity_ned_m_s=(float("nan"),) * 3,
+        euler_rad=(0.0, 0.01, 0.0),
+        body_rates_rad_s=z3,
+        fresh_position=True,  # type: ignore[arg-type]
+        truth=TruthState(
+            position_ned_m=(0.1 * t, 0.0, -2.0),
+            velocity_ned_m_s=z3,
+            euler_rad=z3,
+            body_rates_rad_s=z3,
+            rotor_speed_rad_s=(600.0,) * 4,
+            rotor_saturated=False,
+            wind_ned_m_s=z3,  # type: ignore[arg-type]
+            disturbance_position_m_s2=z3,
+            disturbance_attitude_rad_s2=z3,
+        ),
+    )
+
+
+def _cmd(k: int) -> TorqueCommandMsg:
+    return TorqueCommandMsg(
+        seq=k,
+        t_sim_us=round(k * 2000),
+        t_mono_ns=time.monotonic_ns(),
+        tick=k,
+        state_seq=k,
+        armed=True,
+        thrust_n=17.6,
+        torque_nm=(0.0, 0.01, 0.0),
+    )
+
+
+def _obs(k: int) -> ObserverMsg:
+    n3 = (float("nan"),) * 3
+    return ObserverMsg(
+        seq=k,
+        t_sim_us=round(k * 2000),
+        t_mono_ns=time.monotonic_ns(),
+        tick=k,
+        sliding_attitude_rad_s=n3,  # type: ignore[arg-type]
+        sliding_position_m_s=n3,
+        disturbance_est_attitude_rad_s2=n3,
+        disturbance_est_position_m_s2=n3,  # type: ignore[arg-type]
+        velocity_est_ned_m_s=n3,
+        euler_sp_rad=(0.0, 0.0, 0.0),
+    )  # type: ignore[arg-type]
+
+
+def _wait_ready(session: zenoh.Session, node: str = "recorder", timeout_s: float = 60.0) -> None:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        try:
+            if request(session, TOPICS.ready(node), b"", 0.5)[0].ok is not None:
+                return
+        except BusError:
+            pass
+        time.sleep(0.05)
+    raise AssertionError(f"{node} never ready")
+
+
+def _publish(session: zenoh.Session, ks, period_s: float = 0.0, stop: threading.Event | None = None) -> int:  # type: ignore[no-untyped-def]
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {
+        n: session.declare_publisher(k, congestion_control=block)
+        for n, k in (("s", TOPICS.state), ("c", TOPICS.cmd), ("o", TOPICS.observer))
+    }
+    n = 0
+    for k in ks:
+        if stop is not None and stop.is_set():
+            break
+        pubs["s"].put(encode(_state(k)))
+        pubs["c"].put(encode(_cmd(k)))
+        pubs["o"].put(encode(_obs(k)))
+        n += 1
+        if period_s:
+            time.sleep(period_s)
+    return n
+
+
+def _exit_event(session: zenoh.Session, t_s: float) -> None:
+    session.put(
+        TOPICS.event,
+        encode(
+            EventMsg(
+                seq=0,
+                t_sim_us=round(t_s * 1e6),
+                t_mono_ns=1,
+                kind="exit",
+                message="end",
+                exit_reason="completed",
+            )
+        ),
+    )
+
+
+def _record_in_thread(tmp_path: Path, port: int, rrd: bool = True) -> tuple[threading.Thread, dict]:  # type: ignore[type-arg]
+    out: dict = {}  # type: ignore[type-arg]
+    s = load_scenario("hover_smoke", ["duration_s=2"])
+
+    def target() -> None:
+        out["summary"] = recorder.main(session_config(str(port)), s, tmp_path, max_s=60.0, rrd=rrd)
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    return th, out
+
+
+def test_recorder_files_hold_every_sequence_number_of_a_short_run(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    th, out = _record_in_thread(tmp_path, port)
+    with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+        _wait_ready(session)
+        n = _publish(session, range(600))
+        _exit_event(session, 1.2)
+        th.join(60)
+    summary = out["summary"]
+    for table in ("state", "torque_command", "observer"):
+        seqs = recorder.read_table(tmp_path / table).column("seq").to_numpy()
+        np.testing.assert_array_equal(np.sort(seqs), np.arange(n))
+    assert summary["total_gaps"] == 0 and summary["rejected"] == 0
+    assert (
+        json.loads((tmp_path / "recorder_summary.json").read_text())["streams"]["state:state"]["count"] == n
+    )
+    from rerun.chunk import RrdReader
+
+    paths = {c.entity_path for c in RrdReader(tmp_path / "run.rrd").stream().to_chunks()}
+    assert any("world/vehicle" in p for p in paths)
+
+
+def test_recorder_reports_gaps_and_counts_garbage(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    th, out = _record_in_thread(tmp_path, port, rrd=False)
+    with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+        _wait_ready(session)
+        _publish(session, [k for k in range(100) if k not in (10, 11, 50)])
+        session.put(TOPICS.state, b"\x00garbage")
+        _exit_event(session, 0.2)
+        th.join(60)
+    st = out["summary"]["streams"]["state:state"]
+    assert st["gaps"] == 2 and st["gap_ranges"] == [[10, 11], [50, 50]] and st["missing"] == 3
+    assert out["summary"]["rejected"] == 1
+
+
+@pytest.mark.slow
+def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bench.recorder",
+            "--scenario",
+            "hover_smoke",
+            "--zenoh",
+            str(port),
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+            _wait_ready(session)
+            stop = threading.Event()
+            pub = threading.Thread(target=_publish, args=(session, range(100000), 0.002, stop), daemon=True)
+            pub.start()
+            t_end = time.monotonic() + 30
+            while (
+                not len(list((tmp_path / "state").glob("part-*.parquet"))) >= 2 and time.monotonic() < t_end
+            ):
+                time.sleep(0.05)
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+            stop.set()
+            pub.join(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    seqs = np.sort(recorder.read_table(tmp_path / "state").column("seq").to_numpy())
+    assert seqs.size > 0
+    np.testing.assert_array_equal(seqs, np.arange(seqs.size))  # a contiguous prefix from 0
+    from rerun.chunk import RrdReader
+
+    chunks = list(RrdReader(tmp_path / "run.rrd").stream().to_chunks())
+    assert chunks  # the .rrd written before the kill reads back without a footer

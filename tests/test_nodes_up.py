@@ -1,0 +1,132 @@
+"""`bench up` end to end, the ready handshake, control requests and the capability check."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from bench import controller_node, up
+from bench.remote import CAPABILITY_PREFIX, NodeControl, session_config
+from bench.scenario import load_scenario
+from bus import ControlVerb, NodeState, VehicleTopics
+
+pytestmark = pytest.mark.sockets
+
+
+@pytest.mark.slow
+def test_bench_up_flies_hover_smoke_and_prints_the_run_json_with_loop(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    args = up.build_parser().parse_args(
+        [
+            "up",
+            "hover_smoke",
+            "--set",
+            "duration_s=1.5",
+            "--out",
+            str(tmp_path),
+            "--json",
+            "--watchdog-s",
+            "5",
+        ]
+    )
+    rc = up.cmd_up(args)
+    out = capsys.readouterr().out.strip().splitlines()[-1]
+    obj = json.loads(out)
+    assert rc == 0, obj
+    assert obj["scenario"] == "hover_smoke" and obj["exit_reason"] == "completed"
+    assert set(obj["metrics"]) == {"x", "y", "z", "phi", "theta", "psi"}
+    loop = obj["loop"]
+    for key in (
+        "latency_p50_us",
+        "latency_p99_us",
+        "latency_max_us",
+        "missed_deadlines",
+        "dropped",
+        "rejected",
+        "recorder_gaps",
+    ):
+        assert key in loop
+    assert loop["recorder_gaps"] == 0 and loop["rejected"] == 0
+    assert loop["exit_codes"] == {"plant": 0, "controller": 0, "recorder": 0}
+    assert Path(obj["recording"]["rrd"]).exists()
+
+
+def test_bench_up_refuses_hardware_targets_with_exit_2(capsys) -> None:  # type: ignore[no-untyped-def]
+    args = up.build_parser().parse_args(["up", "hover_smoke", "--target", "rig"])
+    assert up.cmd_up(args) == 2
+    assert "not yet supported by bench up" in capsys.readouterr().err
+
+
+def test_ready_handshake_names_the_node_that_never_came_up(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    silent = up.NodeProcess("controller", ["-c", "import time; time.sleep(60)"], tmp_path / "c.log")
+    dead = up.NodeProcess("recorder", ["-c", "raise SystemExit(3)"], tmp_path / "r.log")
+    try:
+        with zenoh.open(session_config(str(port))) as session:
+            with pytest.raises(up.NodeNeverReady, match="node 'controller' never came up"):
+                up.wait_ready(session, "uav1", {"controller": silent}, timeout_s=1.0)
+            dead.proc.wait(10)
+            with pytest.raises(up.NodeNeverReady, match="node 'recorder' exited"):
+                up.wait_ready(session, "uav1", {"recorder": dead}, timeout_s=5.0)
+    finally:
+        for p in (silent, dead):
+            p.stop(grace_s=0.1)
+            p.close()
+
+
+def test_control_requests_follow_the_life_cycle_and_nobody_listening_is_reported(free_port) -> None:  # type: ignore[no-untyped-def]
+    pa, pb = free_port(), free_port()
+    with zenoh.open(session_config(str(pa))) as node_s, zenoh.open(session_config(f"{pb}:{pa}")) as op:
+        ctl = NodeControl(node_s, VehicleTopics("uav1"), "plant")
+        ctl.set_state(NodeState.READY)
+        up.wait_ready(op, "uav1", {"plant": _Alive()}, timeout_s=10.0)
+        assert up._control(op, "uav1", "plant", ControlVerb.START) == (
+            False,
+            "cannot start in state READY (arm first)",
+        )
+        assert up._control(op, "uav1", "plant", ControlVerb.ARM)[0]
+        assert up._control(op, "uav1", "plant", ControlVerb.START)[0]
+        assert ctl.state is NodeState.RUNNING
+        assert up._control(op, "uav1", "plant", ControlVerb.KILL)[0]
+        ok, why = up._control(op, "uav1", "plant", ControlVerb.ARM)
+        assert not ok and "FAULT" in why
+        assert up._control(op, "uav1", "ghost", ControlVerb.ARM) == (False, "ghost: nobody listening")
+        ctl.close()
+
+
+class _Alive:
+    """Stands in for a NodeProcess whose process is running."""
+
+    log = Path("-")
+
+    def alive(self) -> bool:
+        return True
+
+
+@pytest.mark.slow
+def test_controller_node_refuses_a_plant_with_another_capability(free_port) -> None:  # type: ignore[no-untyped-def]
+    pa, pb = free_port(), free_port()
+    s = load_scenario("hover_smoke", ["duration_s=0.5"])  # needs torque_thrust
+    with zenoh.open(session_config(str(pa))) as fake_plant:
+        ctl = NodeControl(
+            fake_plant,
+            VehicleTopics("uav1"),
+            "plant",
+            ready_message=lambda: CAPABILITY_PREFIX + "rates_thrust",
+        )
+        ctl.set_state(NodeState.READY)
+        rc = controller_node.main(session_config(f"{pb}:{pa}"), s, ready_timeout_s=20.0, run_timeout_s=5.0)
+        ctl.close()
+    assert rc == 2
+
+
+@pytest.mark.slow
+def test_bench_node_subcommand_runs_the_plant_node_help() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "bench.up", "node", "plant", "-h"], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0 and "--watchdog-s" in r.stdout
