@@ -69,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenarios", help="list shipped scenarios (name, description, path)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--keys", action="store_true", help="print every scenario key with type, unit, range, doc")
+    p.add_argument("--markdown", action="store_true", help="with --keys: Markdown (docs/scenarios.md)")
 
     p = sub.add_parser("bounds", help="explicit fixed-time settling bounds (seed Theorems 1-3, eq. 88)")
     p.add_argument("--controller", default="fnhntsmc")
@@ -120,7 +121,11 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
     if args.keys:
         rows = describe(Scenario)
-        if args.json:
+        if args.markdown:
+            from bench.scenario import keys_markdown
+
+            print(keys_markdown(), end="")
+        elif args.json:
             print(json.dumps([r.__dict__ for r in rows], indent=1))
         else:
             for r in rows:

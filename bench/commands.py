@@ -13,7 +13,7 @@ import numpy as np
 from bench.accumulate import AXES
 from bench.cli import EXIT_BAD_RUN, EXIT_OK, UsageError, emit_json
 from bench.runner import RunOutcome, run
-from bench.scenario import Scenario, load_scenario, scenario_path
+from bench.scenario import Scenario, load_scenario
 
 
 def _scenario(args: argparse.Namespace) -> Scenario:

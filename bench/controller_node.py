@@ -166,13 +166,21 @@ class ControllerNode:
             cmd = self.side.step(k, plant_measurement(msg))
             try:
                 c = encode(command_msg(self._seq, k, k, t, cmd, self.rates_mode))
+            except EncodeError as exc:
+                self._fault(t, k, exc)
+                return
+            # The command goes out first: the plant's loop waits for it, while the observer and
+            # reference records only feed the recorder (and, in lockstep, the plant's metrics).
+            self._pub_cmd.put(c)
+            now_ns = time.monotonic_ns()
+            try:
                 o = encode(observer_msg(self._seq, k, t, cmd))
                 r = self.side.reference_at(k)
                 ref = encode(
                     ReferenceMsg(
                         seq=self._seq,
                         t_sim_us=msg.t_sim_us,
-                        t_mono_ns=time.monotonic_ns(),
+                        t_mono_ns=now_ns,
                         tick=k,
                         position_ned_m=_t(r.position_ned_m[0]),
                         velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
@@ -183,20 +191,20 @@ class ControllerNode:
                     )
                 )
             except EncodeError as exc:
-                # A non-finite command never leaves this node: the plant's watchdog takes over.
-                self._faulted = True
-                self.control.set_state(NodeState.FAULT)
-                self.events.publish(
-                    t, "controller_fault", f"tick {k}: law produced an invalid command ({exc})"
-                )
+                self._fault(t, k, exc)
                 return
-            self._pub_cmd.put(c)
             self._pub_obs.put(o)
             self._pub_ref.put(ref)
             self._cached = (c, o, ref)
             self._seq += 1
             self.counters.ticks += 1
-            self.window.add_ns(msg.t_mono_ns, time.monotonic_ns())
+            self.window.add_ns(msg.t_mono_ns, now_ns)
+
+    def _fault(self, t: float, k: int, exc: EncodeError) -> None:
+        """A non-finite command (or telemetry) never leaves this node: the plant's watchdog takes over."""
+        self._faulted = True
+        self.control.set_state(NodeState.FAULT)
+        self.events.publish(t, "controller_fault", f"tick {k}: law produced an invalid command ({exc})")
 
     def close(self) -> None:
         for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):

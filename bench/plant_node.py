@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -398,6 +398,9 @@ class RemoteControllerSide:
                 t, "killed" if killed else "stopped", "operator " + ("kill: motors cut" if killed else "stop")
             )
             self._end("killed" if killed else "stopped")
+            hook = getattr(self.plant, "on_operator_end", None)
+            if hook is not None:  # hardware: disarm / take the vehicle back now
+                hook(t, killed)
         self._idle = True
         return True
 
@@ -435,6 +438,9 @@ class RemoteControllerSide:
                 f"with hover thrust for {self.cfg.failsafe_grace_s} s, then motors idle",
             )
             self._failsafe_since = t
+            hook = getattr(self.plant, "on_failsafe", None)
+            if hook is not None:  # hardware: the target's own failsafe (rig motors cut, vehicle HOLD)
+                hook(t, f"watchdog at tick {k}")
             return self._failsafe(t, pm)
         cmd, obs = got
         now = time.monotonic_ns()
@@ -447,7 +453,12 @@ class RemoteControllerSide:
                 self.stats.missed_deadlines += 1
                 self.counters.missed_deadlines += 1
         self.stats.last_command_tick = cmd.state_seq
-        return command_from_msgs(cmd, obs, max_thrust_n=self.max_thrust)
+        out = command_from_msgs(cmd, obs, max_thrust_n=self.max_thrust)
+        if obs is None and self.cfg.mode == "realtime":
+            # A held command without its observer record (before the controller's first answer):
+            # score the tick against the reference attitude rather than a NaN set-point.
+            out = replace(out, euler_sp_rad=self.ref.euler_rad[k : k + 1].copy())
+        return out
 
     def _failsafe(self, t: float, pm: PlantMeasurement) -> Command:
         assert self._failsafe_since is not None
@@ -627,6 +638,7 @@ def main(
     out: Path | None = None,
     start_timeout_s: float = 120.0,
     autostart: bool = False,
+    hardware: Any = None,
 ) -> RunOutcome | None:
     """Serve one run of ``scenario`` as the plant node; return its outcome (None if never started).
 
@@ -648,20 +660,62 @@ def main(
         [s, wall] How long to wait for ARM + START before giving up.
     autostart : bool
         Arm and start without waiting for control requests (tests and single-node use).
+    hardware : bench.hardware_sides.HardwareConfig, optional
+        Fly the scenario's rig / flight target through its MAVLink adapter instead of the sim
+        (real time only). Connects before READY, arms after START, disarms / lands at the end and
+        on every exit path. A refusal writes ``<out>/plant_error.json`` and returns None.
     """
     cfg = cfg or PlantNodeConfig()
     if cfg.mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode {cfg.mode!r}")
-    topics = VehicleTopics(vehicle)
     pacer = Pacer() if cfg.mode == "realtime" else None
-    plant = NodePlantSide(scenario, pacer)
+    if hardware is not None:
+        if cfg.mode != "realtime":
+            raise ValueError("hardware targets run in real time only (lockstep cannot pause a vehicle)")
+        from bench.hardware_sides import HardwareError, make_hardware_side
+
+        try:
+            hw_side = make_hardware_side(scenario, hardware, pacer)
+        except HardwareError as exc:
+            _plant_error(out, "connect", str(exc))
+            raise
+        try:
+            return _main(
+                conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, hw_side
+            )
+        finally:
+            hw_side.close()
+    return _main(conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, None)
+
+
+def _plant_error(out: Path | None, stage: str, message: str) -> None:
+    print(f"[plant] error ({stage}): {message}", flush=True)
+    if out is not None:
+        write_json(Path(out) / "plant_error.json", {"stage": stage, "error": message})
+
+
+def _main(  # type: ignore[no-untyped-def]
+    conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, hw_side
+) -> RunOutcome | None:
+    topics = VehicleTopics(vehicle)
+    pacer = hw_side.pacer if hw_side is not None else (Pacer() if cfg.mode == "realtime" else None)
+    plant = hw_side if hw_side is not None else NodePlantSide(scenario, pacer)
     name = controller or scenario.controller
     with zenoh.open(conf) as session:
         control = NodeControl(
             session, topics, node, ready_message=lambda: CAPABILITY_PREFIX + scenario.capability
         )
         events = EventPublisher(session, topics)
-        ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)
+        ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)  # type: ignore[arg-type]
+        confirm_sub = None
+        if hw_side is not None:
+            hw_side.prompt = lambda kind, text: events.publish(
+                max(ctrl._t_now, 0.0), "operator_prompt", f"{kind}: {text}"
+            )
+            confirm_sub = session.declare_subscriber(
+                operator_confirm_key(vehicle),
+                lambda smp: hw_side.confirm_step(smp.payload.to_bytes()[:32].decode("ascii", "replace")),
+            )
         hb = Heartbeat(
             session, topics, node, control, ctrl.counters, ctrl.window, ctrl.rejects, lambda: ctrl._t_now
         )
@@ -674,9 +728,26 @@ def main(
                 _LOG.warning("plant node: not started (state %s)", st.name)
                 return None
             wait_peers(session, topics, cfg.peers, 30.0)
+            if hw_side is not None:
+                from bench.hardware_sides import HardwareError
+
+                try:
+                    hw_side.pre_run_steps()
+                    hw_side.arm()
+                except HardwareError as exc:
+                    ctrl._publish_new_events()
+                    events.publish(0.0, "arm_refused", str(exc))
+                    events.publish(0.0, "exit", f"not flown: {exc}", exit_reason="refused")
+                    _plant_error(out, "arm", str(exc))
+                    control.set_state(NodeState.STOPPED)
+                    return None
             events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
             ctrl.start_clock()
             outcome = fly(scenario, name, plant, ctrl, record=False)  # type: ignore[arg-type]  # duck-typed side
+            if hw_side is not None:
+                hw_side.finish()
+                outcome.events.extend(ev for ev in hw_side.events if ev not in outcome.events)
+                outcome.events.sort(key=lambda ev: ev.t_s)
             ctrl._publish_new_events()
             reason = outcome.exit_reasons[0]
             t_end = float(outcome.exit_times_s[0])
@@ -686,6 +757,8 @@ def main(
             loop["mode"] = cfg.mode
             loop["rate_hz"] = scenario.rates.controller_hz
             loop["watchdog_s"] = cfg.watchdog
+            if hw_side is not None:
+                loop["hardware"] = hw_side.link_stats(outcome.wall_s)
             outcome.rejected_commands += ctrl.rejects.total
             if out is not None:
                 write_json(Path(out) / "plant_outcome.json", outcome_record(outcome, loop, cfg.mode))
@@ -694,9 +767,16 @@ def main(
                 control.set_state(NodeState.STOPPED)
             return outcome
         finally:
+            if confirm_sub is not None:
+                confirm_sub.undeclare()
             hb.close()
             ctrl.close()
             control.close()
+
+
+def operator_confirm_key(vehicle: str) -> str:
+    """Key on which ``bench up`` puts the kind of an operator step the operator confirmed."""
+    return f"bench/{vehicle}/operator/confirm"
 
 
 #: Loop statistics of outcomes returned by :func:`main` in this process (tests read it).
@@ -719,6 +799,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="directory for plant_outcome.json")
     p.add_argument("--autostart", action="store_true", help="run without waiting for arm/start requests")
     p.add_argument("--no-truth", action="store_true", help="publish no ground truth (recorder gets none)")
+    p.add_argument("--target", choices=("sim", "rig", "flight"), default="sim", help="plant: sim or hardware")
+    p.add_argument("--mavlink", help="rig: pymavlink URL or serial device; flight: MAVSDK URL")
+    p.add_argument("--baud", type=int, default=921600, help="[bit/s] serial baud rate (rig)")
+    p.add_argument("--arm", action="store_true", help="hardware: arming authorized (bench up confirms)")
+    p.add_argument("--emulated", action="store_true", help="hardware: the other end is a bench emulator")
+    p.add_argument("--failsafe-land", action="store_true", help="flight: LAND instead of HOLD on failsafe")
     return p
 
 
@@ -726,13 +812,56 @@ def cli(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = load_scenario(args.scenario, scenario_overrides(args))
+    hardware = None
+    if args.target != "sim":
+        from bench.hardware_sides import HardwareConfig, HardwareError
+
+        if args.mode != "realtime":
+            print("[plant] error: hardware targets run in real time only (--mode realtime)", flush=True)
+            return 2
+        if scenario.target != args.target:
+            print(f"[plant] error: scenario targets {scenario.target!r}, not {args.target!r}", flush=True)
+            return 2
+        if not args.mavlink:
+            print("[plant] error: --mavlink URL is required for a hardware target", flush=True)
+            return 2
+        hardware = HardwareConfig(
+            url=args.mavlink,
+            baud=args.baud,
+            arm=args.arm,
+            emulated=args.emulated,
+            failsafe_land=args.failsafe_land,
+        )
+        _install_sigterm()
     cfg = PlantNodeConfig(
         mode=args.mode,
         watchdog_s=args.watchdog_s,
         failsafe_grace_s=args.failsafe_grace_s,
         peers=tuple(p for p in args.peers.split(",") if p),
-        truth=not args.no_truth,
+        truth=not args.no_truth and hardware is None,
     )
+    if hardware is not None:
+        try:
+            o = main(
+                session_config(args.zenoh),
+                scenario,
+                controller=args.controller,
+                vehicle=args.vehicle,
+                node=args.node,
+                cfg=cfg,
+                out=Path(args.out) if args.out else None,
+                autostart=args.autostart,
+                hardware=hardware,
+            )
+        except HardwareError:
+            return 3
+        except KeyboardInterrupt:
+            print("[plant] interrupted: disarmed", flush=True)
+            return 130
+        if o is None:
+            return 3
+        print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s", flush=True)
+        return 0
     o = main(
         session_config(args.zenoh),
         scenario,
@@ -747,6 +876,18 @@ def cli(argv: list[str] | None = None) -> int:
         return 1
     print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s simulated", flush=True)
     return 0
+
+
+def _install_sigterm() -> None:
+    """SIGTERM (bench up's teardown, Ctrl-C there) raises KeyboardInterrupt in the main thread, so
+    the hardware side's ``finally`` disarms / takes the vehicle back."""
+    import signal
+
+    def _raise(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)
+    signal.signal(signal.SIGINT, _raise)
 
 
 if __name__ == "__main__":

@@ -96,12 +96,19 @@ _TRUTH_TEMPLATE = TruthState(
 _SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
 
 
+_FIELD_NAMES: dict[type[Any], tuple[str, ...]] = {}
+
+
 def flatten(msg: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
     """(column, scalar) pairs of a message: vectors split per component, truth always present."""
-    for f in dataclasses.fields(msg):
-        v = getattr(msg, f.name)
-        name = prefix + f.name
-        if f.name == "truth":
+    cls = type(msg)
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(msg))
+    for fname in names:
+        v = getattr(msg, fname)
+        name = prefix + fname
+        if fname == "truth":
             yield "has_truth", v is not None
             yield from flatten(v if v is not None else _TRUTH_TEMPLATE, "truth_")
         elif isinstance(v, tuple):
@@ -554,6 +561,23 @@ def main(
     return summary
 
 
+#: Niceness added to the recorder process (engineering choice: 10 of the 19 available, so that
+#: the real-time plant and controller get the CPU first under contention).
+RECORDER_NICE = 10
+
+
+def lower_priority(increment: int) -> int:
+    """Add ``increment`` (>= 0) to this process's niceness; return the new niceness.
+
+    Raising niceness needs no privilege; failures (an exotic platform) are logged and ignored.
+    """
+    try:
+        return os.nice(increment)
+    except OSError as exc:
+        _LOG.warning("could not lower the recorder's priority: %s", exc)
+        return 0
+
+
 def build_arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m bench.recorder", description="record every topic of a vehicle"
@@ -570,8 +594,16 @@ def build_arg_parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: list[str] | None = None) -> int:
+    """Process entry point (``python -m bench.recorder``).
+
+    The process lowers its own scheduling priority by :data:`RECORDER_NICE` first: on a
+    machine with fewer cores than bench processes, the plant and controller loops must win the
+    CPU; the recorder only has to keep up on average (it queues samples in its Zenoh callback
+    and writes them from its own loop, so a late recorder loses nothing).
+    """
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
+    lower_priority(RECORDER_NICE)
     scenario = load_scenario(args.scenario, scenario_overrides(args))
     s = main(
         session_config(args.zenoh),

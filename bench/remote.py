@@ -355,12 +355,16 @@ class EventPublisher:
 
 # ----------------------------------------------------------------------------- conversions
 def _t(v: F) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
+    a, b, c = v.tolist()  # float64 -> Python float, exactly
+    return (a, b, c)
 
 
 def _finite_or_nan3(v: F) -> tuple[float, float, float]:
     """A vector that the bus allows "all NaN = not measured": partly-NaN -> all NaN."""
-    return _t(v) if np.isfinite(v).all() else (math.nan, math.nan, math.nan)
+    a, b, c = v.tolist()
+    if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+        return (a, b, c)
+    return (math.nan, math.nan, math.nan)
 
 
 def state_msg(seq: int, t_s: float, pm: PlantMeasurement, truth: TruthState | None) -> StateMsg:
@@ -386,17 +390,12 @@ def state_msg(seq: int, t_s: float, pm: PlantMeasurement, truth: TruthState | No
 
 def plant_measurement(msg: StateMsg) -> PlantMeasurement:
     """Inverse of :func:`state_msg` (one vehicle); the truth block is ignored."""
-    meas = Measurement(
-        position_ned_m=np.array([msg.position_ned_m], dtype=np.float64),
-        velocity_ned_m_s=np.array([msg.velocity_ned_m_s], dtype=np.float64),
-        euler_rad=np.array([msg.euler_rad], dtype=np.float64),
-        body_rates_rad_s=np.array([msg.body_rates_rad_s], dtype=np.float64),
-    )
+    # one allocation: four (1, 3) rows of one (4, 1, 3) array (non-overlapping views)
+    a = np.array(
+        (msg.position_ned_m, msg.velocity_ned_m_s, msg.euler_rad, msg.body_rates_rad_s), dtype=np.float64
+    ).reshape(4, 1, 3)
+    meas = Measurement(position_ned_m=a[0], velocity_ned_m_s=a[1], euler_rad=a[2], body_rates_rad_s=a[3])
     return PlantMeasurement(meas, np.array([msg.fresh_position]))
-
-
-def _row(v: tuple[float, ...]) -> F:
-    return np.array([v], dtype=np.float64)
 
 
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -423,17 +422,31 @@ def command_from_msgs(
         rates = cmd.rates_sp_rad_s if cmd.armed else (0.0, 0.0, 0.0)
         tnorm = cmd.thrust_normalized if cmd.armed else 0.0
         thrust, torque = tnorm * max_thrust_n, _NAN3
+    if o is None:
+        tel: tuple[tuple[float, ...], ...] = (_NAN3,) * 6
+    else:
+        tel = (
+            o.euler_sp_rad,
+            o.sliding_attitude_rad_s,
+            o.sliding_position_m_s,
+            o.disturbance_est_attitude_rad_s2,
+            o.disturbance_est_position_m_s2,
+            o.velocity_est_ned_m_s,
+        )
+    # one allocation for the eight (1, 3) rows, one for the two scalars (non-overlapping views)
+    rows = np.array((torque, rates, *tel), dtype=np.float64).reshape(8, 1, 3)
+    scalars = np.array((thrust, tnorm), dtype=np.float64)
     return Command(
-        thrust_n=np.array([thrust], dtype=np.float64),
-        torque_nm=_row(torque),
-        rates_sp_rad_s=_row(rates),
-        thrust_normalized=np.array([tnorm], dtype=np.float64),
-        euler_sp_rad=_row(o.euler_sp_rad if o is not None else _NAN3),
-        sliding_attitude=_row(o.sliding_attitude_rad_s if o is not None else _NAN3),
-        sliding_position=_row(o.sliding_position_m_s if o is not None else _NAN3),
-        disturbance_est_attitude=_row(o.disturbance_est_attitude_rad_s2 if o is not None else _NAN3),
-        disturbance_est_position=_row(o.disturbance_est_position_m_s2 if o is not None else _NAN3),
-        velocity_est_ned_m_s=_row(o.velocity_est_ned_m_s if o is not None else _NAN3),
+        thrust_n=scalars[0:1],
+        torque_nm=rows[0],
+        rates_sp_rad_s=rows[1],
+        thrust_normalized=scalars[1:2],
+        euler_sp_rad=rows[2],
+        sliding_attitude=rows[3],
+        sliding_position=rows[4],
+        disturbance_est_attitude=rows[5],
+        disturbance_est_position=rows[6],
+        velocity_est_ned_m_s=rows[7],
     )
 
 

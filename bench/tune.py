@@ -1,10 +1,12 @@
 """ONE automatic tuning procedure, on the REAL 6-DoF plant, for every law the seed gives no gains for.
 
-Procedure (identical for ibsmc, rbssmc, cntsmc_ctc, ranftsmc; same budget, same seed):
+Procedure (identical for ibsmc, rbssmc, cntsmc_ctc, ranftsmc, fnhntsmc; same budget, same seed):
 
 * search: :func:`controller.tuning.tune` (base point, ``budget // 2`` log-uniform random points,
-  then shrinking local steps) over the three knobs of :func:`controller.tuning.gains_from_knobs`
-  (``pos`` / ``att`` bandwidth multipliers, ``robust`` switching-gain multiplier);
+  then shrinking local steps) over the knobs of :func:`controller.tuning.space_of`: for the
+  baselines ``pos`` / ``att`` bandwidth multipliers and ``robust`` switching-gain multiplier; for
+  fnhntsmc only the attitude EFESO, which the seed does not give (``obs_c`` time scale, ``obs_d``
+  d_bar multiplier; every other fnhntsmc gain is the seed's §4);
 * ``simulate(knobs)`` = one bench run (:func:`bench.runner.fly` on the sides of
   :func:`bench.build.build_sides`, i.e. ``bench.runner.run`` with the candidate gains) of the
   dedicated scenario ``bench/scenarios/tuning_step.toml`` (position step + yaw step + wind gust,
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+import tomllib
 from collections.abc import Mapping
 
 import numpy as np
@@ -31,7 +34,7 @@ from bench.runner import fly
 from bench.scenario import Scenario, load_scenario
 from controller.interface import Capability
 from controller.registry import make_controller
-from controller.tuning import TUNABLE, TUNED_PATH, gains_from_knobs, load_tuned, tune
+from controller.tuning import TUNABLE, TUNED_PATH, base_knobs, gains_from_knobs, load_tuned, space_of, tune
 
 SCENARIO = "tuning_step"
 BUDGET = 48
@@ -86,15 +89,27 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     sc = load_scenario(SCENARIO)
     old = load_tuned()
+    old_raw: dict[str, dict[str, float]] = {}
+    if TUNED_PATH.exists():
+        with TUNED_PATH.open("rb") as fh:
+            old_raw = {k: {kk: float(vv) for kk, vv in v.items()} for k, v in tomllib.load(fh).items()}
     results: dict[str, dict[str, float]] = {}
     for name in TUNABLE:
         if args.only and name not in args.only:
-            if name in old:
-                results[name] = dict(old[name])
+            if name in old:  # keep the knobs and the recorded costs of the laws not re-tuned
+                results[name] = {
+                    **old[name],
+                    **{k: v for k, v in old_raw[name].items() if k not in old[name]},
+                }
             continue
         t0 = time.perf_counter()
-        res = tune(lambda k, nm=name: simulate(nm, k, sc), budget=args.budget, seed=args.seed)  # type: ignore[misc]
-        base = simulate(name, {"pos": 1.0, "att": 1.0, "robust": 1.0}, sc)
+        res = tune(
+            lambda k, nm=name: simulate(nm, k, sc),  # type: ignore[misc]
+            budget=args.budget,
+            seed=args.seed,
+            space=space_of(name),
+        )
+        base = simulate(name, base_knobs(name), sc)
         results[name] = {**res.knobs, "cost": res.cost, "base_cost": base}
         dt = time.perf_counter() - t0
         print(f"{name}: knobs {res.knobs} cost {res.cost:.4g} (base {base:.4g}) in {dt:.0f} s", flush=True)
@@ -103,8 +118,10 @@ def main(argv: list[str] | None = None) -> None:
         f"# scenario = bench/scenarios/{SCENARIO}.toml (tuning only), budget = {args.budget} runs per law,",
         f"# seed = {args.seed}; cost = ISE_pos + {W_ATT} ISE_att + {W_IADU} IADU(thrust),",
         f"# {FAIL_COST:g} if the run does not complete.",
-        "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier",
-        "# (controller.tuning.gains_from_knobs; 1.0 = the base gains of controller/gains.py).",
+        "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier;",
+        "# fnhntsmc: obs_c / obs_d = attitude-EFESO time scale / d_bar multipliers (the only",
+        "# fnhntsmc gains the seed does not give); controller.tuning.gains_from_knobs,",
+        "# 1.0 = the base gains of controller/gains.py.",
         "",
     ]
     for name, vals in results.items():

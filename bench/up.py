@@ -58,7 +58,30 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object (bench run's, plus `loop`)")
     p.add_argument(
-        "--target", default="sim", choices=("sim", "rig", "flight"), help="plant process (sim only so far)"
+        "--target",
+        default="sim",
+        choices=("sim", "rig", "flight"),
+        help="plant: the simulation, or the rig / a PX4 vehicle over MAVLink (real time only)",
+    )
+    p.add_argument(
+        "--emulate", action="store_true", help="rig/flight: start the MAVLink emulator of the target too"
+    )
+    p.add_argument(
+        "--mavlink",
+        help="rig/flight without --emulate: rig pymavlink URL or serial device (udpin:0.0.0.0:14550, "
+        "/dev/ttyACM0); flight MAVSDK URL (udpin://0.0.0.0:14540, serial:///dev/ttyACM0:921600)",
+    )
+    p.add_argument("--baud", type=int, default=921600, help="[bit/s] rig serial baud rate")
+    p.add_argument(
+        "--arm", action="store_true", help="real hardware: allow arming (asks for a typed 'yes' on the TTY)"
+    )
+    p.add_argument("--failsafe-land", action="store_true", help="flight: LAND instead of HOLD on failsafe")
+    p.add_argument(
+        "--emulator-fault",
+        action="append",
+        default=[],
+        metavar="prearm=TEXT|offboard=TEXT",
+        help="flight --emulate: make the emulated PX4 refuse arming / offboard with this reason",
     )
     p.add_argument(
         "--realtime", action="store_true", help="pace the plant by the wall clock (default: lockstep)"
@@ -225,20 +248,19 @@ def cmd_up(args: argparse.Namespace) -> int:
     from bench.commands import _controller_name, _scenario, outcome_json, print_summary
     from bench.schema import SchemaError
 
-    if args.target != "sim":
-        print(
-            f"bench up: error: --target {args.target} is not yet supported by bench up "
-            "(the rig/flight adapters "
-            "exist, see docs/rig.md, docs/flight.md; use --target sim)",
-            file=sys.stderr,
-        )
-        return EXIT_BAD_INPUT
     try:
         scenario = _scenario(args)
         name = _controller_name(args.controller or scenario.controller)
     except (SchemaError, UsageError) as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    hardware = args.target != "sim"
+    if hardware:
+        problem = _hardware_problem(args, scenario)
+        if problem is not None:
+            print(f"bench up: error: {problem}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        args.realtime = True  # hardware runs in real time only
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{name}-up"
     out.mkdir(parents=True, exist_ok=True)
     mode = "realtime" if args.realtime else "lockstep"
@@ -263,6 +285,25 @@ def cmd_up(args: argparse.Namespace) -> int:
     ]
     if args.watchdog_s is not None:
         plant_argv += ["--watchdog-s", str(args.watchdog_s)]
+    emulator_argv: list[str] | None = None
+    if hardware:
+        url = args.mavlink
+        if args.emulate:
+            udp = _free_udp_port()
+            url = f"udpin:127.0.0.1:{udp}" if args.target == "rig" else f"udpin://127.0.0.1:{udp}"
+            emulator_argv = ["-m", "bench.hardware_sides", "emulate", "--scenario", args.scenario]
+            emulator_argv += [a for ov in args.overrides for a in ("--set", ov)]
+            if args.seed is not None:
+                emulator_argv += ["--seed", str(args.seed)]
+            emulator_argv += ["--port", str(udp)]
+            emulator_argv += [a for f in args.emulator_fault for a in ("--fault", f)]
+        plant_argv += ["--target", args.target, "--mavlink", url, "--baud", str(args.baud)]
+        if args.emulate:
+            plant_argv += ["--emulated", "--arm"]  # emulation: --emulate is the arming flag
+        elif args.arm:
+            plant_argv += ["--arm"]  # confirmed on the TTY below, before anything starts
+        if args.failsafe_land:
+            plant_argv += ["--failsafe-land"]
     argvs = {
         "plant": plant_argv,
         "controller": [
@@ -289,9 +330,12 @@ def cmd_up(args: argparse.Namespace) -> int:
         ]
         if args.view:
             argvs["recorder"] += ["--view", args.view]
-    for f in ("plant_outcome.json",):
+    for f in ("plant_outcome.json", "plant_error.json"):
         with contextlib.suppress(FileNotFoundError):
             (out / f).unlink()
+    if hardware and not args.emulate and not _confirm_arm(args):
+        print("bench up: not armed (no typed 'yes'); nothing started", file=sys.stderr)
+        return EXIT_BAD_RUN
 
     from bench.remote import session_config
     from bench.zenoh_util import subscribe
@@ -299,6 +343,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     procs: dict[str, NodeProcess] = {}
+    emulator: NodeProcess | None = None
     health: dict[str, HealthMsg] = {}
     notes: list[str] = []
     import zenoh
@@ -312,6 +357,9 @@ def cmd_up(args: argparse.Namespace) -> int:
                 lambda _k, m: health.__setitem__(m.node, m),
                 RejectCounter("bench-up"),
             )
+            prompts = _OperatorPrompts(session, args.vehicle) if hardware and not args.emulate else None
+            if emulator_argv is not None:
+                emulator = NodeProcess("emulator", emulator_argv, out / "logs" / "emulator.log")
             for node, argv in argvs.items():
                 procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
             try:
@@ -338,20 +386,121 @@ def cmd_up(args: argparse.Namespace) -> int:
                     if not ok:
                         notes.append(f"stop {why}")
             time.sleep(0.0)
+            if prompts is not None:
+                prompts.close()
             del sub
     except KeyboardInterrupt:
         print("bench up: interrupted; stopping the nodes", file=sys.stderr)
+        if "plant" in procs and procs["plant"].alive():
+            # the plant node's SIGTERM handler disarms / takes the vehicle back before it exits
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(procs["plant"].proc.pid, signal.SIGTERM)
         return 130
     finally:
         for p in procs.values():
-            p.stop(grace_s=10.0)
+            p.stop(grace_s=10.0 if p.name != "plant" or not hardware else 30.0)
             p.close()
+        if emulator is not None:  # last: the plant's disarm must reach it
+            emulator.stop(grace_s=0.0)
+            emulator.close()
         signal.signal(signal.SIGTERM, old_term)
     return _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
 
 
 def _raise_interrupt(*_: object) -> None:
     raise KeyboardInterrupt
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _hardware_problem(args: argparse.Namespace, scenario: Any) -> str | None:
+    """Why ``--target rig|flight`` cannot run as asked (None if it can)."""
+    if scenario.target != args.target:
+        return f"scenario {scenario.name} targets {scenario.target!r}, not --target {args.target}"
+    if args.emulate and args.mavlink:
+        return "--emulate and --mavlink exclude each other (the emulator gets its own loopback port)"
+    if not args.emulate:
+        if not args.mavlink:
+            return f"--target {args.target} needs --mavlink URL (or --emulate)"
+        if not args.arm:
+            return "real hardware needs --arm (and a typed confirmation) to arm"
+        if args.emulator_fault:
+            return "--emulator-fault needs --emulate"
+    elif args.emulator_fault and args.target != "flight":
+        return "--emulator-fault is for --target flight"
+    return None
+
+
+def _confirm_arm(args: argparse.Namespace) -> bool:
+    """Real hardware: the operator types 'yes' on the TTY (no TTY: refuse)."""
+    if not sys.stdin.isatty():
+        print("bench up: error: arming real hardware needs an interactive terminal", file=sys.stderr)
+        return False
+    what = "the gimbal rig" if args.target == "rig" else "the vehicle"
+    print(
+        f"About to ARM {what} at {args.mavlink} and fly {args.scenario}. Keep the kill switch in reach.",
+        flush=True,
+    )
+    try:
+        answer = input("Type 'yes' to arm: ")
+    except EOFError:
+        return False
+    return answer.strip() == "yes"
+
+
+class _OperatorPrompts:
+    """Real hardware: print the plant's ``operator_prompt`` events and send the confirmation.
+
+    The plant node publishes ``operator_prompt`` ("<step>: <what to do>") when a scripted step
+    (attach the load, switch the fan) is due; the operator presses Enter on the TTY and the
+    step's kind is put on ``bench/<vehicle>/operator/confirm``; the plant records that moment.
+    """
+
+    def __init__(self, session: Any, vehicle: str) -> None:
+        import threading
+
+        from bench.plant_node import operator_confirm_key
+        from bench.zenoh_util import subscribe
+        from bus import EventMsg, RejectCounter
+
+        self._session = session
+        self._key = operator_confirm_key(vehicle)
+        self._seen: set[str] = set()
+        self._lock = threading.Lock()
+        self._tty = threading.Lock()
+        self._sub = subscribe(
+            session, f"bench/{vehicle}/event", EventMsg, self._on_event, RejectCounter("prompt")
+        )
+
+    def _on_event(self, _key: Any, m: Any) -> None:
+        if m.kind != "operator_prompt":
+            return
+        step, _, text = m.message.partition(": ")
+        with self._lock:
+            if step in self._seen:
+                return
+            self._seen.add(step)
+        import threading
+
+        threading.Thread(target=self._ask, args=(step, text), daemon=True).start()
+
+    def _ask(self, step: str, text: str) -> None:
+        with self._tty:
+            print(f"\n>>> OPERATOR: {text}. Press Enter when done.", flush=True)
+            try:
+                sys.stdin.readline()
+            except (OSError, ValueError):
+                return
+            self._session.put(self._key, step.encode("ascii", "replace"))
+            print(f">>> {step} confirmed", flush=True)
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._sub.undeclare()
 
 
 def _print_view_url(p: NodeProcess) -> None:
@@ -364,6 +513,11 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
     from bench.plant_node import outcome_from_record
 
     path = out / "plant_outcome.json"
+    err_path = out / "plant_error.json"
+    if not path.exists() and err_path.exists():
+        err = json.loads(err_path.read_text())
+        print(f"bench up: error: plant ({err['stage']}): {err['error']}; nothing flown", file=sys.stderr)
+        return EXIT_BAD_RUN
     if not path.exists():
         print(
             f"bench up: error: the plant wrote no outcome ({path}); "
@@ -406,9 +560,16 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
             f"late {lat['late_commands']}, dropped {lat['dropped']}, rejected {lat['rejected']}, "
             f"recorder gaps {lat['recorder_gaps']}"
         )
+        hw = loop.get("hardware")
+        if hw:
+            print("hardware: " + ", ".join(f"{k} {_fmt(v)}" for k, v in hw.items()))
         for n in notes:
             print(f"note: {n}")
     return EXIT_OK if outcome.exit_reasons[0] == "completed" else EXIT_BAD_RUN
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.1f}" if isinstance(v, float) else str(v)
 
 
 def _us(v: float | None) -> str:

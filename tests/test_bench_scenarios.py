@@ -110,3 +110,11 @@ def test_list_scenarios_has_name_description_and_path() -> None:
     items = list_scenarios()
     assert {n for n, _, _ in items} == set(SHIPPED)
     assert all(d and p.exists() for _, d, p in items)
+
+
+def test_docs_scenarios_md_is_the_generated_key_reference() -> None:
+    from bench.scenario import keys_markdown
+
+    doc = Path(__file__).resolve().parent.parent / "docs" / "scenarios.md"
+    hint = "regenerate: bench scenarios --keys --markdown > docs/scenarios.md"
+    assert doc.read_text() == keys_markdown(), hint

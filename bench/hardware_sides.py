@@ -1,0 +1,704 @@
+"""Hardware plant sides: the rig (pymavlink) and a PX4 vehicle (MAVSDK) driven by ``bench.runner.fly``.
+
+``bench up --target rig|flight`` runs the plant node's usual real-time loop (``fly`` with a
+``RemoteControllerSide``); only the plant side changes. :class:`RigPlantSide` and
+:class:`FlightPlantSide` have the interface of :class:`bench.build.PlantSide` that ``fly`` and
+the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, ``freeze``,
+``events``, ``rejected_commands``, ``exit_message``, ``plant.state``, ``quads``, ``pacer``,
+``end_reason``) plus the hardware life cycle (``arm``, ``finish``, ``close``, ``on_failsafe``,
+``on_operator_end``, ``confirm_step``).
+
+* The state row ``plant.state`` (1, 17) is built from telemetry: position/velocity (flight; zero
+  on the rig), the quaternion of the reported Euler angles, the body rates; rotor speeds are not
+  measured (NaN). ``truth()`` returns the same best-known state (rotors NaN, so the plant node
+  publishes no ``truth`` block: on hardware there is none).
+* Safety lives in the adapters (``gimbal_rig.adapter``, ``flight.adapter``) and does not depend
+  on this loop: envelope, their own command watchdog, throttle ramp (rig), disarm on close. On
+  top, the plant node's watchdog calls :meth:`on_failsafe`: rig -> motors cut at once; flight ->
+  offboard stopped, HOLD (or LAND).
+* Scripted steps that need a person (attach the load, switch the fan on/off): on real hardware
+  the side publishes an ``operator_prompt`` event and the moment the operator confirms
+  (:meth:`confirm_step`, fed by ``bench up`` from the TTY) is recorded as the step's event; steps
+  at t <= 0 are confirmed before arming. In emulation the rig emulator applies the scenario's
+  disturbances itself on the run clock (``RigAdapter.mark_run_start``) and the side records the
+  step at its scheduled time.
+
+``python -m bench.hardware_sides emulate --target rig|flight --scenario S --port P`` runs the
+emulator that ``bench up --emulate`` starts (the scenario's plant, disturbances and initial
+attitude behind MAVLink).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bench.build import ExitCheck, PlantMeasurement, PlantSide, Truth, _empty_info, true_params
+from bench.runlog import Event
+from bench.scenario import Scenario
+from controller.interface import Capability, Command, Measurement
+from flight.actuators import actuator_scale_from_params
+from flight.px4_control import euler_to_quat
+from plant import params as pp
+from plant.quadrotor import StepInfo
+
+F = NDArray[np.float64]
+T = TypeVar("T")
+
+#: Exit reasons of the hardware sides (on top of the node's watchdog/stopped/killed).
+HARDWARE_EXIT_MESSAGES = {
+    "motors_cut": "the rig adapter cut the motors (envelope, its own watchdog or a kill)",
+    "link_lost": "no telemetry from the vehicle within the link timeout",
+    "failsafe": "the flight adapter took the vehicle back (HOLD/LAND): envelope, geofence or battery",
+}
+
+
+class HardwareError(RuntimeError):
+    """Connect / arm / offboard failed; the message is the reason shown to the operator."""
+
+
+@dataclass(frozen=True)
+class HardwareConfig:
+    """How the plant node reaches the hardware (``python -m plant.node --target ...`` flags).
+
+    Parameters
+    ----------
+    url : str
+        rig: a pymavlink URL (``udpin:0.0.0.0:14550``, ``/dev/ttyACM0``); flight: a MAVSDK URL
+        (``udpin://0.0.0.0:14540``, ``serial:///dev/ttyACM0:921600``).
+    baud : int
+        [bit/s] Serial baud rate (rig; a MAVSDK serial URL carries its own).
+    arm : bool
+        Arming authorized (``bench up --arm`` after the typed confirmation, or ``--emulate``).
+    emulated : bool
+        The other end is a bench emulator (steps are applied by it, no operator prompts).
+    link_timeout_s : float
+        [s, wall] Telemetry older than this ends the run (``link_lost``). Engineering choice
+        0.5 s = PX4's ``COM_OF_LOSS_T``.
+    failsafe_land : bool
+        Flight: LAND instead of HOLD when the bench takes the vehicle back.
+    """
+
+    url: str
+    baud: int = 921600
+    arm: bool = False
+    emulated: bool = False
+    link_timeout_s: float = 0.5
+    failsafe_land: bool = False
+
+
+def _row17(pos: F, vel: F, euler: F, rates: F) -> F:
+    x = np.full((1, 17), np.nan)
+    x[0, 0:3] = pos
+    x[0, 3:6] = vel
+    e = np.nan_to_num(euler)
+    x[0, 6:10] = euler_to_quat(float(e[0]), float(e[1]), float(e[2]))
+    x[0, 10:13] = rates
+    return x
+
+
+class _TelemetryState:
+    """``plant``-like holder: ``fly`` copies ``plant.state`` (1, 17) into its block every tick."""
+
+    def __init__(self) -> None:
+        self.state = np.full((1, 17), np.nan)
+
+
+@dataclass
+class _Step:
+    """One scripted operator step (seed §5.1.3): what to do, when, and the event it becomes."""
+
+    t_s: float
+    kind: str  # event kind once done: load_attached, fan_on, fan_off
+    prompt: str
+    done: bool = False
+    prompted: bool = False
+
+
+def scripted_steps(scenario: Scenario) -> list[_Step]:
+    """The operator steps of a scenario's disturbances, in time order.
+
+    Load: attach the ``mass_kg`` load at ``position_body_m`` at ``attach_s``; fan: switch on at
+    ``start_s`` and off at ``stop_s`` (when finite). Dryden wind has no operator step.
+    """
+    d = scenario.disturbances
+    out: list[_Step] = []
+    if d.load.enabled:
+        grams = d.load.mass_kg * 1000.0
+        pos = ", ".join(f"{v:+.3f}" for v in d.load.position_body_m)
+        out.append(
+            _Step(d.load.attach_s, "load_attached", f"attach the {grams:.0f} g load at body ({pos}) m")
+        )
+    if d.fan.enabled:
+        out.append(_Step(d.fan.start_s, "fan_on", f"switch the fan on ({d.fan.speed_m_s:g} m/s)"))
+        if math.isfinite(d.fan.stop_s) and d.fan.stop_s < scenario.duration_s:
+            out.append(_Step(d.fan.stop_s, "fan_off", "switch the fan off"))
+    out.sort(key=lambda s: s.t_s)
+    return out
+
+
+class _HardwareSide:
+    """What the rig and the flight side share: pacing, events, steps, exit bookkeeping."""
+
+    def __init__(self, scenario: Scenario, hw: HardwareConfig, pacer: Any) -> None:
+        self.scenario = scenario
+        self.hw = hw
+        self.n = 1
+        self.pacer = pacer
+        self.capability = Capability(scenario.capability)
+        self.quads = [true_params(scenario)]
+        self.events: list[Event] = []
+        self.rejected_commands = 0
+        self.end_reason: str | None = None
+        self.plant = _TelemetryState()
+        self._last_info: StepInfo | None = None
+        self._info = _empty_info(1)
+        self._alive = True
+        self._t = 0.0
+        self.steps = scripted_steps(scenario)
+        self._step_lock = threading.Lock()
+        #: ``prompt(step_kind, text)``: how the node asks the operator (an event on the bus).
+        self.prompt: Callable[[str, str], None] | None = None
+        self.cut_t_s: float | None = None
+        #: Run time [s] of the last command the side passed on to the adapter.
+        self.last_command_t_s: float | None = None
+
+    # -- events / steps -----------------------------------------------------------------
+    def event(self, t_s: float, kind: str, message: str) -> None:
+        self.events.append(Event(t_s, kind, message))
+
+    def pre_run_steps(self, timeout_s: float = 600.0) -> None:
+        """Steps at t <= 0 (e.g. the fan on from the start): done before arming.
+
+        Emulated: recorded at t = 0 (the emulator applies them on its run clock). Real: prompt
+        and wait for the operator's confirmation (``timeout_s``, else :class:`HardwareError`).
+        """
+        for st in self.steps:
+            if st.t_s > 0.0:
+                continue
+            if self.hw.emulated:
+                continue  # recorded at tick 0 by _steps_at (the emulator applies it at run t = 0)
+            self._ask(st)
+            t_end = time.monotonic() + timeout_s
+            while not st.done:
+                if time.monotonic() > t_end:
+                    raise HardwareError(f"operator never confirmed: {st.prompt}")
+                time.sleep(0.05)
+
+    def _ask(self, st: _Step) -> None:
+        if st.prompted:
+            return
+        st.prompted = True
+        self.event(max(self._t, 0.0), "operator_prompt", f"{st.kind}: {st.prompt}, then confirm")
+        if self.prompt is not None:
+            self.prompt(st.kind, st.prompt)
+
+    def confirm_step(self, kind: str) -> bool:
+        """The operator confirmed step ``kind`` (thread-safe); True if it was pending."""
+        with self._step_lock:
+            for st in self.steps:
+                if st.kind == kind and st.prompted and not st.done:
+                    st.done = True
+                    t = max(self._t, 0.0)
+                    self.event(t, kind, f"{st.prompt}: confirmed by the operator at t = {t:.3f} s")
+                    return True
+        return False
+
+    def _steps_at(self, t_s: float) -> None:
+        for st in self.steps:
+            if st.done or t_s < st.t_s - 1e-9:
+                continue
+            if self.hw.emulated:
+                st.done = True
+                self.event(t_s, st.kind, f"{st.prompt}: applied by the emulator at t = {st.t_s:g} s")
+            else:
+                self._ask(st)
+
+    # -- fly() interface ------------------------------------------------------------------
+    def _pace(self, t_s: float) -> None:
+        self._t = t_s
+        if self.pacer is not None:
+            self.pacer.wait(t_s)
+        self._steps_at(t_s)
+
+    def freeze(self, mask: Any) -> None:
+        if bool(np.asarray(mask)[0]):
+            self._alive = False
+
+    def truth(self) -> Truth:
+        x = self.plant.state
+        from plant.state import euler_from_quat
+
+        return Truth(x[:, 0:3], x[:, 3:6], euler_from_quat(x[:, 6:10]), x[:, 10:13], x[:, 13:17])
+
+    def _end(self, reason: str) -> None:
+        if self.end_reason is None:
+            self.end_reason = reason
+
+    def check_exit(self, t_s: float) -> ExitCheck:
+        if self.end_reason is not None:
+            return ExitCheck(np.ones(1, dtype=bool), [self.end_reason])
+        return ExitCheck(np.zeros(1, dtype=bool), [""])
+
+    def exit_message(self, reason: str) -> str:
+        from bench.plant_node import NODE_EXIT_MESSAGES
+
+        if reason in HARDWARE_EXIT_MESSAGES:
+            return HARDWARE_EXIT_MESSAGES[reason]
+        if reason in NODE_EXIT_MESSAGES:
+            return NODE_EXIT_MESSAGES[reason]
+        return PlantSide.exit_message(reason)
+
+    def _measurement(self, pos: F, euler: F, rates: F, fresh: bool) -> PlantMeasurement:
+        meas = Measurement(
+            position_ned_m=pos.reshape(1, 3).copy(),
+            velocity_ned_m_s=np.full((1, 3), np.nan),  # no velocity sensor, as in the sim (EFESO)
+            euler_rad=euler.reshape(1, 3).copy(),
+            body_rates_rad_s=rates.reshape(1, 3).copy(),
+        )
+        fr = np.array([fresh])
+        return PlantMeasurement(meas, fr, np.full((1, 3), fresh))
+
+
+# ================================================================================ rig
+class RigPlantSide(_HardwareSide):
+    """The 3-DoF rig's PX4 (<= 1.13) through :class:`gimbal_rig.adapter.RigAdapter`.
+
+    Torque commands [N m] become SET_ACTUATOR_CONTROL_TARGET controls through
+    ``actuator_scale_from_params(RigParams(quad=true_params(scenario)))`` (the emulator uses
+    the same scale); thrust is normalized by the same full scale and ramped by the adapter.
+    """
+
+    def __init__(
+        self, scenario: Scenario, hw: HardwareConfig, pacer: Any, *, connect_timeout_s: float = 10.0
+    ):
+        super().__init__(scenario, hw, pacer)
+        from gimbal_rig.adapter import RigAdapter, RigAdapterError, RigLimits
+
+        if scenario.target != "rig":
+            raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not the rig")
+        self.rig_params = pp.RigParams(quad=self.quads[0])
+        self.scale = actuator_scale_from_params(self.rig_params)
+        self.adapter = RigAdapter(hw.url, self.scale, RigLimits(), baud=hw.baud)
+        try:
+            self.firmware = self.adapter.connect(timeout_s=connect_timeout_s)
+        except RigAdapterError as exc:
+            self.adapter.close()
+            raise HardwareError(f"rig at {hw.url}: {exc}") from exc
+        self._armed = False
+        self._disarm_seen_t: float | None = None
+        self.commands_sent = 0
+
+    def arm(self) -> None:
+        """Arm and enter OFFBOARD (zero controls, thrust ramp from now); start the run clock."""
+        from gimbal_rig.adapter import RigAdapterError
+
+        if not self.hw.arm:
+            raise HardwareError("arming not authorized: pass --arm (and confirm) or use --emulate")
+        try:
+            self.adapter.arm(arm=True, confirm=lambda: self.hw.arm)
+            if self.hw.emulated:
+                self.adapter.mark_run_start()
+        except RigAdapterError as exc:
+            with contextlib.suppress(Exception):
+                self.adapter.disarm()
+            raise HardwareError(f"rig refused: {exc}") from exc
+        self._armed = True
+        self.event(0.0, "arm", f"rig armed, OFFBOARD (PX4 {'.'.join(map(str, self.firmware))})")
+
+    def measure(self, t_s: float) -> PlantMeasurement:
+        self._pace(t_s)
+        a = self.adapter
+        with a.lock:
+            euler, rates, t_att = a.euler_rad.copy(), a.rates_rad_s.copy(), a.attitude_t_mono
+            cut = a.cut_reason
+        if cut is not None and self.end_reason is None:
+            self.cut_t_s = t_s
+            self.event(t_s, "motors_cut", f"rig adapter: {cut.value}")
+            self._end("motors_cut")
+        if time.monotonic() - t_att > self.hw.link_timeout_s and self.end_reason is None:
+            self.event(t_s, "link_lost", f"no ATTITUDE for {time.monotonic() - t_att:.2f} s: motors cut")
+            self.adapter.kill()
+            self._end("link_lost")
+        if not self.adapter.armed and self._armed and self._disarm_seen_t is None and self.end_reason:
+            self._disarm_seen_t = t_s
+            self.event(t_s, "disarmed", "the rig reports disarmed (motors zero)")
+        self.plant.state = _row17(np.zeros(3), np.zeros(3), euler, rates)
+        return self._measurement(np.full(3, np.nan), euler, rates, False)
+
+    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+        torque = np.asarray(cmd.torque_nm[0], dtype=float)
+        thrust = float(cmd.thrust_n[0])
+        if not (np.all(np.isfinite(torque)) and math.isfinite(thrust) and thrust >= 0.0):
+            self.rejected_commands += 1  # never reaches the rig; the adapter's watchdog keeps running
+            return self._info
+        if self._alive and self.end_reason is None:
+            self.adapter.send_torque(torque, self.scale.normalize_thrust(thrust), time.monotonic())
+            self.commands_sent += 1
+            self.last_command_t_s = t_s
+        return self._info
+
+    def link_stats(self, wall_s: float) -> dict[str, Any]:
+        """Command and telemetry rates over the run [Hz] (for the outcome's ``loop.hardware``)."""
+        a = self.adapter
+        w = max(wall_s, 1e-9)
+        return {
+            "target": "rig",
+            "url": self.hw.url,
+            "firmware": ".".join(map(str, self.firmware)),
+            "command_rate_hz": self.commands_sent / w,
+            "attitude_rate_hz": a.rx_counts.get("ATTITUDE", 0) / w,
+            "imu_rate_hz": a.rx_counts.get("HIGHRES_IMU", 0) / w,
+            "bad_packets": a.bad_packets,
+            "cut_reason": a.cut_reason.name if a.cut_reason is not None else None,
+        }
+
+    def on_failsafe(self, t_s: float, why: str) -> None:
+        """The node's watchdog fired: motors to zero and disarm now (the rig sits on its joint)."""
+        self.adapter.kill()
+        self.cut_t_s = t_s
+        self.event(t_s, "motors_cut", f"{why}: motors zeroed and rig disarmed")
+        self._end("watchdog")
+
+    def on_operator_end(self, t_s: float, killed: bool) -> None:
+        self.adapter.kill()
+        self.cut_t_s = t_s
+
+    def finish(self) -> None:
+        """End of the run: zero, disarm (and wait for the rig to report it)."""
+        if not self._armed:
+            return
+        with contextlib.suppress(Exception):
+            self.adapter.disarm()
+        t_end = time.monotonic() + 1.0
+        while self.adapter.armed and time.monotonic() < t_end:
+            time.sleep(0.01)
+        self.event(self._t, "disarm", "rig disarmed" if not self.adapter.armed else "rig still armed!")
+
+    def close(self) -> None:
+        """Every exit path: motors zero, disarm, close the link."""
+        self.adapter.close()
+
+
+# ================================================================================ flight
+class FlightPlantSide(_HardwareSide):
+    """A PX4 vehicle in OFFBOARD body rates + thrust through :class:`flight.adapter.FlightAdapter`.
+
+    MAVSDK's asyncio loop runs in a daemon thread; ``fly`` calls :meth:`measure` /
+    :meth:`actuate` from the node's thread and commands go through the thread-safe
+    ``FlightAdapter.submit``. If the scenario starts in the air (``initial.position_ned_m``
+    z < -0.3 m), :meth:`arm` first flies the vehicle there with the bench's own climb law
+    (:meth:`_preposition`), so t = 0 starts where ``bench run`` starts.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        hw: HardwareConfig,
+        pacer: Any,
+        *,
+        connect_timeout_s: float = 20.0,
+        preflight_timeout_s: float = 15.0,
+    ) -> None:
+        super().__init__(scenario, hw, pacer)
+        from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
+
+        if scenario.target != "flight":
+            raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not flight")
+        lim = scenario.limits
+        self.limits = SafetyLimits(
+            # the adapter's envelope (SafetyLimits defaults), tightened by the scenario's limits
+            max_rate_deg_s=min(max(lim.max_body_rate_deg_s, 10.0), 300.0),
+            geofence_radius_m=min(max(lim.max_distance_m, 1.0), 50.0),
+            geofence_max_altitude_m=min(max(lim.max_distance_m, 1.0), 30.0),
+            failsafe_action=FailsafeAction.LAND if hw.failsafe_land else FailsafeAction.HOLD,
+        )
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self.loop.run_forever, name="mavsdk", daemon=True)
+        self._thread.start()
+        self.adapter = FlightAdapter(hw.url, self.limits, on_event=self._on_adapter_event)
+        self._seq = 0
+        self._pos_count = -1
+        self._armed = False
+        self._adapter_events: list[tuple[str, str]] = []
+        self.max_thrust = pp.max_thrust_n(self.quads[0])
+        self.commands_sent = 0
+        try:
+            self._run(self.adapter.connect(timeout_s=connect_timeout_s), connect_timeout_s + 5)
+            self._run(self.adapter.preflight(timeout_s=preflight_timeout_s), preflight_timeout_s + 5)
+        except (FlightAdapterError, TimeoutError) as exc:
+            self.close()
+            raise HardwareError(f"vehicle at {hw.url}: {exc}") from exc
+
+    def _run(self, coro: Coroutine[Any, Any, T], timeout_s: float) -> T:
+        return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
+
+    def _on_adapter_event(self, kind: str, message: str) -> None:
+        self._adapter_events.append((kind, message))
+
+    def _submit(self, rates: F, thrust: float) -> None:
+        self._seq += 1
+        self.adapter.submit(self._seq, rates, thrust, time.monotonic())
+        self.commands_sent += 1
+
+    def arm(self) -> None:
+        """Arm, stream set-points, switch to OFFBOARD, fly to the initial position if airborne."""
+        from flight.adapter import FlightAdapterError
+
+        if not self.hw.arm:
+            raise HardwareError("arming not authorized: pass --arm (and confirm) or use --emulate")
+        try:
+            self._run(self.adapter.arm(), 10.0)
+            self._armed = True
+            self._run(self.adapter.start_offboard(thrust=0.1), 10.0)
+        except (FlightAdapterError, TimeoutError) as exc:
+            with contextlib.suppress(Exception):
+                self._run(self.adapter.disarm(), 5.0)
+            raise HardwareError(str(exc)) from exc
+        self.event(0.0, "arm", "vehicle armed, OFFBOARD (body rates + thrust)")
+        z0 = float(self.scenario.initial.position_ned_m[2])
+        if z0 < -0.3:
+            self._preposition(np.asarray(self.scenario.initial.position_ned_m, dtype=float))
+
+    def _preposition(self, target: F, timeout_s: float = 40.0) -> None:
+        """Bench climb law (engineering choice, not a seed law): rates = level PD on a small tilt
+        towards the target, thrust = hover + PD on altitude; settled within 0.3 m and 0.3 m/s for 1 s."""
+        hover = 0.5  # MPC_THR_HOVER = NominalModel.hover_thrust_normalized
+        t_end = time.monotonic() + timeout_s
+        settled_since: float | None = None
+        while time.monotonic() < t_end:
+            s = self.adapter.state
+            if not self.adapter.offboard_engaged:
+                raise HardwareError(f"pre-positioning aborted: {self.adapter.exit_reason}")
+            p, v, e = np.nan_to_num(s.position), np.nan_to_num(s.velocity), np.nan_to_num(s.euler)
+            err = target - p
+            yaw = e[2]
+            c, sn = math.cos(yaw), math.sin(yaw)
+            ax = np.clip(0.3 * err[0] - 0.6 * v[0], -2.0, 2.0)  # [m/s^2] NED
+            ay = np.clip(0.3 * err[1] - 0.6 * v[1], -2.0, 2.0)
+            pitch_sp = -(c * ax + sn * ay) / 9.81
+            roll_sp = (-sn * ax + c * ay) / 9.81
+            rates = np.array([4.0 * (roll_sp - e[0]), 4.0 * (pitch_sp - e[1]), -1.0 * yaw])
+            vz_sp = float(np.clip(1.0 * err[2], -1.5, 1.5))
+            thrust = float(np.clip(hover - 0.15 * (vz_sp - v[2]) - 0.05 * err[2], 0.1, 0.8))
+            self._submit(rates, thrust)
+            ok = float(np.linalg.norm(err)) < 0.3 and float(np.linalg.norm(v)) < 0.3
+            now = time.monotonic()
+            settled_since = (settled_since or now) if ok else None
+            if settled_since is not None and now - settled_since > 1.0:
+                self.event(0.0, "prepositioned", f"at the initial position {target.tolist()} m")
+                return
+            time.sleep(0.02)
+        raise HardwareError(f"pre-positioning to {target.tolist()} m did not settle in {timeout_s} s")
+
+    def _drain_adapter_events(self, t_s: float) -> None:
+        while self._adapter_events:
+            kind, msg = self._adapter_events.pop(0)
+            if kind == "failsafe":
+                self.event(t_s, "failsafe_hold", f"flight adapter: {msg}")
+                if self.end_reason is None:
+                    self._end("failsafe")
+
+    def measure(self, t_s: float) -> PlantMeasurement:
+        self._pace(t_s)
+        self._drain_adapter_events(t_s)
+        s = self.adapter.state
+        pos, vel, euler, rates = s.position, s.velocity, s.euler, s.rates
+        n = self.adapter.update_counts.get("position_velocity_ned", 0)
+        fresh = n != self._pos_count
+        self._pos_count = n
+        self.plant.state = _row17(pos, vel, euler, rates)
+        if not (np.all(np.isfinite(euler)) and np.all(np.isfinite(rates))) and self.end_reason is None:
+            self.event(t_s, "link_lost", "no attitude telemetry")
+            self.adapter.trip(_exit_reason("COMMAND_STALE"))
+            self._end("link_lost")
+            euler, rates = np.nan_to_num(euler), np.nan_to_num(rates)
+        return self._measurement(pos, euler, rates, fresh)
+
+    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+        rates = np.asarray(cmd.rates_sp_rad_s[0], dtype=float)
+        thrust = float(cmd.thrust_normalized[0])
+        if not (np.all(np.isfinite(rates)) and math.isfinite(thrust)):
+            self.rejected_commands += 1
+            return self._info
+        if self._alive and self.end_reason is None:
+            self._submit(rates, float(np.clip(thrust, 0.0, 1.0)))
+            self.last_command_t_s = t_s
+        return self._info
+
+    def link_stats(self, wall_s: float) -> dict[str, Any]:
+        """Set-point and telemetry rates over the run [Hz] (for the outcome's ``loop.hardware``)."""
+        a = self.adapter
+        w = max(wall_s, 1e-9)
+        return {
+            "target": "flight",
+            "url": self.hw.url,
+            "command_rate_hz": self.commands_sent / w,
+            "setpoints_sent": a.commands_sent,
+            "telemetry_counts": dict(a.update_counts),
+            "exit_reason": a.exit_reason.name if a.exit_reason is not None else None,
+            "flight_mode": a.state.flight_mode,
+        }
+
+    def on_failsafe(self, t_s: float, why: str) -> None:
+        """The node's watchdog fired: stop offboard, HOLD (or LAND), and wait for the mode."""
+        self.adapter.trip(_exit_reason("COMMAND_STALE"))
+        self.cut_t_s = t_s
+        self._end("watchdog")
+        want = "LAND" if self.hw.failsafe_land else "HOLD"
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end and self.adapter.state.flight_mode != want:
+            time.sleep(0.01)
+        self.event(
+            t_s,
+            "failsafe_hold",
+            f"{why}: offboard stopped, the vehicle reports {self.adapter.state.flight_mode}",
+        )
+
+    def on_operator_end(self, t_s: float, killed: bool) -> None:
+        self.adapter.trip(_exit_reason("SIGNAL" if killed else "COMPLETED"))
+
+    def finish(self, land_timeout_s: float = 30.0) -> None:
+        """End of the run: stop offboard, LAND, wait for the disarm (PX4's land detector)."""
+        if not self._armed:
+            return
+        with contextlib.suppress(Exception):
+            self._run(self.adapter.land(), 10.0)
+        t_end = time.monotonic() + land_timeout_s
+        while self.adapter.state.armed and time.monotonic() < t_end:
+            time.sleep(0.05)
+        self.event(
+            self._t,
+            "disarm",
+            "landed and disarmed" if not self.adapter.state.armed else "still armed after LAND timeout",
+        )
+
+    def close(self) -> None:
+        """Every exit path: failsafe if still offboard, release MAVSDK, stop the loop thread."""
+        with contextlib.suppress(Exception):
+            self._run(self.adapter.close(), 10.0)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self._thread.join(timeout=5.0)
+
+
+def _exit_reason(name: str) -> Any:
+    from flight.adapter import ExitReason
+
+    return ExitReason[name]
+
+
+def make_hardware_side(scenario: Scenario, hw: HardwareConfig, pacer: Any) -> RigPlantSide | FlightPlantSide:
+    """The plant side of ``scenario.target`` (rig or flight) connected to ``hw.url``."""
+    if scenario.target == "rig":
+        return RigPlantSide(scenario, hw, pacer)
+    if scenario.target == "flight":
+        return FlightPlantSide(scenario, hw, pacer)
+    raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}: not hardware")
+
+
+# ================================================================================ emulators
+def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | None = None) -> Any:
+    """The emulator of ``scenario.target`` sending to the adapter's UDP ``port`` (loopback).
+
+    rig: :class:`gimbal_rig.emulator.RigEmulator` around the scenario's own ``GimbalRig`` (true
+    parameters, load / fan from ``scenario.disturbances`` on the run clock), held at
+    ``initial.euler_deg`` until the run starts. flight: :class:`flight.px4_emulator.Px4Emulator`
+    around the scenario's ``Quadrotor`` (its Dryden wind from emulator boot), booting on the
+    ground. ``faults``: ``prearm`` / ``offboard`` refusal texts (flight).
+    """
+    from flight.mavlink_vehicle import LinkConfig
+
+    faults = faults or {}
+    side = PlantSide(scenario, 1)  # plant + disturbances exactly as bench run builds them
+    link = LinkConfig(remote_port=port)
+    if scenario.target == "rig":
+        from gimbal_rig.emulator import RigEmulator
+
+        e = np.radians(scenario.initial.euler_deg)
+        return RigEmulator(
+            link,
+            initial_euler_rad=(float(e[0]), float(e[1]), float(e[2])),
+            physics=side.plant,
+            scale=actuator_scale_from_params(side.rig_params[0]),
+            dt_s=0.002,
+            hold_until_start=True,
+        )
+    if scenario.target == "flight":
+        from flight.px4_emulator import FlightScenario, Px4Emulator
+
+        q = side.quads[0]
+        fs = FlightScenario(
+            prearm_failure=faults.get("prearm"), offboard_denied_reason=faults.get("offboard")
+        )
+        return Px4Emulator(
+            link,
+            fs,
+            physics=side.plant,
+            mass_kg=q.mass_kg,
+            scale=actuator_scale_from_params(q),
+            realtime=True,
+        )
+    raise ValueError(f"no emulator for target {scenario.target!r}")
+
+
+def emulate_cli(argv: list[str] | None = None) -> int:
+    """``python -m bench.hardware_sides emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
+    from bench.scenario import load_scenario
+
+    ap = argparse.ArgumentParser(prog="python -m bench.hardware_sides emulate")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--port", type=int, required=True, help="the adapter's UDP port to send to")
+    ap.add_argument("--fault", action="append", default=[], metavar="prearm=TEXT|offboard=TEXT")
+    args = ap.parse_args(argv)
+    ov = list(args.overrides) + ([f"seed={args.seed}"] if args.seed is not None else [])
+    scenario = load_scenario(args.scenario, ov)
+    faults = dict(f.split("=", 1) for f in args.fault)
+    bad = set(faults) - {"prearm", "offboard"}
+    if bad:
+        print(f"emulator: unknown fault(s) {sorted(bad)}", file=sys.stderr)
+        return 2
+    emu = build_emulator(scenario, args.port, faults=faults)
+    print(
+        f"emulator ({scenario.target}, {scenario.name}): sending to 127.0.0.1:{args.port} "
+        f"from udp {emu.link.local_port}",
+        flush=True,
+    )
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())
+    try:
+        emu.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+        print(
+            f"emulator: stopped at t = {emu.t_s:.2f} s, armed={emu.armed}, mode={emu.mode.name}", flush=True
+        )
+        lat = np.asarray(getattr(emu, "command_latency_s", []), dtype=float)
+        if lat.size:
+            p50, p99 = np.percentile(lat, [50, 99]) * 1e3
+            print(
+                f"emulator: {lat.size} commands, adapter->emulator latency p50 {p50:.2f} ms p99 {p99:.2f} ms"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "emulate":
+        sys.exit(emulate_cli(sys.argv[2:]))
+    print("usage: python -m bench.hardware_sides emulate --scenario S --port P", file=sys.stderr)
+    sys.exit(2)
