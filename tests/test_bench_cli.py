@@ -116,3 +116,25 @@ def test_bounds_controllers_and_scenarios_list(capsys: pytest.CaptureFixture[str
     assert main(["scenarios", "--json"]) == 0
     assert any(s["name"] == "seed_4_2_trajectory" for s in json.loads(capsys.readouterr().out))
     assert main(["bounds", "--controller", "pid"]) == 2
+
+
+@pytest.mark.sockets
+def test_bench_view_serves_a_recording_headless_and_stops(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    import urllib.request
+
+    assert main(["run", "hover_smoke", "--set", "duration_s=0.5", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert main(["view", str(tmp_path), "--mode", "web", "--timeout", "2"]) == 0
+    out = capsys.readouterr().out
+    url = out.split("viewer (web): ", 1)[1].split()[0]
+    assert url.startswith("http://127.0.0.1:")
+    # the viewer was stopped on return: its port no longer answers
+    with pytest.raises(OSError):
+        urllib.request.urlopen(url, timeout=1)
+
+
+def test_bench_view_of_a_missing_file_is_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["view", "/nonexistent/run.rrd"]) == 2
+    assert "no such recording" in capsys.readouterr().err
