@@ -56,6 +56,7 @@ OB_TAU = 15
 OB_NSUB = 16
 OB_ELIM = 17
 OB_EQC = 18
+OB_HELD = 19  # 1: sample-aware output injection (held sample extrapolated, efeso_axis)
 
 # limits row
 L_MASS = 0
@@ -93,7 +94,8 @@ S_INIT = 65
 S_SPF = 66  # 66..67 previous roll/pitch set-point, 68..69 filtered rate, 70..71 filtered accel
 S_PTIME = 72  # 72..74 time of the last fresh position sample per axis (sample-and-hold sensors)
 S_ACCF = 75  # 75..77 acceleration estimate: difference of the velocity estimate at fresh samples
-SW = 78
+S_YEX = 78  # 78..80 last fresh position sample, extrapolated by the EFESO's rate (OB_HELD = 1)
+SW = 81
 
 # output layout
 O_THRUST = 0
@@ -147,12 +149,18 @@ def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2):  # type: i
 
 # ---------------------------------------------------------------- EFESO (74)-(76)
 @njit(cache=True)
-def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap):  # type: ignore[no-untyped-def]
+def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap, yx):  # type: ignore[no-untyped-def]
     """Advance one axis of the EFESO (74)-(76) over ``h_total`` seconds.
 
     Explicit Euler with ``op[OB_NSUB]`` sub-steps; measurement ``y`` and model input ``F``
     held (zero-order hold) over the control period. State at ``S[i, base + 3k + j]``:
     k = 0 r1 (estimate of y), 1 r2 (rate), 2 r3 (lumped disturbance), 3 [d]_eq of (76).
+
+    ``yx`` < 0: the output error is ``y - r1`` (plain discretisation, seed (74) with the sample
+    held). ``yx`` >= 0: sample-aware injection for a sample-and-hold sensor: ``S[i, yx]`` holds the
+    last fresh sample (the caller writes it on a fresh sample), extrapolated here with the
+    observer's own rate (y' = r2), and the output error is ``S[i, yx] - r1``; a held sample then no
+    longer pulls the estimate back to where the vehicle was at the sampling instant.
     """
     nsub = int(op[OB_NSUB])
     if nsub < 1:
@@ -167,6 +175,9 @@ def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap):  # type: ignore
     r2 = S[i, base + 3 + j]
     r3 = S[i, base + 6 + j]
     dq = S[i, base + 9 + j]
+    ym = y  # the (possibly held) measurement itself
+    if yx >= 0:
+        y = S[i, yx]
     for _ in range(nsub):
         e = y - r1
         if wrap:
@@ -185,16 +196,20 @@ def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap):  # type: ignore
         n2 = r2 + h * (r3 + a2 + F)
         n3 = r3 + h * (a3 + eqc * dq)
         dq = dq + h * dq_dot
+        if yx >= 0:
+            y = y + h * r2  # the held sample extrapolated with the observer's own rate
         r1, r2, r3 = n1, n2, n3
     if wrap:
         r1 = wrap_pi(r1)
     if not (math.isfinite(r1) and math.isfinite(r2) and math.isfinite(r3) and math.isfinite(dq)):
         # safe reaction: restart the observer on the measurement
-        r1, r2, r3, dq = y, 0.0, 0.0, 0.0
+        r1, r2, r3, dq = ym, 0.0, 0.0, 0.0
     S[i, base + j] = r1
     S[i, base + 3 + j] = r2
     S[i, base + 6 + j] = r3
     S[i, base + 9 + j] = dq
+    if yx >= 0:
+        S[i, yx] = y if math.isfinite(y) else ym
 
 
 # ---------------------------------------------------------------- per-axis laws
@@ -360,6 +375,7 @@ def cascade_reset(P, S, pos, vel, eul, rates, t):  # type: ignore[no-untyped-def
             S[i, S_POBS + j] = y
             S[i, S_POBS + 3 + j] = v
             S[i, S_PREV_POS + j] = y
+            S[i, S_YEX + j] = y
             S[i, S_VFILT + j] = v
             S[i, S_PTIME + j] = t
             a = eul[i, j] if math.isfinite(eul[i, j]) else 0.0
@@ -438,6 +454,7 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                         S[i, S_ACCF + j] = (S[i, S_VFILT + j] - v_old) / h
                     S[i, S_PREV_POS + j] = pos[i, j]
                     S[i, S_PTIME + j] = t
+                    S[i, S_YEX + j] = pos[i, j]  # fresh sample for the sample-aware EFESO
                 elif S[i, S_INIT] == 0.0:
                     S[i, S_PREV_POS + j] = pos[i, j]
                     S[i, S_PTIME + j] = t
@@ -453,10 +470,11 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         cps = math.cos(ps)
         col3 = (cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth)
         if mode != MODE_ATTITUDE_ONLY and OP[OB_ENABLED] > 0.0 and S[i, S_INIT] > 0.0:
+            yx0 = S_YEX if OP[OB_HELD] > 0.0 else -1
             up = S[i, S_PREV_T] / m
             for j in range(3):
                 F = -up * col3[j] + (g if j == 2 else 0.0)  # (28)
-                efeso_axis(S, i, S_POBS, j, pos[i, j], F, t_since, dt, OP, False)
+                efeso_axis(S, i, S_POBS, j, pos[i, j], F, t_since, dt, OP, False, yx0 + j if yx0 >= 0 else -1)
         jx = L[L_J]
         jy = L[L_J + 1]
         jz = L[L_J + 2]
@@ -464,7 +482,7 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         if mode != MODE_RATES_THRUST and OA[OB_ENABLED] > 0.0 and S[i, S_INIT] > 0.0:
             for j in range(3):
                 F = fN[j] + S[i, S_PREV_TAU + j] / L[L_J + j]  # f^N + g^N u of (26)
-                efeso_axis(S, i, S_AOBS, j, eul[i, j], F, t_since, dt, OA, True)
+                efeso_axis(S, i, S_AOBS, j, eul[i, j], F, t_since, dt, OA, True, -1)
         # ---------------- position loop
         eu_ref = np.empty(3)
         eu_rate_ref = np.empty(3)

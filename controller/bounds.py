@@ -150,7 +150,8 @@ def settling_time_bounds(gains: FnhntsmcGains | None = None, q3: FloatArray | No
     Parameters
     ----------
     gains : FnhntsmcGains or None
-        Gains (default: seed §4).
+        Gains (default: the ones fnhntsmc flies with, ``controller.registry.default_gains``:
+        seed §4 plus the tuned attitude EFESO).
     q3 : (3, 3) array or None
         Q of the observer ALEs (default I); the 2x2 Q of (43)/(53) is I.
 
@@ -160,7 +161,11 @@ def settling_time_bounds(gains: FnhntsmcGains | None = None, q3: FloatArray | No
     >>> r.attitude.total[0] > r.attitude.t_sm_max[0]
     True
     """
-    g = gains if gains is not None else FnhntsmcGains()
+    if gains is None:
+        from controller.registry import default_gains  # local: registry -> cascade -> kernel (heavy)
+
+        gains = default_gains("fnhntsmc")
+    g = gains
     att = _loop(g.attitude, g, g.observer_attitude, q3)
     pos = _loop(g.position, g, g.observer_position, q3)
     cs = {}

@@ -87,6 +87,7 @@ def _obs_row(o: EfesoGains | None) -> FloatArray:
     r[K.OB_NSUB] = float(o.substeps)
     r[K.OB_ELIM] = o.error_limit
     r[K.OB_EQC] = 1.0 if o.equivalent_control else 0.0
+    r[K.OB_HELD] = float(o.held_sample_injection)
     return r
 
 

@@ -19,7 +19,7 @@ from controller.interface import FloatArray
 def _efeso_step(S, y, F, t_since, dt, op, wrap):  # type: ignore[no-untyped-def]
     for i in range(S.shape[0]):
         for j in range(3):
-            K.efeso_axis(S, i, 0, j, y[i, j], F[i, j], t_since, dt, op, wrap)
+            K.efeso_axis(S, i, 0, j, y[i, j], F[i, j], t_since, dt, op, wrap, -1)
 
 
 class Efeso:

@@ -126,6 +126,11 @@ class EfesoGains:
     equivalent_control: bool = False
     #: Observer on; off means d_hat = 0 and the measured/differentiated velocity is used.
     enabled: bool = True
+    #: Sample-aware output injection (position observer, sample-and-hold GPS / lidar), choice:
+    #: between fresh samples the last sample is extrapolated with the observer's own rate r2
+    #: instead of being re-injected as if it were new. False (default, chosen on the tuning
+    #: scenario) = inject the held measurement every tick. See controller/README.md, findings.
+    held_sample_injection: bool = False
 
     def __post_init__(self) -> None:
         _triples(self)

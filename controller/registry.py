@@ -42,7 +42,7 @@ class Entry:
 CONTROLLERS: dict[str, Entry] = {
     c.name: Entry(c, c.description, c.source, origin)
     for c, origin in (
-        (Fnhntsmc, "seed §4 (position kbar = k, attitude observer time-scaled: see README)"),
+        (Fnhntsmc, "seed §4; attitude EFESO (not in the seed) tuned (tuned_gains.toml); position kbar = k"),
         (FiniteTime, "seed §4 k1, k2, k^s (same as fnhntsmc)"),
         (Pid, "PX4 v1.14 defaults"),
         (Ibsmc, "tuned (tuned_gains.toml)"),

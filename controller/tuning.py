@@ -2,12 +2,18 @@
 
 Procedure (same for every law, same budget, same scenario, fixed seed):
 
-1. Each law exposes three log-scale knobs (:data:`SPACE`): ``pos`` (position-loop bandwidth
-   c: gains of order r scale as c^r), ``att`` (the same for the attitude loop) and ``robust``
-   (multiplier of the switching / robustness gains). Knob 1.0 = the base gains in
-   :mod:`controller.gains`.
+1. Each law exposes log-scale knobs (:func:`space_of`), one per group of gains the seed does not
+   give. The baselines have three (:data:`SPACE`): ``pos`` (position-loop bandwidth c: gains of
+   order r scale as c^r), ``att`` (the same for the attitude loop) and ``robust`` (multiplier of
+   the switching / robustness gains). FNHNTSMC has two (:data:`FNHNTSMC_SPACE`), because the seed
+   gives everything except the attitude EFESO: ``obs_c`` (time scale of the attitude observer's
+   high-power phase, rho_bar_i^theta = (3 obs_c)^i rho_bar_i^xi) and ``obs_d`` (d_bar^theta =
+   270 obs_d, which sets the fractional phase: rho_i = (2 d^(1/3), 1.5 d^(2/3), 1.1 d)); sigma_bar,
+   rho_bar, T_u, the position observer and all controller gains stay the seed's. Knob 1.0 = the
+   base gains in :mod:`controller.gains`.
 2. :func:`tune` evaluates the base point, then ``budget // 2`` log-uniform random points in
-   [1/4, 4] (``robust`` in [1/10, 10]), then spends the rest on local Gaussian steps (sigma
+   the knob ranges ([1/4, 4] for a bandwidth, [1/10, 10] for ``robust``, [1/64, 64] = [1/4, 4]^3
+   for ``obs_d``, a third-order gain), then spends the rest on local Gaussian steps (sigma
    shrinking from 0.5 to 0.1 in log space) around the incumbent. Deterministic for a seed.
 3. The cost is given by a ``simulate(gains) -> cost`` callable (pure; the caller owns the
    simulator). :func:`tuning_cost` is the one used for ``tuned_gains.toml``: the tuning
@@ -29,10 +35,13 @@ from typing import Any
 import numpy as np
 
 from controller.gains import (
+    ATTITUDE_EFESO,
     BacksteppingLoopGains,
     CntsmcCtcGains,
     CntsmcLoopGains,
     CtcLoopGains,
+    EfesoGains,
+    FnhntsmcGains,
     IbsmcGains,
     RanftsmcGains,
     RanftsmcLoopGains,
@@ -42,7 +51,9 @@ from controller.gains import (
 TUNED_PATH = Path(__file__).with_name("tuned_gains.toml")
 #: Knob ranges (log-uniform) of the procedure.
 SPACE: dict[str, tuple[float, float]] = {"pos": (0.25, 4.0), "att": (0.25, 4.0), "robust": (0.1, 10.0)}
-TUNABLE = ("ibsmc", "rbssmc", "cntsmc_ctc", "ranftsmc")
+#: FNHNTSMC: only the attitude EFESO is not given by the seed (§4 gives the position observer).
+FNHNTSMC_SPACE: dict[str, tuple[float, float]] = {"obs_c": (0.25, 4.0), "obs_d": (1.0 / 64.0, 64.0)}
+TUNABLE = ("ibsmc", "rbssmc", "cntsmc_ctc", "ranftsmc", "fnhntsmc")
 BUDGET = 24
 SEED = 20240611
 
@@ -57,14 +68,64 @@ def _bs(lg: BacksteppingLoopGains, c: float, r: float) -> BacksteppingLoopGains:
     )
 
 
-def gains_from_knobs(name: str, knobs: Mapping[str, float]) -> Any:
-    """The gains record of law ``name`` at knob values ``knobs`` (keys ``pos``, ``att``, ``robust``).
+def space_of(name: str) -> dict[str, tuple[float, float]]:
+    """Knob -> (low, high) log-uniform range of law ``name``.
 
     Raises
     ------
     KeyError
         ``name`` is not tunable.
     """
+    if name not in TUNABLE:
+        raise KeyError(f"{name!r} is not tunable; tunable: {', '.join(TUNABLE)}")
+    return dict(FNHNTSMC_SPACE if name == "fnhntsmc" else SPACE)
+
+
+def base_knobs(name: str) -> dict[str, float]:
+    """All knobs of law ``name`` at 1.0 (= the base gains of :mod:`controller.gains`)."""
+    return {k: 1.0 for k in space_of(name)}
+
+
+def fnhntsmc_attitude_observer(obs_c: float, obs_d: float) -> EfesoGains:
+    """The attitude EFESO at knobs ``obs_c``, ``obs_d`` (both [-], 1.0 = :data:`ATTITUDE_EFESO`).
+
+    Parameters
+    ----------
+    obs_c : float
+        Time scale of the high-power phase relative to the base c = 3: rho_bar_i^theta =
+        (3 obs_c)^i rho_bar_i^xi, rho_bar_i^xi = the seed's §4 (5, 10, 12). Positive.
+    obs_d : float
+        d_bar^theta = 270 obs_d [rad/s^3] (the Lipschitz bound of Assumption 2 for the attitude
+        loop; it sets the fractional-phase gains, §3.3). Positive.
+
+    Returns
+    -------
+    EfesoGains
+        sigma_bar, rho_bar, T_u, error limit etc. as :data:`ATTITUDE_EFESO` (seed §4 where given).
+    """
+    if not (math.isfinite(obs_c) and math.isfinite(obs_d) and obs_c > 0.0 and obs_d > 0.0):
+        raise ValueError(f"obs_c={obs_c!r}, obs_d={obs_d!r} must be finite and > 0")
+    pos = EfesoGains()
+    c = 3.0 * obs_c
+    rb = pos.rho_bar_gains
+    return dataclasses.replace(
+        ATTITUDE_EFESO,
+        d_bar=ATTITUDE_EFESO.d_bar * obs_d,
+        rho_bar_gains=(rb[0] * c, rb[1] * c**2, rb[2] * c**3),
+    )
+
+
+def gains_from_knobs(name: str, knobs: Mapping[str, float]) -> Any:
+    """The gains record of law ``name`` at knob values ``knobs`` (the keys of :func:`space_of`).
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not tunable, or a knob is missing.
+    """
+    if name == "fnhntsmc":
+        obs = fnhntsmc_attitude_observer(float(knobs["obs_c"]), float(knobs["obs_d"]))
+        return FnhntsmcGains(observer_attitude=obs)
     cp, ca, r = float(knobs["pos"]), float(knobs["att"]), float(knobs["robust"])
     if name == "ibsmc":
         b = IbsmcGains()
@@ -166,7 +227,9 @@ def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
     with path.open("rb") as fh:
         data = tomllib.load(fh)
     return {
-        k: {kk: float(vv) for kk, vv in v.items() if kk in SPACE} for k, v in data.items() if k in TUNABLE
+        k: {kk: float(vv) for kk, vv in v.items() if kk in space_of(k)}
+        for k, v in data.items()
+        if k in TUNABLE
     }
 
 
@@ -218,12 +281,13 @@ def main() -> None:
     lines = [
         "# Generated by `python -m controller.tuning` (procedure: controller/tuning.py).",
         f"# budget = {BUDGET} evaluations per law, seed = {SEED}, scenario = tuning_cost().",
-        "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier.",
+        "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier;",
+        "# fnhntsmc: obs_c / obs_d = attitude-observer time scale / d_bar multipliers.",
         "",
     ]
     for name in TUNABLE:
-        res = tune(lambda k, nm=name: tuning_cost(nm, k))  # type: ignore[misc]
-        base = tuning_cost(name, {"pos": 1.0, "att": 1.0, "robust": 1.0})
+        res = tune(lambda k, nm=name: tuning_cost(nm, k), space=space_of(name))  # type: ignore[misc]
+        base = tuning_cost(name, base_knobs(name))
         lines += [f"[{name}]"] + [f"{k} = {v:.6g}" for k, v in res.knobs.items()]
         lines += [f"cost = {res.cost:.6g}", f"base_cost = {base:.6g}", ""]
         print(name, res, "base", base, flush=True)

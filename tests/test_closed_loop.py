@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -91,3 +93,72 @@ def test_rates_thrust_flight_tracks_the_seed_trajectory_within_a_metre(name: str
     out = run(sc, name, record=False)
     assert out.exit_reasons[0] == "completed"
     assert float(out.metrics["rmse"][0, 0]) < 1.0
+
+
+# ----------------------------------------------------------------------------- fnhntsmc attitude EFESO
+def test_fnhntsmc_runs_the_seed_gains_except_the_tuned_attitude_observer() -> None:
+    # the seed gives every fnhntsmc gain except the attitude EFESO: only that record may differ
+    # from the seed's defaults, and it must be the one stored by the tuning procedure
+    from controller.gains import FnhntsmcGains
+    from controller.registry import default_gains
+    from controller.tuning import gains_from_knobs, load_tuned
+
+    knobs = load_tuned()["fnhntsmc"]
+    g = default_gains("fnhntsmc")
+    assert g.observer_attitude == gains_from_knobs("fnhntsmc", knobs).observer_attitude
+    assert g == dataclasses.replace(FnhntsmcGains(), observer_attitude=g.observer_attitude)
+    seed_obs = FnhntsmcGains().observer_position
+    assert (g.observer_attitude.sigma_bar, g.observer_attitude.rho_bar, g.observer_attitude.t_u_s) == (
+        seed_obs.sigma_bar,
+        seed_obs.rho_bar,
+        seed_obs.t_u_s,
+    )
+
+
+def test_fnhntsmc_holds_level_on_the_attitude_loop_without_a_limit_cycle() -> None:
+    # Table 3 case 1 (attitude loop alone, 30 ms motor lag in the plant): with the attitude EFESO
+    # time-scaled by 3 (d_bar = 270, sigma_3 = 0.1: nearly a sign function) roll cycled +-1-2 deg
+    # around the set-point (std 1.3 deg after 2.5 s); with the tuned observer it stays level.
+    out = run(load_scenario("seed_4_1_3_case1"), "fnhntsmc")
+    assert out.exit_reasons[0] == "completed" and out.log is not None
+    late = out.log.t_s > 2.5
+    eul = np.degrees(out.log.euler_rad[late])
+    assert float(eul[:, 0].std()) < 0.2, f"roll std {eul[:, 0].std():.2f} deg"
+    assert float(np.abs(eul[:, 0]).max()) < 0.3
+    assert float(eul[:, 1].std()) < 0.2  # pitch starts at zero: it must not be excited either
+
+
+def _ramp_velocity_estimate(held_sample_injection: bool) -> np.ndarray:
+    """EFESO rate estimate r2 [m/s] for a vehicle at 1 m/s along x, GPS 10 Hz sample-and-hold."""
+    from controller.registry import default_gains
+
+    g = default_gains("fnhntsmc")
+    obs = dataclasses.replace(g.observer_position, held_sample_injection=held_sample_injection)
+    c = make_controller(
+        "fnhntsmc", NominalModel(), _torque(), gains=dataclasses.replace(g, observer_position=obs)
+    )
+    nan3 = np.full((1, 3), np.nan)
+    z3 = np.zeros((1, 3))
+    dt = 0.002
+    pos = np.array([[0.0, 0.0, -2.0]])
+    c.reset(0.0, Measurement(pos, nan3, z3, z3))
+    v = []
+    for k in range(1, 2500):
+        t = k * dt
+        if k % 50 == 0:
+            pos = np.array([[t, 0.0, -2.0]])
+        ref = Reference(np.array([[t, 0.0, -2.0]]), np.array([[1.0, 0.0, 0.0]]), z3, z3, z3, z3)
+        v.append(float(c.step(t, dt, Measurement(pos, nan3, z3, z3), ref).velocity_est_ned_m_s[0, 0]))
+    return np.asarray(v[1500:])  # the last 2 s
+
+
+def test_sample_aware_efeso_removes_the_held_gps_velocity_lag_but_adds_ripple() -> None:
+    # finding (controller/README.md): re-injecting a held GPS sample every tick drags the estimate
+    # back (rate estimate 4 % low on a 1 m/s ramp); extrapolating the held sample with the observer's
+    # rate removes that lag but turns each 10 Hz innovation into a rate step (10x the ripple), and
+    # costs more on the tuning scenario, so it is off by default.
+    plain = _ramp_velocity_estimate(False)
+    aware = _ramp_velocity_estimate(True)
+    assert abs(plain.mean() - 1.0) > 0.02
+    assert abs(aware.mean() - 1.0) < 0.01
+    assert aware.std() > 3.0 * plain.std()

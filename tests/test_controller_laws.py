@@ -292,3 +292,18 @@ def test_gain_validation_names_the_field() -> None:
             HomogeneousLoopGains((1, 1, 1), (1, 1, 1), (0, 0, 0), (0, 0, 0), (1, 1, 1), (1, 1, 1)),
             k1_s=(1.0, -1.0, 1.0),
         )
+
+
+def test_fnhntsmc_tuning_knobs_touch_only_the_attitude_observer() -> None:
+    from controller.gains import ATTITUDE_EFESO, FnhntsmcGains
+    from controller.tuning import base_knobs, gains_from_knobs, space_of
+
+    assert set(space_of("fnhntsmc")) == {"obs_c", "obs_d"}
+    assert gains_from_knobs("fnhntsmc", base_knobs("fnhntsmc")) == FnhntsmcGains()
+    g = gains_from_knobs("fnhntsmc", {"obs_c": 0.5, "obs_d": 0.1})
+    assert g.observer_attitude.d_bar == pytest.approx(27.0)
+    assert g.observer_attitude.rho_bar_gains == pytest.approx((7.5, 22.5, 40.5))  # (1.5^i) (5, 10, 12)
+    assert g.observer_attitude.sigma_bar == ATTITUDE_EFESO.sigma_bar
+    assert dataclasses.replace(g, observer_attitude=ATTITUDE_EFESO) == FnhntsmcGains()
+    with pytest.raises(ValueError):
+        gains_from_knobs("fnhntsmc", {"obs_c": 0.0, "obs_d": 1.0})
