@@ -99,9 +99,10 @@ def run_rate(rate: int, duration: float, view: bool, out: Path) -> dict[str, Any
             pass
         time.sleep(1.0)
         for c in list(seen.values()):
+            kind = _kind(c)
             try:
-                if c.is_running():
-                    cpu[_kind(c) or "?"].append(c.cpu_percent(None))
+                if kind is not None and c.is_running():
+                    cpu[kind].append(c.cpu_percent(None))
             except psutil.Error:
                 pass
     stdout, stderr = proc.communicate()

@@ -345,6 +345,205 @@ _BY_TYPE: Final[dict[int, _Layout]] = {cls.MSG_TYPE: _LAYOUTS[cls] for cls in ME
 assert len(_BY_TYPE) == len(MESSAGE_TYPES) == len(_LAYOUTS), "duplicate MSG_TYPE"
 
 
+# ----------------------------------------------------------------------------- fast paths
+# Every message without strings or enums (state, commands, reference, observer: the ones sent
+# every tick) also gets a generated straight-line encoder and decoder: one precompiled
+# ``struct.Struct`` for header + body, one pack/unpack call, the float domain checked by a sum
+# per policy (a sum of finite floats is finite unless it overflows), CRC-32 by ``zlib``. The
+# fast paths only ever *accept*: whenever anything looks wrong (a NaN where it is not allowed,
+# a numpy integer, a wrong-length vector, an overflowing sum, ...) they return None and the
+# generic path above/below runs, which either accepts the very same bytes/record or raises
+# the precise error. So the error behaviour is exactly the generic one.
+#: Cross-field rules of the fast paths, over the generated variable names (``f_<field>_<i>``).
+_FAST_CROSS: Final[dict[type[Any], str]] = {
+    StateMsg: "f_fresh_position and f_position_ned_m_0 != f_position_ned_m_0",
+}
+_INFS: Final = frozenset((math.inf, -math.inf))
+
+
+class _FastCodec:
+    """Generated straight-line ``encode(msg) -> bytes | None`` and decoders of one layout.
+
+    ``decoders`` maps the first 8 wire bytes (magic, type, version, flags, reserved, body_len)
+    of each variant (StateMsg: without / with truth) to ``decode(buf) -> msg | None``, which
+    checks the total size and the CRC itself, unpacks stamps + body + CRC in one call and
+    builds the record through its slots.
+    """
+
+    __slots__ = ("encode", "decoders", "source")
+
+    def __init__(self, layout: _Layout) -> None:
+        cls = layout.cls
+        main = ("f_", layout.block)
+        ns: dict[str, Any] = {
+            "isfinite": math.isfinite,
+            "crc32": zlib.crc32,
+            "CRC": TRAILER,
+            "INFS": _INFS,
+            "MAGIC": MAGIC,
+            "MV": memoryview,
+            "new": object.__new__,
+            "cls": cls,
+            "TruthState": TruthState,
+        }
+        for c in (cls, TruthState):  # the slots' member descriptors (see bus.messages._install_fast_init)
+            for f in dataclasses.fields(c):
+                ns[f"set_{c.__name__}_{f.name}"] = c.__dict__[f.name].__set__
+        src: list[str] = []
+        dec_names: dict[bytes, str] = {}
+        variants = [(False, [main])] + ([(True, [main, ("t_", _TRUTH)])] if layout.truth else [])
+        for with_truth, bl in variants:
+            body_fmt = "".join(_body_format(b) for _, b in bl)
+            body_len = sum(b.size for _, b in bl)
+            total = HEADER_SIZE + body_len + TRAILER_SIZE
+            flags = FLAG_TRUTH if with_truth else 0
+            sfx = "_truth" if with_truth else ""
+            ns["ENC" + sfx] = struct.Struct(HEADER.format + body_fmt)
+            ns["DEC" + sfx] = dec = struct.Struct("<8xQqQ" + body_fmt + "I")
+            assert dec.size == total
+            key = HEADER.pack(MAGIC, cls.MSG_TYPE, cls.VERSION, flags, 0, body_len, 0, 0, 0)[:8]
+            names = ", ".join(v for p, b in bl for v in _block_vars(p, b))
+            cross = [f"    if {_FAST_CROSS[cls]}: return None"] if cls in _FAST_CROSS else []
+            # -- decode: size, CRC, one unpack, domain checks, construction through the slots
+            src.append(f"def dec{sfx}(buf):")
+            src.append(f"    if len(buf) != {total}: return None")
+            src.append(f"    seq, t_sim_us, t_mono_ns, {names}, crc = DEC{sfx}.unpack_from(buf)")
+            src.append(f"    if crc != crc32(MV(buf)[:{total - TRAILER_SIZE}]): return None")
+            for p, b in bl:
+                src.extend("    " + line for line in _block_checks(p, b, decoding=True))
+            src.extend(cross)
+            if with_truth:
+                src.append("    truth = new(TruthState)")
+                src.extend("    " + line for line in _block_sets("t_", _TRUTH, "truth", "TruthState"))
+            src.append("    o = new(cls)")
+            for h in ("seq", "t_sim_us", "t_mono_ns"):
+                src.append(f"    set_{cls.__name__}_{h}(o, {h})")
+            src.extend("    " + line for line in _block_sets("f_", layout.block, "o", cls.__name__))
+            if layout.truth:
+                src.append(f"    set_{cls.__name__}_truth(o, {'truth' if with_truth else 'None'})")
+            src.append("    return o")
+            # -- encode (called inside the try of enc)
+            ename = "enc_truth" if with_truth else "enc_plain"
+            src.append(f"def {ename}(msg, seq, t_sim_us, t_mono_ns{', truth' if with_truth else ''}):")
+            for p, b in bl:
+                src.extend("    " + line for line in _block_loads(p, b, "truth" if p == "t_" else "msg"))
+                src.extend("    " + line for line in _block_checks(p, b, decoding=False))
+            src.extend(cross)
+            head = f"MAGIC, {cls.MSG_TYPE}, {cls.VERSION}, {flags}, 0, {body_len}, seq, t_sim_us, t_mono_ns"
+            src.append(f"    data = ENC{sfx}.pack({head}, {names})")
+            src.append("    return data + CRC.pack(crc32(data))")
+            dec_names[key] = "dec" + sfx
+        src.append("def enc(msg):")
+        src.append("    try:")
+        src.append("        seq = msg.seq; t_sim_us = msg.t_sim_us; t_mono_ns = msg.t_mono_ns")
+        src.append(
+            "        if type(seq) is not int or type(t_sim_us) is not int or type(t_mono_ns) is not int:"
+        )
+        src.append("            return None")
+        if layout.truth:
+            src.append("        truth = msg.truth")
+            src.append("        if truth is None: return enc_plain(msg, seq, t_sim_us, t_mono_ns)")
+            src.append("        if type(truth) is not TruthState: return None")
+            src.append("        return enc_truth(msg, seq, t_sim_us, t_mono_ns, truth)")
+        else:
+            src.append("        return enc_plain(msg, seq, t_sim_us, t_mono_ns)")
+        src.append("    except Exception:  # anything odd: the generic path names the problem")
+        src.append("        return None")
+        self.source = "\n".join(src) + "\n"
+        exec(compile(self.source, f"<bus.codec fast {cls.__name__}>", "exec"), ns)
+        self.encode: Callable[[Any], bytes | None] = ns["enc"]
+        self.decoders: dict[bytes, Callable[[bytes], Any]] = {k: ns[v] for k, v in dec_names.items()}
+
+
+def _block_sets(prefix: str, block: _Block, obj: str, cname: str) -> list[str]:
+    """Source lines storing the decoded variables into ``obj``'s slots."""
+    out = []
+    for f in block.fields:
+        vs = _field_vars(prefix, f)
+        if f.code == "f" and f.n > 1:
+            value = f"({', '.join(vs)})"
+        elif f.code == "b":
+            value = f"{vs[0]} == 1"
+        else:
+            value = vs[0]
+        out.append(f"set_{cname}_{f.name}({obj}, {value})")
+    return out
+
+
+def _body_format(block: _Block) -> str:
+    return "".join(f"{f.n}d" if f.code == "f" else "B" if f.code == "b" else "Q" for f in block.fields)
+
+
+def _field_vars(prefix: str, f: _Field) -> list[str]:
+    if f.code == "f" and f.n > 1:
+        return [f"{prefix}{f.name}_{j}" for j in range(f.n)]
+    return [f"{prefix}{f.name}"]
+
+
+def _block_vars(prefix: str, block: _Block) -> list[str]:
+    return [v for f in block.fields for v in _field_vars(prefix, f)]
+
+
+def _block_loads(prefix: str, block: _Block, obj: str) -> list[str]:
+    """Source lines reading ``obj``'s fields into variables (a vector must unpack to n items)."""
+    # "a, b, c = obj.v" raises (caught by the caller) unless the vector has exactly n items
+    return [
+        f"{', '.join(_field_vars(prefix, f))}, = {obj}.{f.name}"
+        if f.code == "f" and f.n > 1
+        else f"{prefix}{f.name} = {obj}.{f.name}"
+        for f in block.fields
+    ]
+
+
+def _block_checks(prefix: str, block: _Block, *, decoding: bool) -> list[str]:
+    """Source lines returning None unless every field of the block is in its domain."""
+    lines: list[str] = []
+    finite: list[str] = []
+    for f in block.fields:
+        vs = _field_vars(prefix, f)
+        if f.code == "u":
+            if not decoding:  # a u64 read by struct is always in range
+                lines.append(f"if type({vs[0]}) is not int: return None")
+        elif f.code == "b":
+            v = vs[0]
+            lines.append(
+                f"if {v} > 1: return None"
+                if decoding
+                else f"if {v} is not True and {v} is not False: return None"
+            )
+        elif f.code == "f":
+            if f.policy is _Policy.FINITE:
+                finite.extend(vs)
+            elif f.policy is _Policy.ALL_OR_NONE:
+                all_nan = " and ".join(f"{v} != {v}" for v in vs)
+                lines.append(f"if not isfinite({' + '.join(vs)}) and not ({all_nan}): return None")
+            elif f.policy is _Policy.NAN_OK:
+                any_inf = " or ".join(f"{v} in INFS" for v in vs)
+                lines.append(f"if not isfinite({' + '.join(vs)}) and ({any_inf}): return None")
+            else:
+                raise AssertionError(f"no fast path for policy {f.policy}")
+        else:
+            raise AssertionError(f"no fast path for field code {f.code!r}")
+    if finite:
+        lines.insert(0, f"if not isfinite({' + '.join(finite)}): return None")
+    return lines
+
+
+def _fast_codec(layout: _Layout) -> _FastCodec | None:
+    if all(f.code in "fub" for f in layout.block.fields):
+        return _FastCodec(layout)
+    return None
+
+
+_FAST: Final[dict[type[Any], _FastCodec]] = {
+    cls: fc for cls, lay in _LAYOUTS.items() if (fc := _fast_codec(lay)) is not None
+}
+#: First 8 wire bytes of every fast-decodable variant -> its decoder.
+_FAST_DECODE: Final[dict[bytes, Callable[[bytes], Any]]] = {
+    key: dec for fc in _FAST.values() for key, dec in fc.decoders.items()
+}
+
+
 # ----------------------------------------------------------------------------- checks
 def _string_problem(f: _Field, text: str, nbytes: int) -> str | None:
     if nbytes == 0:
@@ -445,6 +644,11 @@ def encode(msg: Message) -> bytes:
     >>> decode(data).kind
     'arm'
     """
+    fast = _FAST.get(type(msg))
+    if fast is not None:
+        data = fast.encode(msg)
+        if data is not None:
+            return data
     layout = _LAYOUTS.get(type(msg))
     if layout is None:
         raise EncodeError(f"not a bus message: {type(msg).__name__}")
@@ -532,7 +736,13 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         :class:`UnknownTypeError`, :class:`VersionError`, :class:`ChecksumError`,
         :class:`FieldError`, :class:`NonFiniteError`.
     """
-    buf = bytes(data)
+    buf = bytes(data)  # no copy if already bytes
+    fast = _FAST_DECODE.get(buf[:8])
+    if fast is not None:
+        fmsg: Message | None = fast(buf)
+        if fmsg is not None:
+            return fmsg
+    # generic path: also the one that names the problem of anything the fast path declined
     n = len(buf)
     if n < HEADER_SIZE + TRAILER_SIZE:
         raise SizeError(f"{n} bytes, shorter than header + CRC ({HEADER_SIZE + TRAILER_SIZE})")

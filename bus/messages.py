@@ -24,6 +24,7 @@ forbidden and the codec refuses them both when encoding and when decoding.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 from typing import ClassVar
@@ -314,3 +315,36 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     ControlRequestMsg,
     ControlReplyMsg,
 )
+
+
+def _install_fast_init(cls: type) -> None:
+    """Replace a frozen slotted dataclass's ``__init__`` by one that stores through the slots.
+
+    The dataclass-generated ``__init__`` of a frozen class sets every field with
+    ``object.__setattr__(self, name, value)`` (a generic attribute look-up per field, ~0.3 us
+    each); this one calls each slot's member descriptor directly, which is what that look-up
+    ends in. Same keyword-only signature, same defaults, same immutability afterwards (the
+    class's ``__setattr__`` still raises ``FrozenInstanceError``); about 2.5x cheaper, which
+    matters for the records built and decoded every control tick.
+    """
+    params: list[str] = []
+    body: list[str] = []
+    ns: dict[str, object] = {}
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            ns[f"_d_{f.name}"] = f.default
+            params.append(f"{f.name}=_d_{f.name}")
+        else:
+            params.append(f.name)
+        ns[f"_s_{f.name}"] = cls.__dict__[f.name].__set__  # the slot's member descriptor
+        body.append(f"    _s_{f.name}(self, {f.name})")
+    src = f"def __init__(self, *, {', '.join(params)}):\n" + "\n".join(body) + "\n"
+    exec(compile(src, f"<bus.messages {cls.__name__}.__init__>", "exec"), ns)
+    init = ns["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"  # type: ignore[attr-defined]
+    setattr(cls, "__init__", init)  # noqa: B010  # replacing a method: not an instance attribute
+
+
+for _cls in (TruthState, *MESSAGE_TYPES):
+    _install_fast_init(_cls)
+del _cls

@@ -404,3 +404,75 @@ def test_decode_never_raises_anything_but_decode_errors_on_garbage() -> None:
                 decode(rng.randbytes(n))
             except DecodeError:
                 pass
+
+
+# --------------------------------------------------------------------------- fast paths
+def _generic_encode(msg: Message) -> bytes:
+    """``encode`` with the generated fast path of ``msg``'s type switched off."""
+    from bus import codec
+
+    fast = codec._FAST.pop(type(msg))
+    try:
+        return encode(msg)
+    finally:
+        codec._FAST[type(msg)] = fast
+
+
+def _generic_decode(data: bytes) -> Message:
+    """``decode`` with every generated fast decoder switched off."""
+    from bus import codec
+
+    saved = dict(codec._FAST_DECODE)
+    codec._FAST_DECODE.clear()
+    try:
+        return decode(data)
+    finally:
+        codec._FAST_DECODE.update(saved)
+
+
+def test_per_tick_messages_have_a_fast_path_that_matches_the_generic_codec_bit_for_bit() -> None:
+    from bus import codec
+
+    per_tick = [m for m in one_of_each() if type(m) in codec._FAST]
+    assert {type(m) for m in per_tick} == {
+        StateMsg,
+        TorqueCommandMsg,
+        RateCommandMsg,
+        ReferenceMsg,
+        ObserverMsg,
+    }
+    for msg in per_tick:
+        fast_bytes = codec._FAST[type(msg)].encode(msg)
+        assert fast_bytes is not None and fast_bytes == _generic_encode(msg)
+        assert codec._FAST_DECODE[fast_bytes[:8]](fast_bytes) is not None
+        assert same(decode(fast_bytes), _generic_decode(fast_bytes))
+
+
+def test_fast_path_declines_what_it_cannot_prove_valid_and_the_generic_path_decides() -> None:
+    from bus import codec
+
+    fast = codec._FAST[TorqueCommandMsg]
+    assert fast.encode(torque(tick=np.int64(7))) is None  # numpy integer: generic path accepts it
+    assert encode(torque(tick=np.int64(7))) == encode(torque())
+    assert fast.encode(torque(thrust_n=math.nan)) is None
+    assert fast.encode(torque(torque_nm=(0.0, 0.0))) is None
+    big = torque(torque_nm=(1e308, 1e308, 0.0), thrust_n=0.0)  # finite, but the sum overflows
+    assert fast.encode(big) is None and same(decode(encode(big)), big)
+    data = bytearray(encode(torque()))
+    data[HEADER_SIZE + 16] = 2  # armed byte 2, resealed: the fast decoder declines, generic names it
+    assert codec._FAST_DECODE[bytes(data[:8])](reseal(data)) is None
+    with pytest.raises(FieldError):
+        decode(reseal(data))
+
+
+def test_messages_stay_immutable_and_keyword_only_with_the_fast_constructor() -> None:
+    msg = torque()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        msg.thrust_n = 0.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        TorqueCommandMsg(1, 2, 3, 4, 5, True, 1.0, (0.0, 0.0, 0.0))  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        TorqueCommandMsg(seq=1)  # type: ignore[call-arg]
+    assert EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="arm", message="").exit_reason == ""
+    assert dataclasses.replace(msg, thrust_n=1.0).thrust_n == 1.0 and msg.thrust_n == 17.658
+    assert hash(msg) == hash(torque())
