@@ -409,9 +409,12 @@ class FlightPlantSide(_HardwareSide):
         pacer: Any,
         *,
         connect_timeout_s: float = 20.0,
-        preflight_timeout_s: float = 15.0,
+        preflight_timeout_s: float | None = None,
     ) -> None:
         super().__init__(scenario, hw, pacer)
+        if preflight_timeout_s is None:
+            # a real vehicle may need a while for its GPS / EKF; the emulator reports at once
+            preflight_timeout_s = 4.0 if hw.emulated else 30.0
         from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
 
         if scenario.target != "flight":

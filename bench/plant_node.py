@@ -706,7 +706,7 @@ def _main(  # type: ignore[no-untyped-def]
             session, topics, node, ready_message=lambda: CAPABILITY_PREFIX + scenario.capability
         )
         events = EventPublisher(session, topics)
-        ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)  # type: ignore[arg-type]
+        ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)
         confirm_sub = None
         if hw_side is not None:
             hw_side.prompt = lambda kind, text: events.publish(
@@ -741,6 +741,7 @@ def _main(  # type: ignore[no-untyped-def]
                     _plant_error(out, "arm", str(exc))
                     control.set_state(NodeState.STOPPED)
                     return None
+                print(f"[plant] armed: flying {scenario.name} on {scenario.target}", flush=True)
             events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
             ctrl.start_clock()
             outcome = fly(scenario, name, plant, ctrl, record=False)  # type: ignore[arg-type]  # duck-typed side

@@ -344,6 +344,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     procs: dict[str, NodeProcess] = {}
     emulator: NodeProcess | None = None
+    failed_early = False
     health: dict[str, HealthMsg] = {}
     notes: list[str] = []
     import zenoh
@@ -366,6 +367,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 wait_ready(session, args.vehicle, procs, args.ready_timeout_s)
             except NodeNeverReady as exc:
                 print(f"bench up: error: {exc}", file=sys.stderr)
+                failed_early = True  # nothing ran: no clean shutdown to wait for
                 return EXIT_BAD_RUN
             if "recorder" in procs:
                 _print_view_url(procs["recorder"])
@@ -398,7 +400,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 130
     finally:
         for p in procs.values():
-            p.stop(grace_s=10.0 if p.name != "plant" or not hardware else 30.0)
+            p.stop(grace_s=0.5 if failed_early else 10.0 if p.name != "plant" or not hardware else 30.0)
             p.close()
         if emulator is not None:  # last: the plant's disarm must reach it
             emulator.stop(grace_s=0.0)

@@ -139,6 +139,8 @@ class RigAdapter:
         self.mode: FlightMode | None = None
         self.cut_reason: CutReason | None = None
         self.bad_packets = 0
+        #: Messages received per type (telemetry rates for benchmarks and the run's loop record).
+        self.rx_counts: dict[str, int] = {}
         self._acks: dict[int, int] = {}
         self._last_cmd_mono = -math.inf
         self._armed_mono = -math.inf
@@ -150,6 +152,7 @@ class RigAdapter:
     # ------------------------------------------------------------------ link
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
+        self.rx_counts[kind] = self.rx_counts.get(kind, 0) + 1
         if kind == "BAD_DATA":
             self.bad_packets += 1
         elif kind == "ATTITUDE":
@@ -326,6 +329,17 @@ class RigAdapter:
             else min(1.0, (now - self._armed_mono) / self.limits.throttle_ramp_s)
         )
         return float(np.clip(thrust_normalized, 0.0, 1.0) * max(ramp, 0.0))
+
+    def mark_run_start(self) -> None:
+        """Tell an *emulated* rig that the bench run starts now (``MAV_CMD_USER_1``, param1 = 1).
+
+        The emulator then releases the rig from its initial attitude and runs the scenario's
+        disturbances on the run clock (``gimbal_rig.emulator``). Not for a real PX4 (it answers
+        UNSUPPORTED); raises :class:`RigCommandRefused` if the emulator does not accept it.
+        """
+        res = self._command(31010, 1.0)
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            raise RigCommandRefused(f"run-start marker refused (MAV_RESULT {res})")
 
     def kill(self) -> None:
         """Motors to zero and force-disarm now."""

@@ -10,12 +10,21 @@ streams at SET_MESSAGE_INTERVAL rates, offboard loss after ``COM_OF_LOSS_T`` = 0
 
 Outside OFFBOARD (or disarmed) the motors get zero (PX4 on the rig has no meaningful position
 mode; the bench treats HOLD as "motors off"). Run: ``python -m gimbal_rig.emulator --port N``.
+
+Bench run start (emulation only): ``MAV_CMD_USER_1`` (31010) with ``param1 = 1`` marks the start
+of a bench run (``RigAdapter.mark_run_start``). With ``hold_until_start`` the rig is held at its
+initial attitude until then (the operator's hand on the real rig), and the physics (and so the
+scenario's disturbances: load attach time, fan on/off) run on the run's clock ``t_s - t_start``
+from then on, so a scripted step at ``attach_s`` happens at the same run time as in ``bench run``.
+A real PX4 answers this command UNSUPPORTED; the adapter sends it only to an emulator.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -26,6 +35,9 @@ from flight.actuators import ActuatorScale, actuator_scale_from_params
 from flight.mavlink_vehicle import FlightMode, LinkConfig, MavlinkVehicle
 from flight.px4_control import euler_to_quat, quat_to_euler
 from flight.px4_emulator import Physics
+
+#: MAV_CMD_USER_1: the bench's "run starts now" marker (emulators only).
+CMD_RUN_START = 31010
 
 FloatArray = NDArray[np.float64]
 
@@ -60,6 +72,9 @@ class RigEmulator(MavlinkVehicle):
     physics, scale : plant and actuator full scale; default: the bench rig at nominal parameters.
     firmware_version : PX4 version reported (1.11.3 on the real rig).
     realtime, dt_s : pacing and step [s].
+    hold_until_start : bool
+        Hold the rig at ``initial_euler_rad`` (rates zero) until :data:`CMD_RUN_START` arrives and
+        step the physics on the run clock from then (module docstring). False: free from boot.
     """
 
     def __init__(
@@ -72,6 +87,7 @@ class RigEmulator(MavlinkVehicle):
         firmware_version: tuple[int, int, int] = (1, 11, 3),
         realtime: bool = True,
         dt_s: float = 0.004,
+        hold_until_start: bool = False,
     ) -> None:
         super().__init__(link, firmware_version=firmware_version, dt_s=dt_s, realtime=realtime)
         if physics is None:
@@ -86,6 +102,12 @@ class RigEmulator(MavlinkVehicle):
         st = np.zeros((1, 17))
         st[0, 6:10] = euler_to_quat(*initial_euler_rad)
         self.physics.reset(st)
+        self._x0 = np.array(self.physics.state, dtype=float, copy=True)
+        #: Adapter -> emulator latency of each received control message [s] (same-host only).
+        self.command_latency_s: deque[float] = deque(maxlen=100_000)
+        self.hold_until_start = hold_until_start
+        #: Emulator time [s] at which the bench run started (None: not yet).
+        self.run_t0_s: float | None = None
         self.add_stream(mavlink.MAVLINK_MSG_ID_ATTITUDE, self._b_attitude, 50.0)
         self.add_stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, self._b_attitude_q, 50.0)
         self.add_stream(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, self._b_imu, 50.0)
@@ -122,6 +144,15 @@ class RigEmulator(MavlinkVehicle):
             return f"Mode {mode.name} not available on the rig"
         return super()._check_mode(mode)
 
+    def _handle_command(self, msg: Any) -> None:
+        if int(msg.command) == CMD_RUN_START and msg.target_system in (0, self.link_config.system_id):
+            if self.run_t0_s is None and float(msg.param1) == 1.0:
+                self.run_t0_s = self.t_s
+                self.status_text(mavlink.MAV_SEVERITY_INFO, "bench run started")
+            self._ack(CMD_RUN_START, int(mavlink.MAV_RESULT_ACCEPTED), msg)
+            return
+        super()._handle_command(msg)
+
     def _on_message(self, msg: Any) -> None:
         if msg.get_type() != "SET_ACTUATOR_CONTROL_TARGET" or msg.group_mlx != 0:
             return
@@ -134,6 +165,8 @@ class RigEmulator(MavlinkVehicle):
             [np.clip(c[0], -1, 1), np.clip(c[1], -1, 1), np.clip(c[2], -1, 1), np.clip(c[3], 0, 1)]
         )
         self.note_setpoint()
+        # the bench adapter stamps time_usec with CLOCK_MONOTONIC, shared by processes on one host
+        self.command_latency_s.append(time.monotonic() - msg.time_usec * 1e-6)
 
     def _physics_step(self, t_s: float, dt_s: float) -> None:
         if self.armed and self.mode is FlightMode.OFFBOARD:
@@ -144,7 +177,11 @@ class RigEmulator(MavlinkVehicle):
         else:
             u = np.zeros(4)
         self.last_u = u
-        self.physics.step(t_s, dt_s, u.reshape(1, 4))
+        if self.hold_until_start and self.run_t0_s is None:
+            self.physics.reset(self._x0)  # held at the initial attitude until the run starts
+            return
+        t_run = t_s - self.run_t0_s if self.run_t0_s is not None else t_s
+        self.physics.step(t_run, dt_s, u.reshape(1, 4))
 
 
 def main(argv: list[str] | None = None) -> None:

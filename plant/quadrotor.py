@@ -292,9 +292,7 @@ class _RigidBodyPlant:
             steps = operator.index(steps)
         if steps < 1:
             raise ValueError(f"steps={steps!r} must be >= 1")
-        if (
-            u.__class__ is np.ndarray and u.dtype is _F8 and u.shape == self._ushape and u.flags.c_contiguous
-        ):
+        if u.__class__ is np.ndarray and u.dtype is _F8 and u.shape == self._ushape and u.flags.c_contiguous:
             ua: FloatArray = u
         else:
             ua = _check_u(u, self.n)

@@ -55,10 +55,10 @@ def test_bench_up_flies_hover_smoke_and_prints_the_run_json_with_loop(tmp_path: 
     assert Path(obj["recording"]["rrd"]).exists()
 
 
-def test_bench_up_refuses_hardware_targets_with_exit_2(capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bench_up_refuses_a_target_the_scenario_was_not_written_for(capsys) -> None:  # type: ignore[no-untyped-def]
     args = up.build_parser().parse_args(["up", "hover_smoke", "--target", "rig"])
     assert up.cmd_up(args) == 2
-    assert "not yet supported by bench up" in capsys.readouterr().err
+    assert "targets 'sim', not --target rig" in capsys.readouterr().err
 
 
 def test_ready_handshake_names_the_node_that_never_came_up(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]

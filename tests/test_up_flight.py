@@ -1,0 +1,132 @@
+"""`bench up --target flight --emulate`: plant node + FlightAdapter (real MAVSDK) + Px4Emulator process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from test_up_rig import ENV, ROOT, bench_up, children, cmdline, wait_for_line
+
+pytestmark = [pytest.mark.sockets, pytest.mark.slow]
+#: 100 Hz as on the seed's companion computer (§5.2); MAVSDK telemetry arrives at 50 Hz.
+RATE = "rates.controller_hz=100"
+
+
+def test_takeoff_and_hover_track_the_altitude_then_land_and_disarm(tmp_path: Path) -> None:
+    r = subprocess.run(
+        bench_up(
+            tmp_path,
+            "takeoff_hover_land",
+            "--target",
+            "flight",
+            "--emulate",
+            "--set",
+            "duration_s=6",
+            "--set",
+            RATE,
+        ),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=150,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["completed"]
+    # stated error: altitude RMSE over the climb to 2 m and the hover below 0.3 m
+    assert rec["metrics"]["rmse"][0][2] < 0.3
+    assert any(e["kind"] == "disarm" and e["message"] == "landed and disarmed" for e in rec["events"])
+    hw = rec["loop"]["hardware"]
+    assert hw["exit_reason"] == "COMPLETED" and hw["telemetry_counts"]["position_velocity_ned"] > 100
+
+
+def test_killing_the_controller_makes_the_vehicle_hold(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        bench_up(
+            tmp_path,
+            "takeoff_hover_land",
+            "--target",
+            "flight",
+            "--emulate",
+            "--set",
+            "duration_s=30",
+            "--set",
+            RATE,
+        ),
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(3.0)  # in the air
+        ctl = [c for c in children(proc.pid) if "controller.node" in cmdline(c)]
+        assert len(ctl) == 1
+        os.kill(ctl[0], signal.SIGKILL)
+        proc.wait(90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["watchdog"]
+    hold = [e for e in rec["events"] if e["kind"] == "failsafe_hold"]
+    assert hold and hold[0]["message"].endswith("the vehicle reports HOLD")
+    assert rec["loop"]["hardware"]["exit_reason"] == "COMMAND_STALE"
+
+
+def test_refused_offboard_is_reported_with_the_reason_and_nothing_flies(tmp_path: Path) -> None:
+    reason = "Offboard denied: no local position"
+    r = subprocess.run(
+        bench_up(
+            tmp_path,
+            "takeoff_hover_land",
+            "--target",
+            "flight",
+            "--emulate",
+            "--set",
+            RATE,
+            "--emulator-fault",
+            f"offboard={reason}",
+        ),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 1
+    assert reason in r.stderr and "nothing flown" in r.stderr
+    assert not (tmp_path / "plant_outcome.json").exists()
+    assert "armed=False" in (tmp_path / "logs" / "emulator.log").read_text()
+
+
+def test_failing_prearm_checks_are_reported_and_nothing_starts(tmp_path: Path) -> None:
+    r = subprocess.run(
+        bench_up(
+            tmp_path,
+            "takeoff_hover_land",
+            "--target",
+            "flight",
+            "--emulate",
+            "--set",
+            RATE,
+            "--emulator-fault",
+            "prearm=Baro sensor missing",
+        ),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 1
+    assert "not armable" in r.stderr
+    assert not (tmp_path / "plant_outcome.json").exists()

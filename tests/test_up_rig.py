@@ -1,0 +1,138 @@
+"""`bench up --target rig --emulate`: the whole rig path (plant node + RigAdapter + RigEmulator process)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def bench_up(out: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "bench.up", "up", *args, "--out", str(out), "--no-recorder", "--json"]
+
+
+def children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (from /proc), to find one node process by its own pid."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        txt = (task / "children").read_text().split()
+        out += [int(c) for c in txt]
+    return out
+
+
+def cmdline(pid: int) -> str:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+
+
+def wait_for_line(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return
+        assert proc.poll() is None, f"bench up exited early ({proc.returncode})"
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} never appeared in {path}")
+
+
+def test_real_rig_without_arm_flag_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    r = subprocess.run(
+        bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--mavlink", "udpin:127.0.0.1:1"),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2
+    assert "needs --arm" in r.stderr
+    assert not (tmp_path / "logs").exists()
+
+
+def test_plant_node_refuses_lockstep_for_hardware() -> None:
+    from bench.plant_node import cli
+
+    assert (
+        cli(["--scenario", "seed_5_1_2_rig_case2", "--target", "rig", "--mavlink", "udpin:127.0.0.1:1"]) == 2
+    )
+
+
+@pytest.mark.sockets
+@pytest.mark.slow
+def test_rig_stabilisation_flies_to_completion_then_disarms(tmp_path: Path) -> None:
+    r = subprocess.run(
+        bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=2"),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    obj = json.loads(r.stdout)
+    assert obj["loop"]["mode"] == "realtime" and obj["loop"]["hardware"]["target"] == "rig"
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["completed"]
+    kinds = [e["kind"] for e in rec["events"]]
+    assert kinds[0] == "arm" and "disarm" in kinds
+    assert any(e["kind"] == "disarm" and e["message"] == "rig disarmed" for e in rec["events"])
+    ise = rec["metrics"]["ise"][0]
+    assert all(v == v for v in ise[3:]), "ISE per attitude axis must be finite"
+    # from (8, -8) deg the rig levels: the roll/pitch ISE stays below that of holding the tilt
+    tilt = (8.0 * 3.14159 / 180.0) ** 2 * 2.0
+    assert ise[3] < tilt and ise[4] < tilt
+    hw = rec["loop"]["hardware"]
+    assert hw["firmware"] == "1.11.3" and hw["cut_reason"] in (None, "CLOSED")
+    emu_log = (tmp_path / "logs" / "emulator.log").read_text()
+    assert "armed=False" in emu_log
+
+
+@pytest.mark.sockets
+@pytest.mark.slow
+def test_killing_the_controller_zeroes_the_rig_motors_within_the_watchdog(tmp_path: Path) -> None:
+    watchdog = 0.1
+    proc = subprocess.Popen(
+        bench_up(
+            tmp_path,
+            "seed_5_1_2_rig_case2",
+            "--target",
+            "rig",
+            "--emulate",
+            "--set",
+            "duration_s=30",
+            "--watchdog-s",
+            str(watchdog),
+        ),
+        cwd=ROOT,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(0.5)
+        ctl = [c for c in children(proc.pid) if "controller.node" in cmdline(c)]
+        assert len(ctl) == 1
+        os.kill(ctl[0], signal.SIGKILL)
+        proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["watchdog"]
+    ev = {e["kind"]: e for e in rec["events"]}
+    assert "motors_cut" in ev and "watchdog" in ev
+    # the cut happens at the watchdog tick: one timeout (+ a few 2 ms ticks) after the last command
+    dt = 1.0 / 500.0
+    last_cmd_t = rec["loop"]["last_command_tick"] * dt
+    assert ev["motors_cut"]["t_s"] - last_cmd_t <= watchdog + 0.05
+    assert "armed=False" in (tmp_path / "logs" / "emulator.log").read_text()
