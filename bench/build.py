@@ -374,6 +374,8 @@ class ControllerSide:
         self.controller = make_controller(controller, nominal_model(scenario), self.capability, n=n)
         self.events: list[Event] = []
         self.prefilter: Any = None
+        self._nominal = nominal_model(scenario)
+        self._last_thrust: F | None = None
         if scenario.prefilter.kind == "kalman":
             from controller.prefilter import PositionPrefilter, PrefilterNoise
 
@@ -400,12 +402,37 @@ class ControllerSide:
         meas = pm.measurement
         if self.prefilter is not None:
             fresh = pm.fresh_axes if pm.fresh_axes is not None else pm.fresh_position
-            pos, vel = self.prefilter.update(meas.position_ned_m, fresh)
+            aided = self.scenario.prefilter.accel_aided and self._last_thrust is not None
+            accel = self._commanded_accel(meas.euler_rad) if aided else None
+            pos, vel = self.prefilter.update(meas.position_ned_m, fresh, accel)
             meas = Measurement(pos, vel, meas.euler_rad, meas.body_rates_rad_s)
         if not self._started:
             self.controller.reset(t, meas)
             self._started = True
-        return self.controller.step(t, self.dt, meas, self.reference_at(k))
+        cmd = self.controller.step(t, self.dt, meas, self.reference_at(k))
+        self._last_thrust = cmd.thrust_n
+        return cmd
+
+    def _commanded_accel(self, euler: F) -> F:
+        """Acceleration the last command produces on the nominal model, ``g e3 - (u_z / m) R e3``:
+        the pre-filter's known control input, as PX4's EKF2 fuses the accelerometer (the bench
+        models no accelerometer; controller/README.md, pre-filter finding)."""
+        nom = self._nominal
+        phi, theta, psi = euler[:, 0], euler[:, 1], euler[:, 2]
+        cph, sph, cth, sth, cps, sps = (
+            np.cos(phi),
+            np.sin(phi),
+            np.cos(theta),
+            np.sin(theta),
+            np.cos(psi),
+            np.sin(psi),
+        )
+        a_over = -np.nan_to_num(np.asarray(self._last_thrust, dtype=float)) / nom.mass_kg
+        acc = np.empty((euler.shape[0], 3))
+        acc[:, 0] = a_over * (cph * sth * cps + sph * sps)
+        acc[:, 1] = a_over * (cph * sth * sps - sph * cps)
+        acc[:, 2] = a_over * (cph * cth) + nom.gravity_m_s2
+        return acc
 
 
 def build_sides(

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import PchipInterpolator
 
 from bench.scenario import Reference as ReferenceSpec
 
@@ -66,12 +66,14 @@ def sample(spec: ReferenceSpec, t: F) -> ReferenceSamples:
         acc = -amp * w * w * np.sin(arg)
     elif kind == "waypoints":
         wp = np.asarray(spec.waypoints, dtype=np.float64)
-        spline = CubicSpline(wp[:, 0], wp[:, 1:], bc_type="clamped")
+        # shape-preserving cubic (PCHIP): no overshoot, so the reference never leaves the range of
+        # neighbouring waypoints (a clamped spline dipped below the ground on take-off/landing)
+        spline = PchipInterpolator(wp[:, 0], wp[:, 1:], axis=0)
         tc = np.clip(t, wp[0, 0], wp[-1, 0])
         pos = spline(tc)
         inside = ((t >= wp[0, 0]) & (t <= wp[-1, 0]))[:, None]
-        vel = np.where(inside, spline(tc, 1), 0.0)
-        acc = np.where(inside, spline(tc, 2), 0.0)
+        vel = np.where(inside, spline.derivative(1)(tc), 0.0)
+        acc = np.where(inside, spline.derivative(2)(tc), 0.0)
     elif kind == "attitude_sine":
         amp = np.radians(spec.attitude_amplitude_deg)
         wa = 2 * np.pi * spec.attitude_frequency_hz

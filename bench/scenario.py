@@ -97,7 +97,7 @@ class Reference:
     frequency_hz: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous frequencies", unit="Hz", min=0, max=5)
     phase_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous phases", unit="deg", min=-360, max=360)
     offset_ned_m: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous offset", unit="m", min=-1e4, max=1e4)
-    # waypoints: rows [t_s, x, y, z], smoothed by a clamped cubic spline (zero end velocities)
+    # waypoints: rows [t_s, x, y, z], smoothed by a shape-preserving cubic spline (PCHIP, no overshoot)
     waypoints: tuple[tuple[float, float, float, float], ...] = spec(
         (), doc="waypoints [[t_s, x_m, y_m, z_m], ...] (kind=waypoints), strictly increasing t"
     )
@@ -189,6 +189,9 @@ class Prefilter:
     )
     process_accel_std_m_s2: float = spec(
         2.0, doc="Kalman white-acceleration process noise", unit="m/s^2", min=1e-4, max=100
+    )
+    accel_aided: bool = spec(
+        True, doc="predict with the last command's acceleration (as PX4 EKF2 fuses the accelerometer)"
     )
 
 

@@ -84,9 +84,10 @@ def open_session(cfg: Mapping[str, Any]) -> zenoh.Session:
 
 
 def _is_timeout_marker(reply: zenoh.Reply) -> bool:
-    # zenoh reports a query timeout as an error reply without a replier.
+    # zenoh reports a query timeout as an error reply with payload "Timeout"; usually without a
+    # replier id, but under load it may carry the matched queryable's id (seen on 2 busy cores).
     err = reply.err
-    return err is not None and reply.replier_id is None and err.payload.to_bytes() == b"Timeout"
+    return err is not None and err.payload.to_bytes() == b"Timeout"
 
 
 def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) -> list[zenoh.Reply]:

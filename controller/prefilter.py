@@ -59,6 +59,7 @@ class PositionPrefilter:
             raise ValueError(f"model={model!r} must be 'cv' or 'ca'")
         self.noise = noise if noise is not None else PrefilterNoise()
         self.n = n
+        self.dt_s = float(dt_s)
         self.dim = 2 if model == "cv" else 3
         d = self.dim
         f = np.eye(d)
@@ -95,7 +96,12 @@ class PositionPrefilter:
         self.P[idx, 0, 0] = np.broadcast_to(self.R, z.shape)[idx]
         self._initialised |= idx
 
-    def update(self, position: FloatArray, fresh: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
+    def update(
+        self,
+        position: FloatArray,
+        fresh: NDArray[np.bool_],
+        accel_ned_m_s2: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
         """Predict one step, then update the axes with a fresh, finite sample.
 
         Parameters
@@ -104,6 +110,11 @@ class PositionPrefilter:
             Latest samples (stale or NaN entries are ignored).
         fresh : (N,) or (N, 3) bool
             Which vehicles (or which vehicle axes) got a new sample this tick.
+        accel_ned_m_s2 : (N, 3) array [m/s^2] or None
+            Known acceleration over the coming step (control input ``B a`` of the predict,
+            ``B = [dt^2/2, dt]`` (CV) or ``[dt^2/2, dt, 0]`` (CA)), as an INS fuses the
+            accelerometer's specific force (PX4 EKF2). None or non-finite entries = 0 (the
+            plain constant-velocity / constant-acceleration model, as before).
 
         Returns
         -------
@@ -119,8 +130,15 @@ class PositionPrefilter:
         if m.shape != (self.n, 3):
             raise ValueError(f"fresh has shape {np.shape(fresh)}, expected ({self.n},) or ({self.n}, 3)")
         m = m & np.isfinite(z)
-        # predict (filterpy KalmanFilter.predict: x = F x, P = F P F^T + Q)
+        # predict (filterpy KalmanFilter.predict: x = F x + B u, P = F P F^T + Q)
         self.x = self.x @ self.F.T
+        if accel_ned_m_s2 is not None:
+            a = np.asarray(accel_ned_m_s2, dtype=float)
+            if a.shape != (self.n, 3):
+                raise ValueError(f"accel_ned_m_s2 has shape {a.shape}, expected ({self.n}, 3)")
+            a = np.where(np.isfinite(a), a, 0.0)
+            self.x[..., 0] += 0.5 * self.dt_s * self.dt_s * a
+            self.x[..., 1] += self.dt_s * a
         self.P = self.F @ self.P @ self.F.T + self.Q
         new = m & ~self._initialised
         self._init(z, new)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bench.build import build_sides
-from bench.runner import run
+from bench.runner import fly, run
 from bench.scenario import load_scenario
 from controller.interface import Capability, Measurement, NominalModel, Reference
 from controller.registry import make_controller
@@ -162,3 +162,88 @@ def test_sample_aware_efeso_removes_the_held_gps_velocity_lag_but_adds_ripple() 
     assert abs(plain.mean() - 1.0) > 0.02
     assert abs(aware.mean() - 1.0) < 0.01
     assert aware.std() > 3.0 * plain.std()
+
+
+# ----------------------------------------------------------------------------- seed 5.2 (Table 7)
+_IDEAL_52 = [
+    "sensors.noise=false",
+    "disturbances.dryden.enabled=false",
+    "prefilter.kind=none",
+    "rates.position_xy_hz=100",
+    "rates.position_z_hz=100",
+]
+
+
+def _rmse_xy(sc_overrides: list[str], name: str) -> tuple[str, float]:
+    out = run(load_scenario("seed_5_2_outdoor", sc_overrides), name, record=False)
+    m = out.metrics_for(0)
+    return out.exit_reasons[0], max(float(m["x"]["rmse"] or np.inf), float(m["y"]["rmse"] or np.inf))
+
+
+def test_fnhntsmc_rates_thrust_path_tracks_the_seed_trajectory_as_well_as_torque_mode() -> None:
+    # Table 7 diagnosis: with ideal sensing the RATES_THRUST path (attitude -> rate outer loop,
+    # thrust normalisation, emulated PX4 rate loop) is not the cause of the 20x gap: it tracks the
+    # seed trajectory to a few cm, no worse than the torque path on the same scenario.
+    reason_r, rates = _rmse_xy(["duration_s=20", *_IDEAL_52], "fnhntsmc")
+    reason_t, torque = _rmse_xy(["duration_s=20", "target=sim", *_IDEAL_52], "fnhntsmc")
+    assert reason_r == reason_t == "completed"
+    assert rates < 0.1, f"rates+thrust RMSE {rates:.3f} m"
+    assert rates < 2.0 * torque + 0.02, f"rates {rates:.3f} m vs torque {torque:.3f} m"
+
+
+def test_finding_gps_only_kalman_prefilter_lag_makes_fnhntsmc_limit_cycle_in_torque_mode_too() -> None:
+    # Table 7 root cause: the GPS-only constant-velocity Kalman pre-filter (10 Hz GPS, 20 m/s^2)
+    # has a bandwidth (~0.6 Hz) at the seed-gain position loop's (poles ~1, 2.4, 3.5 rad/s), so even
+    # noise-free and in TORQUE mode fnhntsmc limit-cycles (~1 m, +-45 deg tilt). Giving the same filter
+    # the specific force of the last command (as EKF2 fuses the accelerometer) removes the lag.
+    ovr = ["duration_s=30", "target=sim", "sensors.noise=false", "disturbances.dryden.enabled=false"]
+    sc = load_scenario("seed_5_2_outdoor", ovr)
+    rmse = {}
+    for mode in ("plain", "aided"):
+        s = load_scenario(sc.name, [*ovr, f"prefilter.accel_aided={'true' if mode == 'aided' else 'false'}"])
+        plant, ctrl = build_sides(s, "fnhntsmc")
+        out = fly(s, "fnhntsmc", plant, ctrl, record=False)
+        assert out.exit_reasons[0] == "completed"
+        rmse[mode] = float(out.metrics_for(0)["x"]["rmse"] or np.inf)
+    assert rmse["plain"] > 0.4, rmse
+    assert rmse["aided"] < 0.1, rmse
+
+
+def test_prefilter_known_acceleration_input_is_filterpy_predict_with_b_u_and_removes_the_lag() -> None:
+    from filterpy.kalman import KalmanFilter
+
+    from controller.prefilter import PositionPrefilter, PrefilterNoise
+
+    dt = 0.01
+    noise = PrefilterNoise(meas_std_m=(0.3, 0.3, 0.03), process_std=(20.0, 20.0, 20.0))
+    # equations: predict x = F x + B a, B = [dt^2/2, dt]
+    pf = PositionPrefilter(dt, noise)
+    pf.update(np.array([[1.0, 2.0, 3.0]]), np.ones((1, 3), dtype=bool))
+    kf = KalmanFilter(dim_x=2, dim_z=1)
+    kf.x = pf.x[0, 0].copy()
+    kf.P = pf.P[0, 0].copy()
+    kf.F, kf.Q, kf.R, kf.H = pf.F, pf.Q[0], np.array([[pf.R[0]]]), np.array([[1.0, 0.0]])
+    kf.B = np.array([0.5 * dt * dt, dt])
+    pf.update(np.array([[1.1, 2.0, 3.0]]), np.ones((1, 3), dtype=bool), np.array([[3.0, 0.0, 0.0]]))
+    kf.predict(u=np.array(3.0))
+    kf.update(np.array([1.1]))
+    np.testing.assert_allclose(pf.x[0, 0], kf.x, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="accel"):
+        pf.update(np.zeros((1, 3)), np.ones((1, 3), dtype=bool), np.zeros((2, 3)))
+    # lag: 1 m, 0.45 Hz (the limit cycle's frequency) sampled at 10 Hz, noise-free
+    t = np.arange(0.0, 20.0, dt)
+    w = 2 * np.pi * 0.45
+    x, v, a = np.sin(w * t), w * np.cos(w * t), -w * w * np.sin(w * t)
+    err = {}
+    for aided in (False, True):
+        pf = PositionPrefilter(dt, noise)
+        z = np.zeros((1, 3))
+        ve = []
+        for k in range(t.size):
+            fresh = np.full((1, 3), k % 10 == 0)
+            if fresh[0, 0]:
+                z[:] = x[k]
+            acc = np.full((1, 3), a[k - 1]) if (aided and k > 0) else None
+            ve.append(pf.update(z, fresh, acc)[1][0, 0])
+        err[aided] = float(np.sqrt(np.mean((np.asarray(ve) - v)[500:] ** 2)))
+    assert err[False] > 1.0 and err[True] < 0.2, err
