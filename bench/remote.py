@@ -18,6 +18,7 @@ import argparse
 import json
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -531,5 +532,14 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+#: GIL switch interval of node processes [s]. With CPython's default (5 ms) a busy thread (the
+#: pacer's final spin, a control step) may keep the GIL for up to 5 ms while a Zenoh callback thread
+#: waits to hand over a command. (Measured on a loaded 2-core machine: p50 541 -> 522 us at 500 Hz,
+#: within noise; kept because the worst case it removes is real.)
+NODE_SWITCH_INTERVAL_S = 1e-4
+
+
 def setup_logging(level: str) -> None:
+    """Per-process set-up of a node: logging, and the short GIL switch interval above."""
     logging.basicConfig(level=level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    sys.setswitchinterval(NODE_SWITCH_INTERVAL_S)
