@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from bench.build import ExitCheck, PlantMeasurement, PlantSide
+from bench.build import HOVER_THRUST, ExitCheck, PlantMeasurement, PlantSide
 from bench.references import sample as sample_reference
 from bench.remote import (
     CAPABILITY_PREFIX,
@@ -193,7 +193,9 @@ def failsafe_command(
     PD on the *measured* attitude (no truth): torque = -J (w_n^2 e + 2 zeta w_n omega) with
     w_n = 8 rad/s, zeta = 0.9 (engineering choice: well inside the seed's attitude bandwidth),
     e = (phi, theta, psi - psi_hold); thrust = m g / max(cos phi cos theta, 0.5) [N]. On a
-    rates+thrust target: rate set-points -2 e [rad/s], hover thrust as a fraction of max.
+    rates+thrust target: rate set-points -2 e [rad/s] and the thrust in the autopilot's own
+    calibration, ``HOVER_THRUST * thrust / (m g)`` (MPC_THR_HOVER = 0.5 hovers, as the in-process
+    rate loop and the PX4 emulator; not ``thrust / max thrust``, which is 0.37 at hover and sinks).
     """
     m = pm.measurement
     eul = np.nan_to_num(m.euler_rad[0])
@@ -204,7 +206,7 @@ def failsafe_command(
     torque = -j * (wn**2 * err + 2 * zeta * wn * rates)
     tilt = max(math.cos(eul[0]) * math.cos(eul[1]), 0.5)
     thrust = quad.mass_kg * quad.gravity_m_s2 / tilt
-    tmax = pp.max_thrust_n(quad)
+    weight = quad.mass_kg * quad.gravity_m_s2
     nan3 = np.full((1, 3), np.nan)
     if idle:
         thrust, torque = 0.0, np.zeros(3)
@@ -213,7 +215,9 @@ def failsafe_command(
         thrust_n=np.array([thrust]),
         torque_nm=nan3.copy() if rates_mode else torque[None, :],
         rates_sp_rad_s=(np.zeros((1, 3)) if idle else -2.0 * err[None, :]) if rates_mode else nan3.copy(),
-        thrust_normalized=np.array([min(thrust / tmax, 1.0)]) if rates_mode else np.array([np.nan]),
+        thrust_normalized=np.array([min(HOVER_THRUST * thrust / weight, 1.0)])
+        if rates_mode
+        else np.array([np.nan]),
         euler_sp_rad=np.array([[0.0, 0.0, yaw_hold]]),
     )
 
@@ -552,7 +556,7 @@ class RemoteControllerSide:
                 state_seq=hover.state_seq,
                 armed=True,
                 rates_sp_rad_s=(0.0, 0.0, 0.0),
-                thrust_normalized=hover.thrust_n / self.max_thrust,
+                thrust_normalized=HOVER_THRUST,  # the rate loop's hover calibration (MPC_THR_HOVER)
             ), None
         return hover, None
 

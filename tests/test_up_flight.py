@@ -46,6 +46,48 @@ def test_takeoff_and_hover_track_the_altitude_then_land_and_disarm(tmp_path: Pat
     assert hw["exit_reason"] == "COMPLETED" and hw["telemetry_counts"]["position_velocity_ned"] > 100
 
 
+def test_seed_outdoor_trajectory_through_mavsdk_completes_within_the_in_process_error(tmp_path: Path) -> None:
+    """seed_5_2_outdoor (8 m start, Dryden wind) shortened to 8 s: bench climb, then the seed
+    trajectory in OFFBOARD rates + thrust through real MAVSDK and the emulated PX4 rate loop.
+
+    PID (FCS1), 8 s: in-process ``bench run`` gives ISE x/y/z 0.45/0.38/0.008 (with the scenario's
+    sensor noise, which the emulator does not add), the emulated flight 0.37/0.11/0.003. Most of
+    the wall time is the climb to 8 m and PX4's 0.7 m/s landing, hence 6 s of trajectory.
+    Stated error: completed, horizontal RMSE < 0.4 m, altitude RMSE < 0.1 m.
+    (FNHNTSMC trips the adapter's 45 deg / 300 deg/s envelope here: docs/flight.md.)
+    """
+    r = subprocess.run(
+        bench_up(
+            tmp_path,
+            "seed_5_2_outdoor",
+            "--controller",
+            "pid",
+            "--target",
+            "flight",
+            "--emulate",
+            "--set",
+            "duration_s=6",
+            # 2 shared cores: a 0.1 s scheduling stall of the controller node must not end the
+            # run (the adapter's own 0.3 s command staleness trip still guards the vehicle)
+            "--watchdog-s",
+            "0.3",
+        ),
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=150,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["completed"], rec["events"]
+    assert any(e["kind"] == "prepositioned" for e in rec["events"])
+    rmse = rec["metrics"]["rmse"][0]
+    assert rmse[0] < 0.4 and rmse[1] < 0.4 and rmse[2] < 0.1
+    assert rec["loop"]["hardware"]["exit_reason"] == "COMPLETED"
+    assert any(e["kind"] == "disarm" and e["message"] == "landed and disarmed" for e in rec["events"])
+
+
 def test_killing_the_controller_makes_the_vehicle_hold(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         bench_up(
