@@ -77,6 +77,11 @@ L_RATEMAX = 22  # 22, 23, 24
 L_EMAX = 25  # clip on every error fed to a power law
 L_DTAU = 26  # rate-derivative low-pass time constant (PID D term)
 L_SPTAU = 27  # set-point differentiation time constant (0 = no attitude feed-forward)
+L_RATEP = 28  # 28, 29, 30 RATES_THRUST proportional outer-loop gains K_P [1/s]
+L_RMODE = 31  # RATES_THRUST outer loop of the non-PID laws: RMODE_* below
+
+RMODE_PROPORTIONAL = 0.0  # PX4 AttitudeControl P law on e_1, no roll/pitch set-point feed-forward
+RMODE_REACHING_LAW = 1.0  # reaching law (68) on e_1 + differentiated (phi_d, theta_d)
 
 # state layout
 S_POBS = 0  # r1(3) r2(3) r3(3) deq(3)
@@ -557,7 +562,8 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
             eu_rate_ref[2] = _row(reulr, i, 2)
             eu_acc_ref[0] = 0.0
             eu_acc_ref[1] = 0.0
-            if L[L_SPTAU] > 0.0 and law_att != LAW_PID:
+            p_outer = mode == MODE_RATES_THRUST and L[L_RMODE] == RMODE_PROPORTIONAL
+            if L[L_SPTAU] > 0.0 and law_att != LAW_PID and not p_outer:
                 # filtered derivatives of (phi_d, theta_d): attitude feed-forward (choice, README)
                 a_s = dt / (L[L_SPTAU] + dt)
                 for j in range(2):
@@ -587,6 +593,9 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
             for j in range(3):
                 if law_att == LAW_PID:
                     w[j] = eu_rate_ref[j] - P[3 + j, 0] * e1a[j]
+                elif L[L_RMODE] == RMODE_PROPORTIONAL:
+                    # PX4 AttitudeControl: bounded small-signal gain K_P (README "RATES_THRUST outer loop")
+                    w[j] = eu_rate_ref[j] - L[L_RATEP + j] * e1a[j]
                 else:
                     w[j] = (
                         eu_rate_ref[j]

@@ -9,10 +9,12 @@ Capabilities:
 * ``TORQUE_THRUST``: position loop -> (u_z, phi_d, theta_d) -> attitude loop -> torques.
 * ``ATTITUDE_ONLY``: attitude loop alone on the reference Euler triple; thrust held at the
   value given at construction (``held_thrust_n``, default m g).
-* ``RATES_THRUST``: position loop -> (u_z, phi_d, theta_d) -> attitude-to-rate outer loop
-  theta_dot_sp = theta_dot_d - k1^s sign^alpha(e1) - k2^s sign^beta(e1) (the seed's reaching
-  law (68) applied to the attitude error, gains of §4), converted to body rates with the inverse
-  of (3) and clipped to the PX4 rate limits; PID uses PX4's own attitude P law instead.
+* ``RATES_THRUST``: position loop -> (u_z, phi_d, theta_d) -> attitude-to-rate outer loop ->
+  body rates (inverse of (3)), clipped to the PX4 rate limits. The outer loop is a design choice
+  (the seed only says rates are sent): by default PX4's AttitudeControl P law
+  eta_dot_sp = psi_dot_d e_3 - K_P e_1 (``CascadeLimits.rate_p``; PID: ``PidGains.att_p``, same values);
+  ``CascadeLimits.rate_outer_loop = "reaching_law"`` keeps the former choice, the reaching law (68)
+  on e_1 plus the differentiated tilt set-point, which limit-cycles at the rate limits (README).
   thrust_norm = hover_norm * u_z / (m g), clipped to [0, 1].
 """
 
@@ -117,6 +119,8 @@ def _limits_row(nominal: NominalModel, lim: CascadeLimits, held_thrust_n: float)
     r[K.L_EMAX] = lim.error_limit
     r[K.L_DTAU] = lim.rate_derivative_tau_s
     r[K.L_SPTAU] = lim.setpoint_derivative_tau_s
+    r[K.L_RATEP : K.L_RATEP + 3] = lim.rate_p
+    r[K.L_RMODE] = K.RMODE_REACHING_LAW if lim.rate_outer_loop == "reaching_law" else K.RMODE_PROPORTIONAL
     return r
 
 

@@ -42,6 +42,10 @@ def _in(obj: Any, name: str, lo: float, hi: float) -> None:
 
 
 # ----------------------------------------------------------------------------- limits
+#: Choices of the RATES_THRUST attitude -> rate outer loop (``CascadeLimits.rate_outer_loop``).
+RATE_OUTER_LOOPS = ("proportional", "reaching_law")
+
+
 @dataclass(frozen=True, slots=True)
 class CascadeLimits:
     """Actuator/set-point limits and the RATES_THRUST outer loop, shared by every law (fairness).
@@ -79,12 +83,25 @@ class CascadeLimits:
     #: Exponents of that outer loop: alpha, beta of §4 [-].
     rate_alpha: float = 1.2
     rate_beta: float = 0.8
+    #: Attitude -> rate outer loop of the non-PID laws in RATES_THRUST (design choice, the seed does not
+    #: say; controller/README.md "RATES_THRUST outer loop"): ``"proportional"`` (default) is PX4's
+    #: AttitudeControl, omega_sp = W(eta)^-1 (psi_dot_d e_3 - K_P e_1) with ``rate_p`` and no roll/pitch
+    #: set-point feed-forward; ``"reaching_law"`` is (68) on e_1 with ``rate_k*_s`` and the
+    #: feed-forward of ``setpoint_derivative_tau_s`` (limit-cycles at the rate limits on seed §5.2).
+    rate_outer_loop: str = "proportional"
+    #: Gains K_P of the proportional outer loop [1/s] (PX4 ``MC_ROLL_P``/``MC_PITCH_P``/``MC_YAW_P``
+    #: v1.14 defaults 6.5/6.5/2.8, the gains PX4's own rate loop is tuned to follow).
+    rate_p: Triple = (6.5, 6.5, 2.8)
 
     def __post_init__(self) -> None:
         _triples(self)
         _positive(self, "thrust_to_weight", "arm_length_m", "yaw_moment_coeff_m", "max_rates_rad_s")
         _positive(self, "velocity_derivative_tau_s", "rate_derivative_tau_s", "error_limit")
-        _positive(self, "rate_k1_s", "rate_k2_s")
+        _positive(self, "rate_k1_s", "rate_k2_s", "rate_p")
+        if self.rate_outer_loop not in RATE_OUTER_LOOPS:
+            raise ValueError(
+                f"CascadeLimits.rate_outer_loop={self.rate_outer_loop!r} must be one of {RATE_OUTER_LOOPS}"
+            )
         _positive(self, "setpoint_derivative_tau_s", allow_zero=True)
         if self.thrust_to_weight <= 1.0:
             raise ValueError(f"CascadeLimits.thrust_to_weight={self.thrust_to_weight} must exceed 1")

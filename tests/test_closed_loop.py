@@ -10,6 +10,7 @@ import pytest
 from bench.build import build_sides
 from bench.runner import fly, run
 from bench.scenario import load_scenario
+from controller.gains import CascadeLimits
 from controller.interface import Capability, Measurement, NominalModel, Reference
 from controller.registry import make_controller
 
@@ -247,3 +248,45 @@ def test_prefilter_known_acceleration_input_is_filterpy_predict_with_b_u_and_rem
             ve.append(pf.update(z, fresh, acc)[1][0, 0])
         err[aided] = float(np.sqrt(np.mean((np.asarray(ve) - v)[500:] ** 2)))
     assert err[False] > 1.0 and err[True] < 0.2, err
+
+
+def test_fnhntsmc_in_rates_thrust_mode_keeps_body_rates_within_px4_limits_and_tilt_below_45_deg() -> None:
+    # Table 7 / docs/flight.md: the reaching-law outer loop (68) on e_1 (small-signal gain >= 15 1/s,
+    # unbounded at e_1 -> 0) plus the differentiated tilt set-point limit-cycled at PX4's rate limits
+    # (noise-free: rate set-points pinned 70 % of the time, |omega| 327 deg/s, tilt 37-43 deg). The
+    # default PX4 P outer loop (K_P = 6.5/6.5/2.8 1/s) settles after the t = 0 velocity step.
+    sc = load_scenario("seed_5_2_outdoor", ["duration_s=10", "sensors.noise=false"])
+    out = run(sc, "fnhntsmc")
+    assert out.exit_reasons[0] == "completed" and out.log is not None
+    log = out.log
+    limits = np.asarray(CascadeLimits().max_rates_rad_s)
+    assert np.all(np.abs(log.rates_sp_rad_s) <= limits + 1e-9)
+    # the emulated rate loop follows the set-points: 5 % overshoot margin on the measured rates
+    assert np.all(np.abs(log.body_rates_rad_s) <= 1.05 * limits)
+    tilt = np.degrees(np.arccos(np.cos(log.euler_rad[:, 0]) * np.cos(log.euler_rad[:, 1])))
+    assert float(tilt.max()) < 45.0
+    settled = log.t_s > 2.0  # after the initial 36 deg pitch / 16 deg roll set-point of the t = 0 step
+    pinned = np.abs(log.rates_sp_rad_s[settled, :2]) >= limits[:2] - 1e-6
+    assert float(pinned.mean()) < 0.01, f"rate set-points at the limit {pinned.mean():.1%} of the time"
+    assert float(tilt[settled].max()) < 15.0
+
+
+def test_fnhntsmc_reaching_law_outer_loop_is_kept_as_an_option_and_limit_cycles() -> None:
+    # the former outer-loop choice stays selectable (rate_outer_loop="reaching_law") and is pinned as the
+    # finding: on the same trajectory its rate set-points sit at the PX4 limits long after the t = 0 step
+    sc = load_scenario("seed_5_2_outdoor", ["duration_s=6", "sensors.noise=false"])
+    plant, ctrl = build_sides(sc, "fnhntsmc")
+    c = ctrl.controller
+    lim = dataclasses.replace(CascadeLimits(), rate_outer_loop="reaching_law")
+    ctrl.controller = type(c)(c.nominal, c.capability, c.gains, 1, limits=lim)
+    out = fly(sc, "fnhntsmc", plant, ctrl)
+    assert out.log is not None
+    settled = out.log.t_s > 2.0
+    limits = np.asarray(lim.max_rates_rad_s)
+    pinned = np.abs(out.log.rates_sp_rad_s[settled, :2]) >= limits[:2] - 1e-6
+    assert float(pinned.mean()) > 0.2
+
+
+def test_rate_outer_loop_choice_is_validated() -> None:
+    with pytest.raises(ValueError, match="rate_outer_loop"):
+        CascadeLimits(rate_outer_loop="sliding")
