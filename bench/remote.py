@@ -376,6 +376,7 @@ def state_msg(seq: int, t_s: float, pm: PlantMeasurement, truth: TruthState | No
     """
     m = pm.measurement
     pos = _finite_or_nan3(m.position_ned_m[0])
+    fresh = pm.fresh_axes[0] if pm.fresh_axes is not None else np.repeat(pm.fresh_position[:1], 3)
     return StateMsg(
         seq=seq,
         t_sim_us=int(round(t_s * 1e6)),
@@ -384,7 +385,8 @@ def state_msg(seq: int, t_s: float, pm: PlantMeasurement, truth: TruthState | No
         velocity_ned_m_s=_finite_or_nan3(m.velocity_ned_m_s[0]),
         euler_rad=_t(m.euler_rad[0]),
         body_rates_rad_s=_t(m.body_rates_rad_s[0]),
-        fresh_position=bool(pm.fresh_position[0]) and math.isfinite(pos[0]),
+        fresh_xy=bool(fresh[0]) and math.isfinite(pos[0]),
+        fresh_z=bool(fresh[2]) and math.isfinite(pos[0]),
         truth=truth,
     )
 
@@ -396,7 +398,8 @@ def plant_measurement(msg: StateMsg) -> PlantMeasurement:
         (msg.position_ned_m, msg.velocity_ned_m_s, msg.euler_rad, msg.body_rates_rad_s), dtype=np.float64
     ).reshape(4, 1, 3)
     meas = Measurement(position_ned_m=a[0], velocity_ned_m_s=a[1], euler_rad=a[2], body_rates_rad_s=a[3])
-    return PlantMeasurement(meas, np.array([msg.fresh_position]))
+    fresh_axes = np.array([[msg.fresh_xy, msg.fresh_xy, msg.fresh_z]])
+    return PlantMeasurement(meas, np.array([msg.fresh_xy or msg.fresh_z]), fresh_axes)
 
 
 _NAN3 = (math.nan, math.nan, math.nan)

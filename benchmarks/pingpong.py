@@ -136,7 +136,8 @@ def _samples() -> list[Message]:
         velocity_ned_m_s=(math.nan,) * 3,
         euler_rad=v,
         body_rates_rad_s=v,
-        fresh_position=True,
+        fresh_xy=True,
+        fresh_z=True,
     )
     return [
         state,

@@ -224,8 +224,8 @@ class _Layout:
 
 
 def _state_cross(kw: dict[str, Any]) -> str | None:
-    if kw["fresh_position"] and math.isnan(kw["position_ned_m"][0]):
-        return "fresh_position is True but position_ned_m is NaN (not measured)"
+    if (kw["fresh_xy"] or kw["fresh_z"]) and math.isnan(kw["position_ned_m"][0]):
+        return "fresh_xy/fresh_z is True but position_ned_m is NaN (not measured)"
     return None
 
 
@@ -268,7 +268,8 @@ _LAYOUTS: Final[dict[type[Any], _Layout]] = {
         _vec("velocity_ned_m_s", policy=_Policy.ALL_OR_NONE),
         _vec("euler_rad"),
         _vec("body_rates_rad_s"),
-        _bool("fresh_position"),
+        _bool("fresh_xy"),
+        _bool("fresh_z"),
         truth=True,
         cross=_state_cross,
     ),
@@ -356,7 +357,7 @@ assert len(_BY_TYPE) == len(MESSAGE_TYPES) == len(_LAYOUTS), "duplicate MSG_TYPE
 # the precise error. So the error behaviour is exactly the generic one.
 #: Cross-field rules of the fast paths, over the generated variable names (``f_<field>_<i>``).
 _FAST_CROSS: Final[dict[type[Any], str]] = {
-    StateMsg: "f_fresh_position and f_position_ned_m_0 != f_position_ned_m_0",
+    StateMsg: "(f_fresh_xy or f_fresh_z) and f_position_ned_m_0 != f_position_ned_m_0",
 }
 _INFS: Final = frozenset((math.inf, -math.inf))
 

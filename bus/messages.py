@@ -92,13 +92,15 @@ class StateMsg:
       yet). Partly-NaN vectors are refused.
     - ``velocity_ned_m_s``: all three NaN = not measured (FNHNTSMC reconstructs it with EFESO).
     - ``euler_rad`` and ``body_rates_rad_s``: always finite.
-    - ``fresh_position``: True iff ``position_ned_m`` is a new sample since the previous
-      message (False when a slower position source is being held, and when it is NaN).
+    - ``fresh_xy`` / ``fresh_z``: True iff x, y (GPS) / z (lidar, baro) of ``position_ned_m``
+      are a new sample since the previous message (False while a slower source is being held,
+      and when the position is NaN). Two flags because the sources run at their own rates and
+      the controller's pre-filter must update each axis only on its own samples.
     - ``truth``: ``None`` except on the sim target (see :class:`TruthState`).
     """
 
     MSG_TYPE: ClassVar[int] = 1
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2  # 2: fresh_position split into fresh_xy, fresh_z
 
     seq: int
     t_sim_us: int
@@ -107,7 +109,8 @@ class StateMsg:
     velocity_ned_m_s: Vec3  # [m/s]
     euler_rad: Vec3  # [rad]
     body_rates_rad_s: Vec3  # [rad/s]
-    fresh_position: bool
+    fresh_xy: bool
+    fresh_z: bool
     truth: TruthState | None = None
 
 

@@ -70,7 +70,8 @@ def state(**kw: Any) -> StateMsg:
         velocity_ned_m_s=NAN3,
         euler_rad=(0.1, -0.2, 3.0),
         body_rates_rad_s=(0.0, 0.5, -0.5),
-        fresh_position=True,
+        fresh_xy=True,
+        fresh_z=True,
     )
     base.update(kw)
     return StateMsg(**base)
@@ -96,7 +97,7 @@ def one_of_each() -> list[Message]:
     return [
         state(),
         state(truth=truth()),
-        state(position_ned_m=NAN3, fresh_position=False, velocity_ned_m_s=(1.0, 0.0, 0.0)),
+        state(position_ned_m=NAN3, fresh_xy=False, fresh_z=False, velocity_ned_m_s=(1.0, 0.0, 0.0)),
         torque(),
         torque(armed=False, thrust_n=0.0, torque_nm=(0.0, 0.0, 0.0)),
         rate(),
@@ -179,7 +180,7 @@ def test_every_message_type_is_exercised_by_the_round_trip() -> None:
 
 
 def test_state_message_sizes_match_the_documented_layout() -> None:
-    assert len(encode(state())) == encoded_size(StateMsg) == HEADER_SIZE + 12 * 8 + 1 + TRAILER_SIZE
+    assert len(encode(state())) == encoded_size(StateMsg) == HEADER_SIZE + 12 * 8 + 2 + TRAILER_SIZE
     assert len(encode(state(truth=truth()))) == encoded_size(StateMsg, with_truth=True)
     assert len(encode(torque())) == HEADER_SIZE + 8 + 8 + 1 + 8 + 24 + TRAILER_SIZE
 
@@ -216,7 +217,7 @@ def test_decode_as_refuses_another_message_type() -> None:
         lambda: rate(thrust_normalized=-math.inf),
         lambda: state(euler_rad=(0.0, math.nan, 0.0)),
         lambda: state(position_ned_m=(0.0, math.nan, 0.0)),
-        lambda: state(position_ned_m=NAN3, fresh_position=True),
+        lambda: state(position_ned_m=NAN3, fresh_z=True),
         lambda: state(truth=dataclasses.replace(truth(), wind_ned_m_s=NAN3)),
         lambda: EventMsg(**STAMP, kind="Exit!", message=""),
         lambda: EventMsg(**STAMP, kind="exit", message=""),
@@ -269,7 +270,13 @@ def test_every_single_bit_flip_is_refused(msg: Message) -> None:
             if byte < 2:
                 assert isinstance(err, MagicError)
             elif byte == 2:
-                assert isinstance(err, UnknownTypeError | ChecksumError | SizeError)
+                # a type that names a known message of another VERSION is refused as a
+                # version mismatch (the version is checked before size and CRC)
+                other = {c.MSG_TYPE: c for c in MESSAGE_TYPES}.get(flipped[2])
+                if other is not None and other.VERSION != type(msg).VERSION:
+                    assert isinstance(err, VersionError)
+                else:
+                    assert isinstance(err, UnknownTypeError | ChecksumError | SizeError)
             elif byte == 3:
                 assert isinstance(err, VersionError)
             elif byte in (6, 7):

@@ -146,7 +146,8 @@ def test_admit_command_drops_replayed_and_out_of_range_commands_and_counts_them(
         velocity_ned_m_s=(0.0, 0.0, 0.0),
         euler_rad=(0.0, 0.0, 0.0),
         body_rates_rad_s=(0.0, 0.0, 0.0),
-        fresh_position=True,
+        fresh_xy=True,
+        fresh_z=True,
     )
     assert admit_command(encode(state), LIMITS, guard, rejects) is None
     assert admit_command(encode(torque(tick=12)), LIMITS, guard, rejects) is not None

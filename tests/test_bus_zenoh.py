@@ -69,7 +69,8 @@ def state_msg(seq: int = 1) -> StateMsg:
         velocity_ned_m_s=(float("nan"),) * 3,
         euler_rad=(0.0, 0.0, 0.1),
         body_rates_rad_s=(0.0, 0.0, 0.0),
-        fresh_position=True,
+        fresh_xy=True,
+        fresh_z=True,
     )
 
 

@@ -86,6 +86,8 @@ def _assert_same_metrics(a, b) -> None:  # type: ignore[no-untyped-def]
     [
         ("hover_smoke", ["duration_s=2"]),
         ("seed_4_2_trajectory", ["duration_s=3", "disturbances.dryden.start_s=1"]),
+        # Kalman pre-filter with GPS x/y and lidar z at their own rates: per-axis freshness on the bus
+        ("one_of_everything", ["duration_s=2"]),
     ],
 )
 def test_lockstep_over_zenoh_is_bit_identical_to_in_process_run(

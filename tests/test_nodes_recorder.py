@@ -38,7 +38,8 @@ def _state(k: int) -> StateMsg:
         velocity_ned_m_s=(float("nan"),) * 3,
         euler_rad=(0.0, 0.01, 0.0),
         body_rates_rad_s=z3,
-        fresh_position=True,  # type: ignore[arg-type]
+        fresh_xy=True,  # type: ignore[arg-type]
+        fresh_z=True,
         truth=TruthState(
             position_ned_m=(0.1 * t, 0.0, -2.0),
             velocity_ned_m_s=z3,
