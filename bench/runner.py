@@ -15,6 +15,7 @@ so a node that carries them over Zenoh reproduces this run bit for bit.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -52,8 +53,9 @@ class RunOutcome:
     events: list[Event] = field(default_factory=list)
 
     @property
-    def completed(self) -> F:
-        return np.asarray([r == "completed" for r in self.exit_reasons])
+    def completed(self) -> NDArray[np.bool_]:
+        """(n,) True where the vehicle flew to the end of the scenario."""
+        return np.asarray([r == "completed" for r in self.exit_reasons], dtype=bool)
 
     def metrics_for(self, i: int = 0) -> dict[str, dict[str, float | None]]:
         """Per-axis metrics of vehicle ``i`` as JSON-friendly floats (None for NaN)."""
@@ -283,7 +285,7 @@ _LOG3 = (
 def _progress(total: int):  # type: ignore[no-untyped-def]
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="tick", file=__import__("sys").stderr, mininterval=0.5)
+    return tqdm(total=total, unit="tick", file=sys.stderr, mininterval=0.5)
 
 
 class LogBuilder:
