@@ -26,10 +26,11 @@ from pathlib import Path
 from typing import Literal
 
 import rerun as rr
-from rerun.chunk import Chunk, RrdReader
+from rerun.chunk import Chunk
 
 from dashboards import paths as P
 from dashboards.blueprint import build_blueprint
+from dashboards.readback import open_recording
 from dashboards.record import APPLICATION_ID, series_colors
 
 Mode = Literal["auto", "web", "native", "none"]
@@ -177,10 +178,12 @@ def resolve_recordings(paths: Sequence[Path | str]) -> list[Path]:
 
 def _run_meta(path: Path) -> dict[str, str]:
     """The ``run`` recording properties (controller, target, ...) stored by the writer."""
-    reader = RrdReader(path)
     meta: dict[str, str] = {}
     newest = b""
-    for chunk in reader.stream().filter(content="/__properties/run", is_static=True):
+    with open_recording(path) as (stream, _):
+        props = None if stream is None else stream.filter(content="/__properties/run", is_static=True)
+        chunks = [] if props is None else props.to_chunks()
+    for chunk in chunks:
         for row in chunk.to_record_batch().to_pylist():
             row_id = bytes(row.pop("rerun.controls.RowId"))
             if row_id < newest:  # static data: the latest write wins (RowIds grow with time)
@@ -237,7 +240,9 @@ def merge_for_compare(
         def prefix(chunk: Chunk, root: str = root) -> Chunk:
             return chunk.with_entity_path(root + chunk.entity_path)
 
-        rr.send_chunks(RrdReader(path).stream().drop(content="/__properties/**").map(prefix), recording=rec)
+        with open_recording(path) as (stream, _):  # a live or cut-off run: its complete frames
+            if stream is not None:
+                rr.send_chunks(stream.drop(content="/__properties/**").map(prefix), recording=rec)
         for ent, names in P.PLOT_SERIES.items():
             shown = [f"{label}: {n}" for n in names]
             rec.log(

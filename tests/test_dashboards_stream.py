@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bench.runlog import Event
-from dashboards.readback import temporal_columns
+from dashboards.readback import scan_rrd, temporal_columns
 from dashboards.record import RecordingError, RrdStream, runlog_rows, write_rrd
 from dashboards.synthetic import synthetic_runlog
 
@@ -58,8 +58,9 @@ def test_kill_9_of_a_stream_writer_leaves_a_readable_prefix(tmp_path: Path) -> N
     # rows appended more than 1.5 s before the kill (flush period 0.5 s + margin) must be on disk
     must_have = max([n for t, n in acked if t <= killed_at - 1.5], default=0)
     assert must_have > 0
-    with pytest.warns(Warning, match="footer"):
-        cols = temporal_columns(out)
+    extent = scan_rrd(out)
+    assert not extent.finished  # killed: no footer
+    cols = temporal_columns(out)
     times, values = cols["/plots/position/north"]
     assert len(times) >= must_have
     # the prefix is contiguous from t = 0 and holds the right values
@@ -94,8 +95,9 @@ def test_background_flush_reaches_the_file_without_further_appends(tmp_path: Pat
         deadline = time.monotonic() + 10.0
         n = 0
         while time.monotonic() < deadline:
-            with pytest.warns(Warning):
-                n = len(temporal_columns(out).get("/plots/control/thrust", ([], []))[0])
+            # the file may be mid-flush: the reader sees the complete frames written so far
+            n = len(temporal_columns(out).get("/plots/control/thrust", ([], []))[0])
+            assert n in (0, 50)  # one block, one chunk: never a partial block
             if n == 50:
                 break
             time.sleep(0.1)

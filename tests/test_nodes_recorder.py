@@ -21,6 +21,7 @@ from bench.scenario import load_scenario
 from bench.zenoh_util import request
 from bus import EventMsg, ObserverMsg, StateMsg, TorqueCommandMsg, TruthState, VehicleTopics, encode
 from bus.errors import BusError
+from dashboards.readback import open_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.sockets
@@ -218,7 +219,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, f
     seqs = np.sort(recorder.read_table(tmp_path / "state").column("seq").to_numpy())
     assert seqs.size > 0
     np.testing.assert_array_equal(seqs, np.arange(seqs.size))  # a contiguous prefix from 0
-    from rerun.chunk import RrdReader
-
-    chunks = list(RrdReader(tmp_path / "run.rrd").stream().to_chunks())
+    with open_recording(tmp_path / "run.rrd") as (stream, extent):
+        chunks = [] if stream is None else list(stream.to_chunks())
     assert chunks  # the .rrd written before the kill reads back without a footer
+    assert not extent.finished
