@@ -9,16 +9,10 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
 
 from bench._version import __version__
-from bench.schema import SchemaError
-
-EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
-
-
-class UsageError(Exception):
-    """Bad command-line input that the schema does not cover (exit code 2)."""
+from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
+from scenarios.schema import SchemaError
 
 
 def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
@@ -116,13 +110,13 @@ def _cmd_doctor(_: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from bench.scenario import Scenario, list_scenarios
-    from bench.schema import describe
+    from scenarios.model import Scenario, list_scenarios
+    from scenarios.schema import describe
 
     if args.keys:
         rows = describe(Scenario)
         if args.markdown:
-            from bench.scenario import keys_markdown
+            from scenarios.model import keys_markdown
 
             print(keys_markdown(), end="")
         elif args.json:
@@ -171,18 +165,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SchemaError, UsageError) as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-
-
-def emit_json(obj: Any) -> None:
-    print(json.dumps(obj, indent=None, allow_nan=False, default=_json_default))
-
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 if __name__ == "__main__":

@@ -10,78 +10,29 @@ from typing import Any
 
 import numpy as np
 
-from bench.accumulate import AXES
-from bench.cli import EXIT_BAD_RUN, EXIT_OK, UsageError, emit_json
-from bench.runner import RunOutcome, run
-from bench.scenario import Scenario, load_scenario
-
-
-def _scenario(args: argparse.Namespace) -> Scenario:
-    overrides = list(args.overrides)
-    if getattr(args, "seed", None) is not None:
-        overrides.append(f"seed={args.seed}")
-    return load_scenario(args.scenario, overrides)
-
-
-def _controller_name(name: str) -> str:
-    from controller.registry import CONTROLLERS
-
-    if name not in CONTROLLERS:
-        raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
-    return name
+from bench.output import (
+    EXIT_BAD_RUN,
+    EXIT_OK,
+    UsageError,
+    controller_name,
+    emit_json,
+    fmt_value,
+    outcome_json,
+    print_summary,
+    scenario_from_args,
+)
+from metrics.accumulate import AXES
+from scenarios.model import Scenario
+from sides.runner import run
 
 
 def _out_dir(args: argparse.Namespace, scenario: Scenario, label: str) -> Path:
     return Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{label}"
 
 
-def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, Any]:
-    """The documented `bench run --json` object (README: "JSON output")."""
-    return {
-        "scenario": o.scenario.name,
-        "controller": o.controller,
-        "seed": o.scenario.seed,
-        "target": o.scenario.target,
-        "exit_reason": o.exit_reasons[0],
-        "metrics": o.metrics_for(0),
-        "recording": recording or {},
-        "sim_s": round(o.sim_s, 6),
-        "wall_s": round(o.wall_s, 3),
-        "rejected_commands": o.rejected_commands,
-        "events": [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in o.events],
-    }
-
-
-def _fmt(v: float | None, spec: str = ".4g") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
-    s = o.scenario
-    print(f"scenario   {s.name}: {s.description}")
-    print(f"controller {o.controller}   seed {s.seed}   target {s.target}   exit: {o.exit_reasons[0]}")
-    print(
-        f"flew {o.sim_s:.2f} s simulated in {o.wall_s:.2f} s wall "
-        f"({o.sim_s / max(o.wall_s, 1e-9):.1f}x real time)"
-    )
-    m = o.metrics_for(0)
-    axes = AXES[3:] if s.attitude_only else AXES
-    print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle[s]':>10s}")
-    for ax in axes:
-        r = m[ax]
-        print(
-            f"{ax:6s} {_fmt(r['rmse']):>10s} {_fmt(r['ise']):>10s} {_fmt(r['iadu']):>10s} "
-            f"{_fmt(r['settling_time'], '.3f'):>10s}"
-        )
-    if o.rejected_commands:
-        print(f"rejected commands (non-finite / negative thrust, never applied): {o.rejected_commands}")
-    for kind, path in (recording or {}).items():
-        print(f"recording  {kind}: {path}")
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    scenario = _scenario(args)
-    name = _controller_name(args.controller or scenario.controller)
+    scenario = scenario_from_args(args)
+    name = controller_name(args.controller or scenario.controller)
     outcome = run(scenario, name, record=not args.no_record)
     recording = None
     if outcome.log is not None:
@@ -99,7 +50,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from bench.recording import write_run
     from bench.report import comparison_table, write_figures
 
-    scenario = _scenario(args)
+    scenario = scenario_from_args(args)
     names = (
         [c.strip() for c in args.controllers.split(",")] if args.controllers else list(scenario.controllers)
     )
@@ -107,7 +58,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise UsageError(
             "no controllers: pass --controllers a,b or list them in the scenario's `controllers`"
         )
-    names = [_controller_name(n) for n in names]
+    names = [controller_name(n) for n in names]
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
     outcomes = []
     for n in names:
@@ -139,8 +90,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_campaign(args: argparse.Namespace) -> int:
     from controller.bounds import settling_time_bounds
 
-    scenario = _scenario(args)
-    name = _controller_name(args.controller or scenario.controller)
+    scenario = scenario_from_args(args)
+    name = controller_name(args.controller or scenario.controller)
     if args.samples < 1:
         raise UsageError("--samples must be >= 1")
     o = run(scenario, name, n=args.samples, vary=args.vary, record=False, progress=not args.no_progress)
@@ -190,13 +141,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         print(f"exit reasons: {result['exit_reasons']}")
         d = result["convergence_time_s"]
         print(
-            f"convergence time [s]: median {_fmt(d['median'])}  p95 {_fmt(d['p95'])}  "
-            f"worst {_fmt(d['worst'])}"
+            f"convergence time [s]: median {fmt_value(d['median'])}  p95 {fmt_value(d['p95'])}  "
+            f"worst {fmt_value(d['worst'])}"
         )
         for a in axes:
             r = result["rmse"][a]
             print(
-                f"  RMSE {a:5s}: median {_fmt(r['median'])}  p95 {_fmt(r['p95'])}  worst {_fmt(r['worst'])}"
+                f"  RMSE {a:5s}: median {fmt_value(r['median'])}  p95 {fmt_value(r['p95'])}  "
+                f"worst {fmt_value(r['worst'])}"
             )
         if "bound_s" in result:
             print(
@@ -255,7 +207,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 
 def build_session_args(args: argparse.Namespace) -> argparse.Namespace:
-    from bench.cli import build_parser
+    from bench.up import build_parser
 
     argv = ["up", "seed_4_2_trajectory", "--out", args.out] + (["--json"] if args.json else [])
     return build_parser().parse_args(argv)

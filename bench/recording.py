@@ -1,6 +1,6 @@
 """Write a run to disk: a columnar Parquet table (analysis) and a Rerun .rrd (dashboards).
 
-Parquet columns are the :class:`~bench.runlog.RunLog` arrays flattened per component
+Parquet columns are the :class:`~metrics.runlog.RunLog` arrays flattened per component
 (``position_ned_m_x`` ...); run metadata and events go into the schema metadata.
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from bench.runlog import Event, RunLog
+from metrics.runlog import Event, RunLog
 
 if TYPE_CHECKING:
     from dashboards.record import VehicleGeometry

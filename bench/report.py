@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from bench import seed_tables
-from bench.accumulate import AXES
-from bench.runlog import RunLog
-from bench.runner import RunOutcome
-from bench.scenario import Scenario
+from metrics.accumulate import AXES
+from metrics.runlog import RunLog
+from scenarios.model import Scenario
+from sides.runner import RunOutcome
 
 
 def _g(v: float | None) -> str:

@@ -5,7 +5,7 @@
 
 1. opens its own loopback Zenoh peer (the rendezvous: every node connects to it; gossip makes the
    peers a full mesh, so state and commands go plant <-> controller directly);
-2. starts ``python -m plant.node``, ``python -m controller.node`` and ``python -m bench.recorder``
+2. starts ``python -m nodes.plant``, ``python -m nodes.controller`` and ``python -m nodes.recorder``
    with this interpreter (each in its own process group, killed if ``bench up`` dies);
 3. polls each node's ready queryable (``bench/<vehicle>/ready/<node>``) until all answer
    accepted, or names the node that never came up;
@@ -114,11 +114,11 @@ def cmd_node(args: argparse.Namespace) -> int:
     """Run one node with its own argument list."""
     argv = list(args.node_args)
     if args.kind == "plant":
-        from bench.plant_node import cli
+        from nodes.plant import cli
     elif args.kind == "controller":
-        from bench.controller_node import cli
+        from nodes.controller import cli
     else:
-        from bench.recorder import cli
+        from nodes.recorder import cli
     return cli(argv)
 
 
@@ -185,12 +185,12 @@ class NodeProcess:
 def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeout_s: float) -> dict[str, Any]:
     """Poll every node's ready queryable until accepted; raise :class:`NodeNeverReady` naming the node.
 
-    Uses control queries (``bench.zenoh_util.request``), never sleeps as a handshake: a short
+    Uses control queries (``nodes.transport.request``), never sleeps as a handshake: a short
     pause between polls only spaces the queries.
     """
-    from bench.zenoh_util import request
     from bus import ControlReplyMsg, VehicleTopics, decode_as
     from bus.errors import BusError
+    from nodes.transport import request
 
     topics = VehicleTopics(vehicle)
     replies: dict[str, Any] = {}
@@ -229,9 +229,9 @@ def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeou
 
 
 def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, str]:
-    from bench.zenoh_util import control
     from bus import VehicleTopics
     from bus.errors import BusError, NobodyListening
+    from nodes.transport import control
 
     try:
         rep = control(session, VehicleTopics(vehicle).ctl(node), verb, requester="operator", timeout_s=2.0)
@@ -244,13 +244,19 @@ def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, st
 
 def cmd_up(args: argparse.Namespace) -> int:
     """Launch, run and tear down one scenario over Zenoh (see the module docstring)."""
-    from bench.cli import UsageError, emit_json
-    from bench.commands import _controller_name, _scenario, outcome_json, print_summary
-    from bench.schema import SchemaError
+    from bench.output import (
+        UsageError,
+        controller_name,
+        emit_json,
+        outcome_json,
+        print_summary,
+        scenario_from_args,
+    )
+    from scenarios.schema import SchemaError
 
     try:
-        scenario = _scenario(args)
-        name = _controller_name(args.controller or scenario.controller)
+        scenario = scenario_from_args(args)
+        name = controller_name(args.controller or scenario.controller)
     except (SchemaError, UsageError) as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -272,7 +278,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         common += ["--seed", str(args.seed)]
     plant_argv = [
         "-m",
-        "plant.node",
+        "nodes.plant",
         *common,
         "--zenoh",
         f"{_free_port()}:{hub}",
@@ -291,7 +297,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         if args.emulate:
             udp = _free_udp_port()
             url = f"udpin:127.0.0.1:{udp}" if args.target == "rig" else f"udpin://127.0.0.1:{udp}"
-            emulator_argv = ["-m", "bench.hardware_sides", "emulate", "--scenario", args.scenario]
+            emulator_argv = ["-m", "targets.hardware", "emulate", "--scenario", args.scenario]
             emulator_argv += [a for ov in args.overrides for a in ("--set", ov)]
             if args.seed is not None:
                 emulator_argv += ["--seed", str(args.seed)]
@@ -308,7 +314,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         "plant": plant_argv,
         "controller": [
             "-m",
-            "controller.node",
+            "nodes.controller",
             *common,
             "--zenoh",
             f"{_free_port()}:{hub}",
@@ -319,7 +325,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if not args.no_recorder:
         argvs["recorder"] = [
             "-m",
-            "bench.recorder",
+            "nodes.recorder",
             *common,
             "--zenoh",
             f"{_free_port()}:{hub}",
@@ -337,9 +343,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         print("bench up: not armed (no typed 'yes'); nothing started", file=sys.stderr)
         return EXIT_BAD_RUN
 
-    from bench.remote import session_config
-    from bench.zenoh_util import subscribe
     from bus import ControlVerb, HealthMsg, RejectCounter
+    from nodes.transport import session_config, subscribe
 
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     procs: dict[str, NodeProcess] = {}
@@ -465,9 +470,9 @@ class _OperatorPrompts:
     def __init__(self, session: Any, vehicle: str) -> None:
         import threading
 
-        from bench.plant_node import operator_confirm_key
-        from bench.zenoh_util import subscribe
         from bus import EventMsg, RejectCounter
+        from nodes.plant import operator_confirm_key
+        from nodes.transport import subscribe
 
         self._session = session
         self._key = operator_confirm_key(vehicle)
@@ -512,7 +517,7 @@ def _print_view_url(p: NodeProcess) -> None:
 
 
 def _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json) -> int:  # type: ignore[no-untyped-def]
-    from bench.plant_node import outcome_from_record
+    from nodes.plant import outcome_from_record
 
     path = out / "plant_outcome.json"
     err_path = out / "plant_error.json"

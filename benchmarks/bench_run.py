@@ -13,8 +13,8 @@ import json
 import statistics
 import time
 
-from bench.runner import run
-from bench.scenario import load_scenario
+from scenarios.model import load_scenario
+from sides.runner import run
 
 
 def main() -> None:

@@ -54,9 +54,9 @@ def _kind(p: psutil.Process) -> str | None:
     except psutil.Error:
         return None
     for mod, kind in (
-        ("plant.node", "plant"),
-        ("controller.node", "controller"),
-        ("bench.recorder", "recorder"),
+        ("nodes.plant", "plant"),
+        ("nodes.controller", "controller"),
+        ("nodes.recorder", "recorder"),
     ):
         if mod in cmd:
             return kind

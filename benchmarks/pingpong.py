@@ -32,7 +32,6 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-from bench.zenoh_util import open_session  # noqa: E402
 from bus import (  # noqa: E402
     ControlRequestMsg,
     ControlVerb,
@@ -51,6 +50,7 @@ from bus import (  # noqa: E402
     encoded_size,
 )
 from bus.config import peer_config  # noqa: E402
+from nodes.transport import open_session  # noqa: E402
 
 PING_KEY = "bench/pingpong/ping"
 PONG_KEY = "bench/pingpong/pong"

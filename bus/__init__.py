@@ -1,6 +1,6 @@
 """The bus: typed, versioned messages, their one binary codec, topics and session configs.
 
-Depends on numpy and the standard library only (no zenoh import: ``bench.zenoh_util`` opens
+Depends on numpy and the standard library only (no zenoh import: ``nodes.transport`` opens
 sessions). Typical receiver::
 
     from bus import StateMsg, RejectCounter, admit

@@ -1,7 +1,7 @@
 """Zenoh session configurations of the bench, as plain JSON5-compatible dicts.
 
 ``bus`` never imports zenoh: these helpers build the dict, :func:`to_json5` renders it, and
-``bench.zenoh_util.open_session`` turns it into a ``zenoh.Config`` and opens the session.
+``nodes.transport.open_session`` turns it into a ``zenoh.Config`` and opens the session.
 
 Two deployments (``docs/bus.md``):
 
@@ -302,7 +302,7 @@ def router_config(
     users_file: str | None = None,
     acl: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """A router (hosted in Python by ``python -m bench.zenoh_util router``).
+    """A router (hosted in Python by ``python -m nodes.transport router``).
 
     Parameters
     ----------

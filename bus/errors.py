@@ -13,7 +13,7 @@ from typing import ClassVar
 
 
 class BusError(Exception):
-    """Base of every exception raised by ``bus`` (and by ``bench.zenoh_util``)."""
+    """Base of every exception raised by ``bus`` (and by ``nodes.transport``)."""
 
 
 class EncodeError(BusError, ValueError):

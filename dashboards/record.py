@@ -6,7 +6,7 @@ stamped on the ``sim_time`` timeline with the log's own ``t_s`` (and on ``wall_t
 caller gives host times), never with the viewer's or the recorder's clock. The dashboard blueprint
 (:func:`dashboards.blueprint.build_blueprint`) is embedded as the recording's default layout.
 
-NaN means "not produced by this law/target" (``bench.runlog``): a plot entity whose every sample is
+NaN means "not produced by this law/target" (``metrics.runlog``): a plot entity whose every sample is
 NaN in a block is not logged; isolated NaNs are logged and show as gaps. Non-finite positions and
 attitudes are never fed to the 3-D transforms (held at the last finite value, or the origin).
 Frames: docs/frames.md; the 3-D world is NED and is declared with ``ViewCoordinates.FRD``.
@@ -29,9 +29,9 @@ import numpy as np
 import rerun as rr
 from numpy.typing import ArrayLike, NDArray
 
-from bench.runlog import Event, RunLog
 from dashboards import paths as P
 from dashboards.blueprint import build_blueprint
+from metrics.runlog import Event, RunLog
 
 FloatArray = NDArray[np.float64]
 
@@ -238,7 +238,7 @@ def _coerce_block(rows: Mapping[str, ArrayLike]) -> dict[str, FloatArray]:
 
 
 def runlog_rows(log: RunLog) -> dict[str, FloatArray]:
-    """The per-tick arrays of a :class:`~bench.runlog.RunLog` as one block (``append_block`` input)."""
+    """The per-tick arrays of a :class:`~metrics.runlog.RunLog` as one block (``append_block`` input)."""
     names = {f.name for f in fields(RunLog)}
     return {name: np.asarray(getattr(log, name)) for name in TICK_FIELDS if name in names}
 
@@ -728,7 +728,7 @@ def write_rrd(
 
     Parameters
     ----------
-    log : bench.runlog.RunLog
+    log : metrics.runlog.RunLog
         The flight (one vehicle). Its ``t_s`` [s] stamps every sample on ``sim_time``.
     path : Path | str
         Output file; written to ``<path>.partial`` then renamed, so a crash never leaves a

@@ -1,4 +1,4 @@
-"""A synthetic but physically plausible :class:`~bench.runlog.RunLog`, for dashboard tests, the
+"""A synthetic but physically plausible :class:`~metrics.runlog.RunLog`, for dashboard tests, the
 benchmark and the screenshot script (no plant or controller needed).
 
 The vehicle follows the seed's §4.2-style climbing helix with a first-order lag; a step wind gust
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.runlog import Event, RunLog
+from metrics.runlog import Event, RunLog
 
 _G = 9.81
 _M = 1.80  # kg, seed Table 1

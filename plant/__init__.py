@@ -3,8 +3,9 @@
 Pure maths: no Zenoh, no clock (time and step are arguments). See plant/README.md.
 """
 
+from bus.exit import ExitReason
 from plant.disturbances import Disturbances, DrydenConfig, FanConfig, LoadConfig
-from plant.exit import ExitReason, check_exit
+from plant.exit import check_exit
 from plant.params import QuadrotorParams, RigParams, nominal, with_uncertainty
 from plant.quadrotor import Quadrotor, StepInfo
 from plant.rig import GimbalRig

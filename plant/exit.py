@@ -1,38 +1,16 @@
-"""Why a run ended (per vehicle), as an enum with a human message."""
+"""The plant's own exit checks (diverged, crashed, spin, joint limit, completed), per vehicle.
+
+The reasons are the one run-level :class:`bus.exit.ExitReason`."""
 
 from __future__ import annotations
 
-import enum
 import math
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from bus.exit import ExitReason
 from plant.state import POS, QUAT, RATES, STATE_DIM, VEL, euler_from_quat
-
-
-class ExitReason(enum.Enum):
-    """Reasons a run (or one vehicle of a batch) ends."""
-
-    COMPLETED = "completed"
-    DIVERGED = "diverged"
-    CRASHED = "crashed"
-    JOINT_LIMIT = "joint_limit"
-    SPIN_TOO_HIGH = "spin_too_high"
-
-    @property
-    def message(self) -> str:
-        """One-line human explanation."""
-        return _MESSAGES[self]
-
-
-_MESSAGES = {
-    ExitReason.COMPLETED: "the scenario ran to its end time",
-    ExitReason.DIVERGED: "the state became non-finite or left the position/speed bounds",
-    ExitReason.CRASHED: "the vehicle hit the ground (z_ned beyond ground level, moving down)",
-    ExitReason.JOINT_LIMIT: "the rig reached a roll/pitch mechanical stop",
-    ExitReason.SPIN_TOO_HIGH: "a body rate exceeded the spin limit",
-}
 
 
 def check_exit(

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bench import metrics
-from bench.accumulate import MetricAccumulator
+from metrics import paper as metrics
+from metrics.accumulate import MetricAccumulator
 
 
 def test_ise_of_unit_error_over_two_seconds_is_two() -> None:

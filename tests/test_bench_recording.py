@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.recording import read_parquet, write_run
-from bench.runner import run
-from bench.scenario import load_scenario
+from scenarios.model import load_scenario
+from sides.runner import run
 
 
 def test_parquet_round_trip_preserves_every_array_and_the_events(tmp_path: Path) -> None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.build import build_sides
-from bench.runner import fly, run
-from bench.scenario import load_scenario
 from controller.interface import Command, Measurement, Reference
+from scenarios.model import load_scenario
+from sides.runner import fly, run
+from sides.sim import build_sides
 
 
 def test_vehicle_zero_of_a_batch_equals_the_single_run() -> None:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from bench.runner import run
-from bench.scenario import SCENARIO_DIR, Scenario, list_scenarios, load_scenario
-from bench.schema import SchemaError, describe
+from scenarios.model import SCENARIO_DIR, Scenario, list_scenarios, load_scenario
+from scenarios.schema import SchemaError, describe
+from sides.runner import run
 
 SHIPPED = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
@@ -113,7 +113,7 @@ def test_list_scenarios_has_name_description_and_path() -> None:
 
 
 def test_docs_scenarios_md_is_the_generated_key_reference() -> None:
-    from bench.scenario import keys_markdown
+    from scenarios.model import keys_markdown
 
     doc = Path(__file__).resolve().parent.parent / "docs" / "scenarios.md"
     hint = "regenerate: bench scenarios --keys --markdown > docs/scenarios.md"

@@ -188,7 +188,7 @@ def test_bench_ca_script_makes_a_ca_and_identity_certificates(tmp_path: Path) ->
 
 def test_router_cli_refuses_a_non_loopback_listen_endpoint() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "bench.zenoh_util", "router", "--listen", "tcp/0.0.0.0:7447"],
+        [sys.executable, "-m", "nodes.transport", "router", "--listen", "tcp/0.0.0.0:7447"],
         capture_output=True,
         text=True,
         check=False,
@@ -201,7 +201,7 @@ def test_router_cli_refuses_a_non_loopback_listen_endpoint() -> None:
 
 def test_acl_cli_prints_the_bench_acl_as_json() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "bench.zenoh_util", "acl", "--controllers", "ctrl", "--operators", "op"]
+        [sys.executable, "-m", "nodes.transport", "acl", "--controllers", "ctrl", "--operators", "op"]
         + ["--plants", "sim", "--observers", "rec", "--by", "usernames"],
         capture_output=True,
         text=True,

@@ -14,14 +14,6 @@ from typing import Any
 import pytest
 import zenoh
 
-from bench.zenoh_util import (
-    control,
-    open_session,
-    ready_reply,
-    request,
-    serve_control,
-    subscribe,
-)
 from bus import (
     ControlError,
     ControlReplyMsg,
@@ -38,6 +30,14 @@ from bus import (
     encode,
 )
 from bus.config import TlsFiles, UserPassword, bench_acl, client_config, peer_config, router_config
+from nodes.transport import (
+    control,
+    open_session,
+    ready_reply,
+    request,
+    serve_control,
+    subscribe,
+)
 
 pytestmark = pytest.mark.sockets
 ROOT = Path(__file__).resolve().parents[1]
@@ -293,7 +293,7 @@ def test_mutual_tls_identities_gate_the_command_key(certs: Path, free_port: Call
 def test_python_hosted_router_cli_relays_between_clients(free_port: Callable[[], int]) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "bench.zenoh_util", "router", "--listen", endpoint],
+        [sys.executable, "-m", "nodes.transport", "router", "--listen", endpoint],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

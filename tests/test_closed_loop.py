@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.build import build_sides
-from bench.runner import fly, run
-from bench.scenario import load_scenario
 from controller.gains import CascadeLimits
 from controller.interface import Capability, Measurement, NominalModel, Reference
 from controller.registry import make_controller
+from scenarios.model import load_scenario
+from sides.runner import fly, run
+from sides.sim import build_sides
 
 ALL = ("fnhntsmc", "finite_time", "pid", "ibsmc", "rbssmc", "cntsmc_ctc", "ranftsmc")
 

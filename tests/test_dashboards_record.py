@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from bench.runlog import RunLog
 from dashboards import paths as P
 from dashboards.readback import entity_paths, temporal_columns
 from dashboards.record import (
@@ -19,6 +18,7 @@ from dashboards.record import (
     write_rrd,
 )
 from dashboards.synthetic import synthetic_runlog
+from metrics.runlog import RunLog
 
 RATE_HZ = 200.0
 DURATION_S = 3.0

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.runlog import Event
 from dashboards.readback import scan_rrd, temporal_columns
 from dashboards.record import RecordingError, RrdStream, runlog_rows, write_rrd
 from dashboards.synthetic import synthetic_runlog
+from metrics.runlog import Event
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -22,7 +22,7 @@ PINNED = Path(__file__).resolve().parent / "data" / "pinned_metrics.json"
 
 
 def _cases() -> list[tuple[str, str]]:
-    from bench.scenario import list_scenarios, load_scenario
+    from scenarios.model import list_scenarios, load_scenario
 
     out = []
     for name, _, _ in list_scenarios():
@@ -33,8 +33,8 @@ def _cases() -> list[tuple[str, str]]:
 
 
 def _fly(scenario: str, controller: str) -> dict[str, Any]:
-    from bench.runner import run
-    from bench.scenario import load_scenario
+    from scenarios.model import load_scenario
+    from sides.runner import run
 
     o = run(load_scenario(scenario), controller, record=False)
     return {

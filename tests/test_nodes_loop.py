@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from bench import plant_node
-from bench.remote import command_from_msgs, plant_measurement, session_config, state_msg
-from bench.runner import run
-from bench.scenario import load_scenario
 from bus import StateMsg, TorqueCommandMsg, VehicleTopics, encode
 from bus.codec import decode
+from nodes import plant as plant_node
+from nodes.convert import command_from_msgs, plant_measurement, state_msg
+from nodes.transport import session_config
+from scenarios.model import load_scenario
+from sides.runner import run
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.sockets
@@ -33,7 +34,7 @@ def _controller_proc(
     argv = [
         sys.executable,
         "-m",
-        "controller.node",
+        "nodes.controller",
         "--scenario",
         scenario,
         "--zenoh",
@@ -268,16 +269,17 @@ def test_disarmed_command_becomes_zero_thrust_and_torque() -> None:
 
 
 def test_failsafe_levels_the_vehicle_with_hover_thrust_then_idles() -> None:
-    from controller.interface import Capability, Measurement
+    from controller.failsafe import failsafe_command
+    from controller.interface import Capability, Measurement, NominalModel
     from plant import params as pp
 
     q = pp.nominal()
+    model = NominalModel(q.mass_kg, q.inertia_kg_m2, q.gravity_m_s2)
     meas = Measurement(
         np.zeros((1, 3)), np.full((1, 3), np.nan), np.array([[0.2, -0.1, 0.5]]), np.zeros((1, 3))
     )
-    pm = plant_node.PlantMeasurement(meas, np.array([True]))
-    c = plant_node.failsafe_command(pm, q, Capability.TORQUE_THRUST, yaw_hold=0.5, idle=False)
+    c = failsafe_command(meas, model, Capability.TORQUE_THRUST, yaw_hold=0.5, idle=False)
     assert c.torque_nm[0, 0] < 0 < c.torque_nm[0, 1] and abs(c.torque_nm[0, 2]) < 1e-12
     assert c.thrust_n[0] >= q.mass_kg * q.gravity_m_s2
-    idle = plant_node.failsafe_command(pm, q, Capability.TORQUE_THRUST, yaw_hold=0.5, idle=True)
+    idle = failsafe_command(meas, model, Capability.TORQUE_THRUST, yaw_hold=0.5, idle=True)
     assert idle.thrust_n[0] == 0.0 and (idle.torque_nm == 0.0).all()

@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from bench import recorder
-from bench.remote import session_config
-from bench.scenario import load_scenario
-from bench.zenoh_util import request
 from bus import EventMsg, ObserverMsg, StateMsg, TorqueCommandMsg, TruthState, VehicleTopics, encode
 from bus.errors import BusError
 from dashboards.readback import open_recording
+from nodes import recorder
+from nodes.transport import request, session_config
+from scenarios.model import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.sockets
@@ -186,7 +185,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, f
         [
             sys.executable,
             "-m",
-            "bench.recorder",
+            "nodes.recorder",
             "--scenario",
             "hover_smoke",
             "--zenoh",

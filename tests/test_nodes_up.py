@@ -10,10 +10,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from bench import controller_node, up
-from bench.remote import CAPABILITY_PREFIX, NodeControl, session_config
-from bench.scenario import load_scenario
+from bench import up
 from bus import ControlVerb, NodeState, VehicleTopics
+from nodes import controller as controller_node
+from nodes.transport import CAPABILITY_PREFIX, NodeControl, session_config
+from scenarios.model import load_scenario
 
 pytestmark = pytest.mark.sockets
 

@@ -109,7 +109,7 @@ def test_killing_the_controller_makes_the_vehicle_hold(tmp_path: Path) -> None:
     try:
         wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
         time.sleep(3.0)  # in the air
-        ctl = [c for c in children(proc.pid) if "controller.node" in cmdline(c)]
+        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
         assert len(ctl) == 1
         os.kill(ctl[0], signal.SIGKILL)
         proc.wait(90)

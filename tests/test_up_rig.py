@@ -58,7 +58,7 @@ def test_real_rig_without_arm_flag_is_refused_before_anything_starts(tmp_path: P
 
 
 def test_plant_node_refuses_lockstep_for_hardware() -> None:
-    from bench.plant_node import cli
+    from nodes.plant import cli
 
     assert (
         cli(["--scenario", "seed_5_1_2_rig_case2", "--target", "rig", "--mavlink", "udpin:127.0.0.1:1"]) == 2
@@ -119,7 +119,7 @@ def test_killing_the_controller_zeroes_the_rig_motors_within_the_watchdog(tmp_pa
     try:
         wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
         time.sleep(0.5)
-        ctl = [c for c in children(proc.pid) if "controller.node" in cmdline(c)]
+        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
         assert len(ctl) == 1
         os.kill(ctl[0], signal.SIGKILL)
         proc.wait(60)

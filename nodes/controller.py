@@ -1,4 +1,4 @@
-"""The controller as a Zenoh node: a real :class:`~bench.build.ControllerSide` on the bus.
+"""The controller as a Zenoh node: a real :class:`~sides.sim.ControllerSide` on the bus.
 
 It loads the same scenario (file, ``--set`` overrides, seed) as the plant, so it builds the
 same reference, pre-filter and law. For every admitted ``StateMsg`` (tick ``k = seq``) it calls
@@ -22,23 +22,6 @@ import time
 import numpy as np
 import zenoh
 
-from bench.build import ControllerSide, PlantMeasurement
-from bench.remote import (
-    CAPABILITY_PREFIX,
-    Counters,
-    EventPublisher,
-    Heartbeat,
-    NodeControl,
-    add_common_args,
-    command_msg,
-    observer_msg,
-    plant_measurement,
-    scenario_overrides,
-    session_config,
-    setup_logging,
-)
-from bench.scenario import Scenario, load_scenario
-from bench.zenoh_util import request, subscribe
 from bus import (
     ControlReplyMsg,
     EventMsg,
@@ -53,8 +36,24 @@ from bus import (
 )
 from bus.errors import BusError, EncodeError, FieldError
 from controller.interface import Capability, Measurement
+from nodes.convert import command_msg, observer_msg, plant_measurement
+from nodes.transport import (
+    CAPABILITY_PREFIX,
+    Counters,
+    EventPublisher,
+    Heartbeat,
+    NodeControl,
+    add_common_args,
+    request,
+    scenario_overrides,
+    session_config,
+    setup_logging,
+    subscribe,
+)
+from scenarios.model import Scenario, load_scenario
+from sides.sim import ControllerSide, PlantMeasurement
 
-_LOG = logging.getLogger("bench.controller_node")
+_LOG = logging.getLogger("nodes.controller")
 
 
 class CapabilityMismatch(RuntimeError):
@@ -285,7 +284,9 @@ def main(
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m controller.node", description="a control law as a Zenoh node")
+    p = argparse.ArgumentParser(
+        prog="python -m nodes.controller", description="a control law as a Zenoh node"
+    )
     add_common_args(p, default_node="controller")
     p.add_argument("--controller", help="law name (default: the scenario's)")
     p.add_argument("--plant", default="plant", help="name of the plant node (capability check)")

@@ -1,8 +1,8 @@
-"""Streaming form of the metrics in :mod:`bench.metrics`, for N vehicles at once.
+"""Streaming form of the metrics in :mod:`metrics.paper`, for N vehicles at once.
 
 A campaign of 1000 vehicles cannot keep every tick of every vehicle, so the runner feeds
 errors and inputs tick by tick into :class:`MetricAccumulator`. Its results equal the batch
-functions of :mod:`bench.metrics` on the same samples (``tests/test_bench_metrics.py``).
+functions of :mod:`metrics.paper` on the same samples (``tests/test_bench_metrics.py``).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class MetricAccumulator:
     n, m:
         vehicles and error axes (6: x, y, z, phi, theta, psi).
     band_frac, abs_floor:
-        settling band ``max(band_frac |e(t0)|, abs_floor)`` as in :func:`bench.metrics.settling_time`.
+        settling band ``max(band_frac |e(t0)|, abs_floor)`` as in :func:`metrics.paper.settling_time`.
     """
 
     def __init__(self, n: int, m: int = 6, *, band_frac: float = 0.02, abs_floor: float = 0.0) -> None:

@@ -1,8 +1,8 @@
-"""Hardware plant sides: the rig (pymavlink) and a PX4 vehicle (MAVSDK) driven by ``bench.runner.fly``.
+"""Hardware plant sides: the rig (pymavlink) and a PX4 vehicle (MAVSDK) driven by ``sides.runner.fly``.
 
 ``bench up --target rig|flight`` runs the plant node's usual real-time loop (``fly`` with a
 ``RemoteControllerSide``); only the plant side changes. :class:`RigPlantSide` and
-:class:`FlightPlantSide` have the interface of :class:`bench.build.PlantSide` that ``fly`` and
+:class:`FlightPlantSide` have the interface of :class:`sides.sim.PlantSide` that ``fly`` and
 the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, ``freeze``,
 ``events``, ``rejected_commands``, ``exit_message``, ``plant.state``, ``quads``, ``pacer``,
 ``end_reason``) plus the hardware life cycle (``arm``, ``finish``, ``close``, ``on_failsafe``,
@@ -23,7 +23,7 @@ the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, 
   disturbances itself on the run clock (``RigAdapter.mark_run_start``) and the side records the
   step at its scheduled time.
 
-``python -m bench.hardware_sides emulate --target rig|flight --scenario S --port P`` runs the
+``python -m targets.hardware emulate --target rig|flight --scenario S --port P`` runs the
 emulator that ``bench up --emulate`` starts (the scenario's plant, disturbances and initial
 attitude behind MAVLink).
 """
@@ -44,24 +44,18 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.build import ExitCheck, PlantMeasurement, PlantSide, Truth, _empty_info, true_params
-from bench.runlog import Event
-from bench.scenario import Scenario
+from bus.exit import ExitReason
 from controller.interface import Capability, Command, Measurement
 from flight.actuators import actuator_scale_from_params
 from flight.px4_control import euler_to_quat
+from metrics.runlog import Event
 from plant import params as pp
 from plant.quadrotor import StepInfo
+from scenarios.model import Scenario
+from sides.sim import ExitCheck, PlantMeasurement, PlantSide, Truth, _empty_info, true_params
 
 F = NDArray[np.float64]
 T = TypeVar("T")
-
-#: Exit reasons of the hardware sides (on top of the node's watchdog/stopped/killed).
-HARDWARE_EXIT_MESSAGES = {
-    "motors_cut": "the rig adapter cut the motors (envelope, its own watchdog or a kill)",
-    "link_lost": "no telemetry from the vehicle within the link timeout",
-    "failsafe": "the flight adapter took the vehicle back (HOLD/LAND): envelope, geofence or battery",
-}
 
 
 class HardwareError(RuntimeError):
@@ -70,7 +64,7 @@ class HardwareError(RuntimeError):
 
 @dataclass(frozen=True)
 class HardwareConfig:
-    """How the plant node reaches the hardware (``python -m plant.node --target ...`` flags).
+    """How the plant node reaches the hardware (``python -m nodes.plant --target ...`` flags).
 
     Parameters
     ----------
@@ -252,13 +246,7 @@ class _HardwareSide:
         return ExitCheck(np.zeros(1, dtype=bool), [""])
 
     def exit_message(self, reason: str) -> str:
-        from bench.plant_node import NODE_EXIT_MESSAGES
-
-        if reason in HARDWARE_EXIT_MESSAGES:
-            return HARDWARE_EXIT_MESSAGES[reason]
-        if reason in NODE_EXIT_MESSAGES:
-            return NODE_EXIT_MESSAGES[reason]
-        return PlantSide.exit_message(reason)
+        return ExitReason.message_of(reason)
 
     def _measurement(self, pos: F, euler: F, rates: F, fresh: bool) -> PlantMeasurement:
         meas = Measurement(
@@ -596,9 +584,9 @@ class FlightPlantSide(_HardwareSide):
 
 
 def _exit_reason(name: str) -> Any:
-    from flight.adapter import ExitReason
+    from flight.adapter import ExitReason as FlightExitReason
 
-    return ExitReason[name]
+    return FlightExitReason[name]
 
 
 def make_hardware_side(scenario: Scenario, hw: HardwareConfig, pacer: Any) -> RigPlantSide | FlightPlantSide:
@@ -656,10 +644,10 @@ def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | No
 
 
 def emulate_cli(argv: list[str] | None = None) -> int:
-    """``python -m bench.hardware_sides emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
-    from bench.scenario import load_scenario
+    """``python -m targets.hardware emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
+    from scenarios.model import load_scenario
 
-    ap = argparse.ArgumentParser(prog="python -m bench.hardware_sides emulate")
+    ap = argparse.ArgumentParser(prog="python -m targets.hardware emulate")
     ap.add_argument("--scenario", required=True)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--seed", type=int)
@@ -703,5 +691,5 @@ def emulate_cli(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "emulate":
         sys.exit(emulate_cli(sys.argv[2:]))
-    print("usage: python -m bench.hardware_sides emulate --scenario S --port P", file=sys.stderr)
+    print("usage: python -m targets.hardware emulate --scenario S --port P", file=sys.stderr)
     sys.exit(2)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
 
-from bench.scenario import Reference as ReferenceSpec
+from scenarios.model import Reference as ReferenceSpec
 
 F = NDArray[np.float64]
 

@@ -3,7 +3,7 @@
 :class:`PlantSide` owns the true plant, its disturbances, sensors and (for rates+thrust targets)
 the emulated autopilot's rate loop; :class:`ControllerSide` owns the reference, the optional
 position pre-filter and the control law. They exchange only a measurement and a command, so the
-Zenoh nodes carry exactly these objects (bench/runner.py states the lockstep semantics).
+Zenoh nodes carry exactly these objects (sides/runner.py states the lockstep semantics).
 """
 
 from __future__ import annotations
@@ -15,19 +15,21 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench._screen import sanitize_inputs, screen
-from bench.references import ReferenceSamples
-from bench.references import sample as sample_reference
-from bench.runlog import Event
-from bench.scenario import Scenario
+from bus.exit import ExitReason
 from controller.interface import Capability, Command, Measurement, NominalModel, Reference
+from flight.rate_loop import RateLoop
+from metrics.runlog import Event
 from plant import params as pp
 from plant.disturbances import Disturbances, DrydenConfig, FanConfig, LoadConfig
-from plant.exit import ExitReason, check_exit
+from plant.exit import check_exit
+from plant.exit_screen import sanitize_inputs, screen
 from plant.quadrotor import Quadrotor, StepInfo
 from plant.rig import GimbalRig
 from plant.sensors import MeasuredState, SensorConfig, Sensors
 from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, make_state
+from scenarios.model import Scenario
+from scenarios.references import ReferenceSamples
+from scenarios.references import sample as sample_reference
 
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
@@ -195,7 +197,11 @@ class PlantSide:
         self._u = np.zeros((n, 4))
         self._last_u = np.tile([quads[0].mass_kg * quads[0].gravity_m_s2, 0.0, 0.0, 0.0], (n, 1))
         self._saturating = np.zeros(n, dtype=bool)
-        self.autopilot = _RateLoop(quads, n) if self.capability is Capability.RATES_THRUST else None
+        self.autopilot = (
+            RateLoop(quads, n, hover_thrust=HOVER_THRUST)
+            if self.capability is Capability.RATES_THRUST
+            else None
+        )
         lim = scenario.limits
         self._ground = 0.0 if lim.ground else None
         self._max_dist = lim.max_distance_m
@@ -301,7 +307,7 @@ class PlantSide:
 
     @staticmethod
     def exit_message(reason: str) -> str:
-        return ExitReason(reason).message
+        return ExitReason.message_of(reason)
 
 
 _EVENT_TEXT = {
@@ -324,36 +330,6 @@ def _empty_info(n: int) -> StepInfo:
         invalid_command=np.zeros(n, dtype=bool),
         events=(),
     )
-
-
-class _RateLoop:
-    """The emulated autopilot of rates+thrust targets: PX4's rate controller at the physics rate."""
-
-    def __init__(self, quads: list[pp.QuadrotorParams], n: int) -> None:
-        from flight.px4_control import RateController
-
-        self.quads = quads
-        self.loops = [RateController() for _ in range(n)]
-        self._target_rates = np.zeros((n, 3))
-        self._thrust_n = np.zeros(n)
-        self._torque_max = np.array([pp.max_torque_nm(q) for q in quads])
-        # thrust calibration as the PX4-like emulator (flight/px4_emulator.py): the vehicle hovers at
-        # MPC_THR_HOVER = 0.5, i.e. u_z = thrust_normalized * m g / 0.5, capped at the rotors' maximum
-        self._thrust_full = np.array([q.mass_kg * q.gravity_m_s2 / HOVER_THRUST for q in quads])
-        self._thrust_max = np.array([pp.max_thrust_n(q) for q in quads])
-
-    def target(self, rates_sp: F, thrust_norm: F, out: F) -> None:
-        """Write (thrust [N], rate set-points [rad/s]) into ``out`` (n, 4)."""
-        out[:, 0] = np.minimum(np.clip(thrust_norm, 0.0, 1.0) * self._thrust_full, self._thrust_max)
-        out[:, 1:] = rates_sp
-
-    def torque(self, u: F, state: F, dt: float) -> F:
-        out = np.empty_like(u)
-        out[:, 0] = u[:, 0]
-        for i, loop in enumerate(self.loops):
-            norm = loop.update(state[i, RATES], u[i, 1:], dt, False)
-            out[i, 1:] = np.asarray(norm) * self._torque_max[i]
-        return out
 
 
 class ControllerSide:

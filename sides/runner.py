@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.accumulate import AXES, MetricAccumulator
-from bench.build import ControllerSide, PlantMeasurement, PlantSide, build_sides
-from bench.runlog import Event, RunLog
-from bench.scenario import Scenario
 from controller.interface import Command
+from metrics.accumulate import AXES, MetricAccumulator
+from metrics.runlog import Event, RunLog
 from plant.quadrotor import StepInfo
 from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat
+from scenarios.model import Scenario
+from sides.sim import ControllerSide, PlantMeasurement, PlantSide, build_sides
 
 F = NDArray[np.float64]
 

@@ -40,18 +40,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import zenoh
 
-from bench.remote import (
-    Counters,
-    Heartbeat,
-    NodeControl,
-    add_common_args,
-    scenario_overrides,
-    session_config,
-    setup_logging,
-    write_json,
-)
-from bench.runlog import Event
-from bench.scenario import Scenario, load_scenario
 from bus import (
     EventMsg,
     HealthMsg,
@@ -69,8 +57,20 @@ from bus import (
     decode,
 )
 from bus.errors import RejectError
+from metrics.runlog import Event
+from nodes.transport import (
+    Counters,
+    Heartbeat,
+    NodeControl,
+    add_common_args,
+    scenario_overrides,
+    session_config,
+    setup_logging,
+    write_json,
+)
+from scenarios.model import Scenario, load_scenario
 
-_LOG = logging.getLogger("bench.recorder")
+_LOG = logging.getLogger("nodes.recorder")
 
 #: Table name of each message type.
 TABLES: dict[type[Any], str] = {
@@ -369,7 +369,7 @@ class Recorder:
         )
 
     def _open_rrd(self, scenario: Scenario, controller: str, view: str | None) -> Any:
-        from bench.references import sample as sample_reference
+        from scenarios.references import sample as sample_reference
 
         t = np.arange(
             0.0,
@@ -580,7 +580,7 @@ def lower_priority(increment: int) -> int:
 
 def build_arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m bench.recorder", description="record every topic of a vehicle"
+        prog="python -m nodes.recorder", description="record every topic of a vehicle"
     )
     add_common_args(p, default_node="recorder")
     p.add_argument("--controller", help="controller name (recording metadata)")
@@ -594,7 +594,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: list[str] | None = None) -> int:
-    """Process entry point (``python -m bench.recorder``).
+    """Process entry point (``python -m nodes.recorder``).
 
     The process lowers its own scheduling priority by :data:`RECORDER_NICE` first: on a
     machine with fewer cores than bench processes, the plant and controller loops must win the

@@ -1,7 +1,7 @@
-"""The simulated plant as a Zenoh node: ``bench.runner.fly`` with the controller on the bus.
+"""The simulated plant as a Zenoh node: ``sides.runner.fly`` with the controller on the bus.
 
-The node runs the very loop of ``bench run`` (``bench.runner.fly``) with the true
-:class:`~bench.build.PlantSide` and, in place of the in-process controller side, a
+The node runs the very loop of ``bench run`` (``sides.runner.fly``) with the true
+:class:`~sides.sim.PlantSide` and, in place of the in-process controller side, a
 :class:`RemoteControllerSide` whose ``step(k, measurement)`` publishes the tick's ``StateMsg``
 and returns the command the controller node sent back for that tick:
 
@@ -36,27 +36,6 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from bench.build import HOVER_THRUST, ExitCheck, PlantMeasurement, PlantSide
-from bench.references import sample as sample_reference
-from bench.remote import (
-    CAPABILITY_PREFIX,
-    Counters,
-    EventPublisher,
-    Heartbeat,
-    NodeControl,
-    add_common_args,
-    command_from_msgs,
-    command_limits,
-    scenario_overrides,
-    session_config,
-    setup_logging,
-    state_msg,
-    write_json,
-)
-from bench.runlog import Event
-from bench.runner import RunOutcome, fly, wrap_angle
-from bench.scenario import Scenario, load_scenario
-from bench.zenoh_util import request
 from bus import (
     LatencyWindow,
     NodeState,
@@ -73,24 +52,37 @@ from bus import (
     encode,
 )
 from bus.errors import BusError
+from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
-from controller.interface import Capability, Command
+from controller.failsafe import failsafe_command
+from controller.interface import Capability, Command, NominalModel
+from metrics.runlog import Event
+from nodes.convert import command_from_msgs, command_limits, state_msg
+from nodes.transport import (
+    CAPABILITY_PREFIX,
+    Counters,
+    EventPublisher,
+    Heartbeat,
+    NodeControl,
+    add_common_args,
+    request,
+    scenario_overrides,
+    session_config,
+    setup_logging,
+    write_json,
+)
 from plant import params as pp
-from plant.exit import ExitReason
+from scenarios.model import Scenario, load_scenario
+from scenarios.references import sample as sample_reference
+from sides.runner import RunOutcome, fly
+from sides.sim import HOVER_THRUST, ExitCheck, PlantMeasurement, PlantSide
 
-_LOG = logging.getLogger("bench.plant_node")
-
-#: Exit reasons of the node on top of ``plant.exit.ExitReason``.
-NODE_EXIT_MESSAGES = {
-    "watchdog": "no valid command within the watchdog timeout; failsafe applied",
-    "stopped": "the operator stopped the run",
-    "killed": "the operator killed the run (motors cut)",
-}
+_LOG = logging.getLogger("nodes.plant")
 
 
 @dataclass
 class PlantNodeConfig:
-    """Settings of the plant node (CLI flags of ``python -m plant.node``).
+    """Settings of the plant node (CLI flags of ``python -m nodes.plant``).
 
     Parameters
     ----------
@@ -180,46 +172,7 @@ class NodePlantSide(PlantSide):
         return ex
 
     def exit_message(self, reason: str) -> str:  # type: ignore[override]
-        if reason in NODE_EXIT_MESSAGES:
-            return NODE_EXIT_MESSAGES[reason]
-        return ExitReason(reason).message
-
-
-def failsafe_command(
-    pm: PlantMeasurement, quad: pp.QuadrotorParams, capability: Capability, yaw_hold: float, idle: bool
-) -> Command:
-    """The target's own failsafe: level attitude hold with hover thrust (or motors idle).
-
-    PD on the *measured* attitude (no truth): torque = -J (w_n^2 e + 2 zeta w_n omega) with
-    w_n = 8 rad/s, zeta = 0.9 (engineering choice: well inside the seed's attitude bandwidth),
-    e = (phi, theta, psi - psi_hold); thrust = m g / max(cos phi cos theta, 0.5) [N]. On a
-    rates+thrust target: rate set-points -2 e [rad/s] and the thrust in the autopilot's own
-    calibration, ``HOVER_THRUST * thrust / (m g)`` (MPC_THR_HOVER = 0.5 hovers, as the in-process
-    rate loop and the PX4 emulator; not ``thrust / max thrust``, which is 0.37 at hover and sinks).
-    """
-    m = pm.measurement
-    eul = np.nan_to_num(m.euler_rad[0])
-    rates = np.nan_to_num(m.body_rates_rad_s[0])
-    err = np.array([eul[0], eul[1], float(wrap_angle(np.array([eul[2] - yaw_hold]))[0])])
-    wn, zeta = 8.0, 0.9
-    j = np.asarray(quad.inertia_kg_m2, dtype=np.float64)
-    torque = -j * (wn**2 * err + 2 * zeta * wn * rates)
-    tilt = max(math.cos(eul[0]) * math.cos(eul[1]), 0.5)
-    thrust = quad.mass_kg * quad.gravity_m_s2 / tilt
-    weight = quad.mass_kg * quad.gravity_m_s2
-    nan3 = np.full((1, 3), np.nan)
-    if idle:
-        thrust, torque = 0.0, np.zeros(3)
-    rates_mode = capability is Capability.RATES_THRUST
-    return Command(
-        thrust_n=np.array([thrust]),
-        torque_nm=nan3.copy() if rates_mode else torque[None, :],
-        rates_sp_rad_s=(np.zeros((1, 3)) if idle else -2.0 * err[None, :]) if rates_mode else nan3.copy(),
-        thrust_normalized=np.array([min(HOVER_THRUST * thrust / weight, 1.0)])
-        if rates_mode
-        else np.array([np.nan]),
-        euler_sp_rad=np.array([[0.0, 0.0, yaw_hold]]),
-    )
+        return ExitReason.message_of(reason)
 
 
 @dataclass
@@ -259,7 +212,7 @@ def _t3(v: Any) -> tuple[float, float, float]:
 
 
 class RemoteControllerSide:
-    """Stand-in for :class:`bench.build.ControllerSide` whose law runs in the controller node.
+    """Stand-in for :class:`sides.sim.ControllerSide` whose law runs in the controller node.
 
     Has the attributes ``fly`` reads (``t_ticks``, ``ref``, ``attitude_only``, ``events``) and
     ``step(k, pm) -> Command``. Commands and observer records arrive on Zenoh callbacks,
@@ -290,6 +243,13 @@ class RemoteControllerSide:
         self._published_plant_events = 0
         quad = plant.quads[0]
         self.quad = quad
+        # the target's own failsafe knows the vehicle it is (its params, not the controller's belief)
+        self.failsafe_model = NominalModel(
+            mass_kg=quad.mass_kg,
+            inertia_kg_m2=(quad.inertia_kg_m2[0], quad.inertia_kg_m2[1], quad.inertia_kg_m2[2]),
+            gravity_m_s2=quad.gravity_m_s2,
+            hover_thrust_normalized=HOVER_THRUST,
+        )
         self.max_thrust = pp.max_thrust_n(quad)
         self.limits = command_limits(self.max_thrust, pp.max_torque_nm(quad))
         self.rejects = RejectCounter("plant")
@@ -415,7 +375,9 @@ class RemoteControllerSide:
         self._publish_new_events()
         self._check_operator(t)
         if self._idle:
-            return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=True)
+            return failsafe_command(
+                pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=True
+            )
         if self._failsafe_since is not None:
             return self._failsafe(t, pm)
         msg = state_msg(k, t, pm, self._truth())
@@ -426,7 +388,9 @@ class RemoteControllerSide:
         else:
             got = self._wait_realtime(k)
         if got is None and self._check_operator(t):
-            return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=True)
+            return failsafe_command(
+                pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=True
+            )
         if got is None:
             waited = (
                 (time.monotonic_ns() - self._last_valid_ns) / 1e9 if self._last_valid_ns else float("nan")
@@ -470,7 +434,9 @@ class RemoteControllerSide:
             self._event(t, "failsafe_idle", "failsafe grace period over: motors idle")
             self._idle = True
             self._end("watchdog")
-        return failsafe_command(pm, self.quad, self.capability, self._yaw_hold, idle=self._idle)
+        return failsafe_command(
+            pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=self._idle
+        )
 
     def _take(self) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None]:
         cmd = self._cmd
@@ -649,7 +615,7 @@ def main(
     Parameters
     ----------
     conf : zenoh.Config
-        Session configuration (``bench.remote.session_config``).
+        Session configuration (``nodes.transport.session_config``).
     scenario : Scenario
         The scenario (the controller node loads the same file, overrides and seed).
     controller : str, optional
@@ -664,7 +630,7 @@ def main(
         [s, wall] How long to wait for ARM + START before giving up.
     autostart : bool
         Arm and start without waiting for control requests (tests and single-node use).
-    hardware : bench.hardware_sides.HardwareConfig, optional
+    hardware : targets.hardware.HardwareConfig, optional
         Fly the scenario's rig / flight target through its MAVLink adapter instead of the sim
         (real time only). Connects before READY, arms after START, disarms / lands at the end and
         on every exit path. A refusal writes ``<out>/plant_error.json`` and returns None.
@@ -676,7 +642,7 @@ def main(
     if hardware is not None:
         if cfg.mode != "realtime":
             raise ValueError("hardware targets run in real time only (lockstep cannot pause a vehicle)")
-        from bench.hardware_sides import HardwareError, make_hardware_side
+        from targets.hardware import HardwareError, make_hardware_side
 
         try:
             hw_side = make_hardware_side(scenario, hardware, pacer)
@@ -733,7 +699,7 @@ def _main(  # type: ignore[no-untyped-def]
                 return None
             wait_peers(session, topics, cfg.peers, 30.0)
             if hw_side is not None:
-                from bench.hardware_sides import HardwareError
+                from targets.hardware import HardwareError
 
                 try:
                     hw_side.pre_run_steps()
@@ -790,7 +756,7 @@ outcome_loop: dict[int, dict[str, Any]] = {}
 
 def build_arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m plant.node", description="the simulated plant as a Zenoh node"
+        prog="python -m nodes.plant", description="the simulated plant as a Zenoh node"
     )
     add_common_args(p, default_node="plant")
     p.add_argument("--controller", help="controller name (label of the outcome; default: the scenario's)")
@@ -819,7 +785,7 @@ def cli(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario, scenario_overrides(args))
     hardware = None
     if args.target != "sim":
-        from bench.hardware_sides import HardwareConfig, HardwareError
+        from targets.hardware import HardwareConfig, HardwareError
 
         if args.mode != "realtime":
             print("[plant] error: hardware targets run in real time only (--mode realtime)", flush=True)

@@ -1,0 +1,91 @@
+"""What every bench command shares: exit codes, usage errors, JSON and text output of a run, and the
+scenario / controller named on the command line. Imported by ``cli``, ``commands`` and ``up`` alike,
+so none of them imports another for these."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+from controller.registry import CONTROLLERS
+from metrics.accumulate import AXES
+from scenarios.model import Scenario, load_scenario
+from sides.runner import RunOutcome
+
+EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line input that the schema does not cover (exit code 2)."""
+
+
+def emit_json(obj: Any) -> None:
+    print(json.dumps(obj, indent=None, allow_nan=False, default=_json_default))
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario named by ``args.scenario`` with ``--set`` overrides and ``--seed`` applied."""
+    overrides = list(args.overrides)
+    if getattr(args, "seed", None) is not None:
+        overrides.append(f"seed={args.seed}")
+    return load_scenario(args.scenario, overrides)
+
+
+def controller_name(name: str) -> str:
+    """``name`` if it is a known control law, else a :class:`UsageError` listing the known ones."""
+    if name not in CONTROLLERS:
+        raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
+    return name
+
+
+def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, Any]:
+    """The documented `bench run --json` object (README: "JSON output")."""
+    return {
+        "scenario": o.scenario.name,
+        "controller": o.controller,
+        "seed": o.scenario.seed,
+        "target": o.scenario.target,
+        "exit_reason": o.exit_reasons[0],
+        "metrics": o.metrics_for(0),
+        "recording": recording or {},
+        "sim_s": round(o.sim_s, 6),
+        "wall_s": round(o.wall_s, 3),
+        "rejected_commands": o.rejected_commands,
+        "events": [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in o.events],
+    }
+
+
+def fmt_value(v: float | None, spec: str = ".4g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
+    s = o.scenario
+    print(f"scenario   {s.name}: {s.description}")
+    print(f"controller {o.controller}   seed {s.seed}   target {s.target}   exit: {o.exit_reasons[0]}")
+    print(
+        f"flew {o.sim_s:.2f} s simulated in {o.wall_s:.2f} s wall "
+        f"({o.sim_s / max(o.wall_s, 1e-9):.1f}x real time)"
+    )
+    m = o.metrics_for(0)
+    axes = AXES[3:] if s.attitude_only else AXES
+    print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle[s]':>10s}")
+    for ax in axes:
+        r = m[ax]
+        print(
+            f"{ax:6s} {fmt_value(r['rmse']):>10s} {fmt_value(r['ise']):>10s} {fmt_value(r['iadu']):>10s} "
+            f"{fmt_value(r['settling_time'], '.3f'):>10s}"
+        )
+    if o.rejected_commands:
+        print(f"rejected commands (non-finite / negative thrust, never applied): {o.rejected_commands}")
+    for kind, path in (recording or {}).items():
+        print(f"recording  {kind}: {path}")

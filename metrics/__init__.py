@@ -1,0 +1,1 @@
+"""Run records and the seed paper's metrics (ISE, RMSE, IADU, settling): pure numpy, no I/O."""

@@ -1,0 +1,191 @@
+"""Conversions between the bus records (``bus.messages``) and the sides' objects.
+
+:func:`state_msg` / :func:`plant_measurement` (plant -> controller), :func:`command_msg` /
+:func:`command_from_msgs` / :func:`observer_msg` (controller -> plant), :func:`command_limits` (the
+plant's validation bounds). Pure: nothing here opens a session or reads a clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bus import (
+    CommandLimits,
+    ObserverMsg,
+    RateCommandMsg,
+    StateMsg,
+    TorqueCommandMsg,
+    TruthState,
+)
+from controller.interface import Command, Measurement
+from sides.sim import PlantMeasurement
+
+F = NDArray[np.float64]
+
+
+def _t(v: F) -> tuple[float, float, float]:
+    a, b, c = v.tolist()  # float64 -> Python float, exactly
+    return (a, b, c)
+
+
+def _finite_or_nan3(v: F) -> tuple[float, float, float]:
+    """A vector that the bus allows "all NaN = not measured": partly-NaN -> all NaN."""
+    a, b, c = v.tolist()
+    if math.isfinite(a) and math.isfinite(b) and math.isfinite(c):
+        return (a, b, c)
+    return (math.nan, math.nan, math.nan)
+
+
+def state_msg(seq: int, t_s: float, pm: PlantMeasurement, truth: TruthState | None) -> StateMsg:
+    """The ``StateMsg`` of vehicle 0 of a plant measurement at run time ``t_s`` [s].
+
+    Values are copied as float64 (the codec is f64), so the controller node sees the very
+    same numbers as the in-process runner's controller side.
+    """
+    m = pm.measurement
+    pos = _finite_or_nan3(m.position_ned_m[0])
+    fresh = pm.fresh_axes[0] if pm.fresh_axes is not None else np.repeat(pm.fresh_position[:1], 3)
+    return StateMsg(
+        seq=seq,
+        t_sim_us=int(round(t_s * 1e6)),
+        t_mono_ns=time.monotonic_ns(),
+        position_ned_m=pos,
+        velocity_ned_m_s=_finite_or_nan3(m.velocity_ned_m_s[0]),
+        euler_rad=_t(m.euler_rad[0]),
+        body_rates_rad_s=_t(m.body_rates_rad_s[0]),
+        fresh_xy=bool(fresh[0]) and math.isfinite(pos[0]),
+        fresh_z=bool(fresh[2]) and math.isfinite(pos[0]),
+        truth=truth,
+    )
+
+
+def plant_measurement(msg: StateMsg) -> PlantMeasurement:
+    """Inverse of :func:`state_msg` (one vehicle); the truth block is ignored."""
+    # one allocation: four (1, 3) rows of one (4, 1, 3) array (non-overlapping views)
+    a = np.array(
+        (msg.position_ned_m, msg.velocity_ned_m_s, msg.euler_rad, msg.body_rates_rad_s), dtype=np.float64
+    ).reshape(4, 1, 3)
+    meas = Measurement(position_ned_m=a[0], velocity_ned_m_s=a[1], euler_rad=a[2], body_rates_rad_s=a[3])
+    fresh_axes = np.array([[msg.fresh_xy, msg.fresh_xy, msg.fresh_z]])
+    return PlantMeasurement(meas, np.array([msg.fresh_xy or msg.fresh_z]), fresh_axes)
+
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+def command_from_msgs(
+    cmd: TorqueCommandMsg | RateCommandMsg,
+    obs: ObserverMsg | None,
+    *,
+    max_thrust_n: float,
+) -> Command:
+    """The runner's ``Command`` (one vehicle) from an admitted command and its observer record.
+
+    ``euler_sp_rad`` and the telemetry fields come from ``obs`` (NaN when absent). A disarmed
+    command becomes zero thrust and torque. For a rate command, ``thrust_n`` is the thrust the
+    emulated autopilot will apply, ``thrust_normalized * max_thrust_n`` [N].
+    """
+    o = obs
+    if isinstance(cmd, TorqueCommandMsg):
+        thrust = cmd.thrust_n if cmd.armed else 0.0
+        torque = cmd.torque_nm if cmd.armed else (0.0, 0.0, 0.0)
+        rates, tnorm = _NAN3, math.nan
+    else:
+        rates = cmd.rates_sp_rad_s if cmd.armed else (0.0, 0.0, 0.0)
+        tnorm = cmd.thrust_normalized if cmd.armed else 0.0
+        thrust, torque = tnorm * max_thrust_n, _NAN3
+    if o is None:
+        tel: tuple[tuple[float, ...], ...] = (_NAN3,) * 6
+    else:
+        tel = (
+            o.euler_sp_rad,
+            o.sliding_attitude_rad_s,
+            o.sliding_position_m_s,
+            o.disturbance_est_attitude_rad_s2,
+            o.disturbance_est_position_m_s2,
+            o.velocity_est_ned_m_s,
+        )
+    # one allocation for the eight (1, 3) rows, one for the two scalars (non-overlapping views)
+    rows = np.array((torque, rates, *tel), dtype=np.float64).reshape(8, 1, 3)
+    scalars = np.array((thrust, tnorm), dtype=np.float64)
+    return Command(
+        thrust_n=scalars[0:1],
+        torque_nm=rows[0],
+        rates_sp_rad_s=rows[1],
+        thrust_normalized=scalars[1:2],
+        euler_sp_rad=rows[2],
+        sliding_attitude=rows[3],
+        sliding_position=rows[4],
+        disturbance_est_attitude=rows[5],
+        disturbance_est_position=rows[6],
+        velocity_est_ned_m_s=rows[7],
+    )
+
+
+def _nan_ok(v: F) -> tuple[float, float, float]:
+    """Telemetry vector: NaN allowed, infinities become NaN (the codec refuses them)."""
+    return tuple(float(x) if math.isfinite(x) else math.nan for x in v[:3])  # type: ignore[return-value]
+
+
+def observer_msg(seq: int, tick: int, t_s: float, cmd: Command) -> ObserverMsg:
+    """``ObserverMsg`` of vehicle 0 of a controller command (telemetry + attitude set-point)."""
+    return ObserverMsg(
+        seq=seq,
+        t_sim_us=int(round(t_s * 1e6)),
+        t_mono_ns=time.monotonic_ns(),
+        tick=tick,
+        sliding_attitude_rad_s=_nan_ok(cmd.sliding_attitude[0]),
+        sliding_position_m_s=_nan_ok(cmd.sliding_position[0]),
+        disturbance_est_attitude_rad_s2=_nan_ok(cmd.disturbance_est_attitude[0]),
+        disturbance_est_position_m_s2=_nan_ok(cmd.disturbance_est_position[0]),
+        velocity_est_ned_m_s=_nan_ok(cmd.velocity_est_ned_m_s[0]),
+        euler_sp_rad=_nan_ok(cmd.euler_sp_rad[0]),
+    )
+
+
+def command_msg(
+    seq: int, tick: int, state_seq: int, t_s: float, cmd: Command, rates_mode: bool
+) -> TorqueCommandMsg | RateCommandMsg:
+    """The bus command of vehicle 0 (raises ``EncodeError`` later if the law produced NaN)."""
+    now = time.monotonic_ns()
+    t_us = int(round(t_s * 1e6))
+    if rates_mode:
+        return RateCommandMsg(
+            seq=seq,
+            t_sim_us=t_us,
+            t_mono_ns=now,
+            tick=tick,
+            state_seq=state_seq,
+            armed=True,
+            rates_sp_rad_s=_t(cmd.rates_sp_rad_s[0]),
+            thrust_normalized=float(cmd.thrust_normalized[0]),
+        )
+    return TorqueCommandMsg(
+        seq=seq,
+        t_sim_us=t_us,
+        t_mono_ns=now,
+        tick=tick,
+        state_seq=state_seq,
+        armed=True,
+        thrust_n=float(cmd.thrust_n[0]),
+        torque_nm=_t(cmd.torque_nm[0]),
+    )
+
+
+def command_limits(
+    max_thrust_n: float, max_torque_nm: tuple[float, float, float], margin: float = 2.0
+) -> CommandLimits:
+    """Receiver-side range limits: ``margin`` x the actuator's capacity.
+
+    Engineering choice: the plant's rotors saturate anything above capacity (as in the
+    in-process runner), so the validator only refuses commands no sane law produces
+    (``margin`` = 2: twice the thrust of four saturated rotors / twice the mixer's torque).
+    """
+    return CommandLimits(
+        max_thrust_n=margin * max_thrust_n,
+        max_torque_nm=tuple(margin * t for t in max_torque_nm),  # type: ignore[arg-type]
+    )

@@ -1,0 +1,1 @@
+"""Scenarios: the typed, strict schema, the scenario record, reference trajectories and the shipped files."""

@@ -1,0 +1,1 @@
+"""The two sides of a run (plant side, controller side), the simulated sides and the lockstep runner."""

@@ -1,0 +1,1 @@
+"""Hardware targets' plant sides (rig over MAVLink, flight through MAVSDK) and their emulator launcher."""
