@@ -49,6 +49,7 @@ from nodes.transport import (
     session_config,
     setup_logging,
     subscribe,
+    undeclare,
 )
 from scenarios.model import Scenario, load_scenario
 from sides.sim import ControllerSide, PlantMeasurement
@@ -208,7 +209,7 @@ class ControllerNode:
     def close(self) -> None:
         for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
             try:
-                d.undeclare()
+                undeclare(d)
             except Exception:
                 pass
         self.heartbeat.close()

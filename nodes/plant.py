@@ -69,6 +69,7 @@ from nodes.transport import (
     scenario_overrides,
     session_config,
     setup_logging,
+    undeclare,
     write_json,
 )
 from plant import params as pp
@@ -532,7 +533,7 @@ class RemoteControllerSide:
     def close(self) -> None:
         for d in (self._sub_cmd, self._sub_obs, self._pub_state):
             try:
-                d.undeclare()
+                undeclare(d)
             except Exception:
                 pass
 
@@ -739,7 +740,7 @@ def _main(  # type: ignore[no-untyped-def]
             return outcome
         finally:
             if confirm_sub is not None:
-                confirm_sub.undeclare()
+                undeclare(confirm_sub)
             hb.close()
             ctrl.close()
             control.close()

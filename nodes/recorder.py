@@ -66,6 +66,7 @@ from nodes.transport import (
     scenario_overrides,
     session_config,
     setup_logging,
+    undeclare,
     write_json,
 )
 from scenarios.model import Scenario, load_scenario
@@ -514,7 +515,7 @@ class Recorder:
 
     def close(self, exit_reason: str | None = None) -> dict[str, Any]:
         try:
-            self._sub.undeclare()
+            undeclare(self._sub)
         except Exception:
             pass
         if self.stream is not None:

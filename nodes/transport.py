@@ -70,6 +70,11 @@ __all__ = [
 ]
 
 
+def undeclare(entity: Any) -> None:
+    """Undeclare a zenoh subscriber, publisher or queryable (zenoh's stubs leave ``undeclare`` untyped)."""
+    entity.undeclare()
+
+
 def zenoh_config(cfg: Mapping[str, Any]) -> zenoh.Config:
     """Turn a ``bus.config`` dict into a ``zenoh.Config`` (via JSON5).
 
@@ -552,7 +557,7 @@ class NodeControl:
     def close(self) -> None:
         for q in (self._ctl, self._ready):
             try:
-                q.undeclare()
+                undeclare(q)
             except Exception:  # session already closed
                 pass
 
