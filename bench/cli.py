@@ -12,7 +12,9 @@ from collections.abc import Callable, Sequence
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
-from scenarios.schema import SchemaError
+from bench.up_args import add_node_parser, add_up_parser
+from scenarios.model import Scenario, keys_markdown, list_scenarios
+from scenarios.schema import SchemaError, describe
 
 
 def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
@@ -73,8 +75,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/session", help="output directory")
     p.add_argument("--json", action="store_true")
 
-    from bench.up import add_node_parser, add_up_parser
-
     add_up_parser(sub)
     add_node_parser(sub)
 
@@ -98,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_doctor(_: argparse.Namespace) -> int:
+    # lazy: the checks import zenoh, mavsdk and pymavlink themselves, each reporting its own failure
     from bench.doctor import run_doctor
 
     checks = run_doctor()
@@ -110,14 +111,10 @@ def _cmd_doctor(_: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from scenarios.model import Scenario, list_scenarios
-    from scenarios.schema import describe
 
     if args.keys:
         rows = describe(Scenario)
         if args.markdown:
-            from scenarios.model import keys_markdown
-
             print(keys_markdown(), end="")
         elif args.json:
             print(json.dumps([r.__dict__ for r in rows], indent=1))
@@ -136,6 +133,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
+    # lazy: the commands load numba kernels, zenoh and rerun (~1.5 s); --help, scenarios and doctor stay fast
     from bench import commands, up
 
     return {

@@ -21,6 +21,9 @@ from bench.output import (
     print_summary,
     scenario_from_args,
 )
+from bench.tune import main as tune_main
+from controller.bounds import settling_time_bounds
+from controller.registry import CONTROLLERS
 from metrics.accumulate import AXES
 from scenarios.model import Scenario
 from sides.runner import run
@@ -36,6 +39,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     outcome = run(scenario, name, record=not args.no_record)
     recording = None
     if outcome.log is not None:
+        # lazy: rerun (~0.6 s) only when a recording is written
         from bench.recording import write_run
 
         recording = write_run(outcome.log, _out_dir(args, scenario, name))
@@ -47,6 +51,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    # lazy: rerun and matplotlib (~1 s) only for compare's recordings and figures
     from bench.recording import write_run
     from bench.report import comparison_table, write_figures
 
@@ -88,7 +93,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from controller.bounds import settling_time_bounds
 
     scenario = scenario_from_args(args)
     name = controller_name(args.controller or scenario.controller)
@@ -159,7 +163,6 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-    from controller.registry import CONTROLLERS
 
     rows = [
         {
@@ -180,7 +183,6 @@ def cmd_controllers(args: argparse.Namespace) -> int:
 
 
 def cmd_bounds(args: argparse.Namespace) -> int:
-    from controller.bounds import settling_time_bounds
 
     if args.controller != "fnhntsmc":
         raise UsageError(f"explicit settling-time bounds exist only for fnhntsmc (got '{args.controller}')")
@@ -200,6 +202,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
 def cmd_session(args: argparse.Namespace) -> int:
     """The default bench session: the seed's §4.2 experiment on the simulated plant, flown by the
     controller, plant and recorder as separate Zenoh processes (``bench up``, lockstep)."""
+    # lazy: zenoh and the node modules only for a session
     from bench.up import cmd_up
 
     ns = build_session_args(args)
@@ -207,6 +210,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 
 def build_session_args(args: argparse.Namespace) -> argparse.Namespace:
+    # lazy: zenoh and the node modules only for a session
     from bench.up import build_parser
 
     argv = ["up", "seed_4_2_trajectory", "--out", args.out] + (["--json"] if args.json else [])
@@ -214,6 +218,7 @@ def build_session_args(args: argparse.Namespace) -> argparse.Namespace:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    # lazy: the viewer (rerun) only for view
     from dashboards.view import view
 
     paths = [Path(p) for p in args.paths]
@@ -236,7 +241,6 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Re-run the one tuning procedure (bench/tune.py) and rewrite controller/tuned_gains.toml."""
-    from bench.tune import main as tune_main
 
     argv = ["--budget", str(args.budget), "--seed", str(args.seed)]
     for name in args.only or []:

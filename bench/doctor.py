@@ -32,6 +32,7 @@ def _free_port() -> int:
 def check_zenoh() -> Check:
     fix = "reinstall: ./test.sh (recreates .venv from constraints.txt)"
     try:
+        # lazy: the check is the import itself
         import zenoh
 
         port = _free_port()
@@ -50,6 +51,7 @@ def check_zenoh() -> Check:
 
 def check_mavsdk() -> Check:
     try:
+        # lazy: the check is the import itself
         import mavsdk
         from mavsdk.asyncio import Mavsdk  # noqa: F401  (loads libcmavsdk through ctypes)
 
@@ -64,6 +66,7 @@ def check_mavsdk() -> Check:
 
 def check_pymavlink() -> Check:
     try:
+        # lazy: the check is the import itself
         from pymavlink.dialects.v20 import common  # noqa: F401
 
         return Check("pymavlink", True, "pymavlink (MAVLink 2 common dialect) imports", "")

@@ -6,14 +6,15 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controller.registry import CONTROLLERS
 from metrics.accumulate import AXES
 from scenarios.model import Scenario, load_scenario
-from sides.runner import RunOutcome
+
+if TYPE_CHECKING:
+    from sides.runner import RunOutcome
 
 EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -42,6 +43,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def controller_name(name: str) -> str:
     """``name`` if it is a known control law, else a :class:`UsageError` listing the known ones."""
+    # lazy: the registry compiles the law kernels (numba, ~0.5 s); `bench --help` never needs it
+    from controller.registry import CONTROLLERS
+
     if name not in CONTROLLERS:
         raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
     return name

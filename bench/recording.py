@@ -15,7 +15,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from dashboards.record import VehicleGeometry, write_rrd
 from metrics.runlog import Event, RunLog
+from plant.params import RigParams, nominal
 
 if TYPE_CHECKING:
     from dashboards.record import VehicleGeometry
@@ -80,16 +82,12 @@ def write_run(log: RunLog, out_dir: Path, *, rrd: bool = True) -> dict[str, str]
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"parquet": str(write_parquet(log, out_dir / "run.parquet"))}
     if rrd:
-        from dashboards.record import write_rrd
-
         paths["rrd"] = str(write_rrd(log, out_dir / "run.rrd", geometry=vehicle_geometry()))
     return paths
 
 
 def vehicle_geometry() -> VehicleGeometry:
     """The dashboard's drawing geometry from the plant's own parameters (c_t, l, rig stops)."""
-    from dashboards.record import VehicleGeometry
-    from plant.params import RigParams, nominal
 
     p, rig = nominal(), RigParams()
     return VehicleGeometry(

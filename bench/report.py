@@ -115,10 +115,11 @@ def _ordering_note(table: str, rows: list[dict[str, Any]], axes: list[str]) -> s
 
 def write_figures(scenario: Scenario, logs: list[RunLog], out: Path) -> list[Path]:
     """PNG figures like the seed's: tracking errors, path, control inputs, disturbance estimates."""
+    # lazy: matplotlib (~0.4 s) only when figures are written; Agg is chosen before pyplot
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: pyplot after the backend is chosen
 
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
@@ -190,6 +191,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
+    # lazy: matplotlib only when figures are written
     import matplotlib.pyplot as plt
 
     plt.close(fig)

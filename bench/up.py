@@ -29,97 +29,43 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
+from bench.output import (
+    UsageError,
+    controller_name,
+    emit_json,
+    outcome_json,
+    print_summary,
+    scenario_from_args,
+)
+from bench.up_args import add_node_parser, add_up_parser
+from bus import ControlReplyMsg, ControlVerb, EventMsg, HealthMsg, RejectCounter, VehicleTopics, decode_as
+from bus.errors import BusError, NobodyListening
+from nodes import controller as controller_node
+from nodes import plant as plant_node
+from nodes import recorder as recorder_node
+from nodes.plant import operator_confirm_key, outcome_from_record
+from nodes.transport import control, request, session_config, subscribe
+from scenarios.schema import SchemaError
+
 EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
-NODES = ("plant", "controller", "recorder")
 
 
 class NodeNeverReady(RuntimeError):
     """A node did not answer its ready query in time (or its process died first)."""
 
 
-def add_up_parser(sub: Any) -> argparse.ArgumentParser:
-    """Register ``up`` on a sub-parsers object (``bench/cli.py``)."""
-    p: argparse.ArgumentParser = sub.add_parser(
-        "up", help="fly one scenario with plant, controller and recorder as separate Zenoh processes"
-    )
-    p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
-    p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
-    p.add_argument("--seed", type=int, help="override the scenario's random seed")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
-    )
-    p.add_argument(
-        "--out", help="directory for the recording and node logs (default: runs/<scenario>-<controller>-up)"
-    )
-    p.add_argument("--json", action="store_true", help="print one JSON object (bench run's, plus `loop`)")
-    p.add_argument(
-        "--target",
-        default="sim",
-        choices=("sim", "rig", "flight"),
-        help="plant: the simulation, or the rig / a PX4 vehicle over MAVLink (real time only)",
-    )
-    p.add_argument(
-        "--emulate", action="store_true", help="rig/flight: start the MAVLink emulator of the target too"
-    )
-    p.add_argument(
-        "--mavlink",
-        help="rig/flight without --emulate: rig pymavlink URL or serial device (udpin:0.0.0.0:14550, "
-        "/dev/ttyACM0); flight MAVSDK URL (udpin://0.0.0.0:14540, serial:///dev/ttyACM0:921600)",
-    )
-    p.add_argument("--baud", type=int, default=921600, help="[bit/s] rig serial baud rate")
-    p.add_argument(
-        "--arm", action="store_true", help="real hardware: allow arming (asks for a typed 'yes' on the TTY)"
-    )
-    p.add_argument("--failsafe-land", action="store_true", help="flight: LAND instead of HOLD on failsafe")
-    p.add_argument(
-        "--emulator-fault",
-        action="append",
-        default=[],
-        metavar="prearm=TEXT|offboard=TEXT",
-        help="flight --emulate: make the emulated PX4 refuse arming / offboard with this reason",
-    )
-    p.add_argument(
-        "--realtime", action="store_true", help="pace the plant by the wall clock (default: lockstep)"
-    )
-    p.add_argument(
-        "--view", nargs="?", const="web", choices=("web", "native"), help="stream to a live Rerun viewer"
-    )
-    p.add_argument(
-        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
-    )
-    p.add_argument("--vehicle", default="uav1")
-    p.add_argument(
-        "--ready-timeout-s", type=float, default=90.0, help="[s] wait for every node's ready reply"
-    )
-    p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
-    return p
-
-
-def add_node_parser(sub: Any) -> argparse.ArgumentParser:
-    """Register ``node`` (``bench node plant|controller|recorder ARGS...``)."""
-    p: argparse.ArgumentParser = sub.add_parser(
-        "node", help="run one bench node in the foreground (-h after the kind)"
-    )
-    p.add_argument("kind", choices=NODES)
-    p.add_argument("node_args", nargs=argparse.REMAINDER, help="the node's own arguments (e.g. --scenario X)")
-    return p
-
-
 def cmd_node(args: argparse.Namespace) -> int:
     """Run one node with its own argument list."""
-    argv = list(args.node_args)
-    if args.kind == "plant":
-        from nodes.plant import cli
-    elif args.kind == "controller":
-        from nodes.controller import cli
-    else:
-        from nodes.recorder import cli
-    return cli(argv)
+    clis = {"plant": plant_node.cli, "controller": controller_node.cli, "recorder": recorder_node.cli}
+    return int(clis[args.kind](list(args.node_args)))
 
 
 # ----------------------------------------------------------------------------- processes
@@ -188,9 +134,6 @@ def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeou
     Uses control queries (``nodes.transport.request``), never sleeps as a handshake: a short
     pause between polls only spaces the queries.
     """
-    from bus import ControlReplyMsg, VehicleTopics, decode_as
-    from bus.errors import BusError
-    from nodes.transport import request
 
     topics = VehicleTopics(vehicle)
     replies: dict[str, Any] = {}
@@ -229,9 +172,6 @@ def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeou
 
 
 def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, str]:
-    from bus import VehicleTopics
-    from bus.errors import BusError, NobodyListening
-    from nodes.transport import control
 
     try:
         rep = control(session, VehicleTopics(vehicle).ctl(node), verb, requester="operator", timeout_s=2.0)
@@ -244,15 +184,6 @@ def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, st
 
 def cmd_up(args: argparse.Namespace) -> int:
     """Launch, run and tear down one scenario over Zenoh (see the module docstring)."""
-    from bench.output import (
-        UsageError,
-        controller_name,
-        emit_json,
-        outcome_json,
-        print_summary,
-        scenario_from_args,
-    )
-    from scenarios.schema import SchemaError
 
     try:
         scenario = scenario_from_args(args)
@@ -343,16 +274,12 @@ def cmd_up(args: argparse.Namespace) -> int:
         print("bench up: not armed (no typed 'yes'); nothing started", file=sys.stderr)
         return EXIT_BAD_RUN
 
-    from bus import ControlVerb, HealthMsg, RejectCounter
-    from nodes.transport import session_config, subscribe
-
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     procs: dict[str, NodeProcess] = {}
     emulator: NodeProcess | None = None
     failed_early = False
     health: dict[str, HealthMsg] = {}
     notes: list[str] = []
-    import zenoh
 
     try:
         with zenoh.open(session_config(str(hub))) as session:
@@ -468,11 +395,6 @@ class _OperatorPrompts:
     """
 
     def __init__(self, session: Any, vehicle: str) -> None:
-        import threading
-
-        from bus import EventMsg, RejectCounter
-        from nodes.plant import operator_confirm_key
-        from nodes.transport import subscribe
 
         self._session = session
         self._key = operator_confirm_key(vehicle)
@@ -491,7 +413,6 @@ class _OperatorPrompts:
             if step in self._seen:
                 return
             self._seen.add(step)
-        import threading
 
         threading.Thread(target=self._ask, args=(step, text), daemon=True).start()
 
@@ -517,7 +438,6 @@ def _print_view_url(p: NodeProcess) -> None:
 
 
 def _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json) -> int:  # type: ignore[no-untyped-def]
-    from nodes.plant import outcome_from_record
 
     path = out / "plant_outcome.json"
     err_path = out / "plant_error.json"
@@ -610,4 +530,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["NodeNeverReady", "add_node_parser", "add_up_parser", "cmd_node", "cmd_up", "main"]
+__all__ = ["NodeNeverReady", "cmd_node", "cmd_up", "main"]

@@ -162,7 +162,8 @@ def settling_time_bounds(gains: FnhntsmcGains | None = None, q3: FloatArray | No
     True
     """
     if gains is None:
-        from controller.registry import default_gains  # local: registry -> cascade -> kernel (heavy)
+        # lazy: the registry compiles the law kernels (numba, ~0.5 s); the bounds alone are pure maths
+        from controller.registry import default_gains
 
         gains = default_gains("fnhntsmc")
     g = gains

@@ -10,6 +10,7 @@ browser attached the stream keeps writing the ``.rrd`` file as usual.
 from __future__ import annotations
 
 import tempfile
+import webbrowser
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -95,7 +96,5 @@ def start_live_view(
         url=url, mode="web", process=proc, files=[], log_path=tmpdir / "viewer.log", _tmpdir=tmpdir
     )
     if open_browser:
-        import webbrowser
-
         webbrowser.open(url)
     return LiveView(url, stream, viewer)

@@ -29,6 +29,8 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from dashboards.record import write_rrd
+from dashboards.synthetic import synthetic_runlog
 from dashboards.view import free_port, view
 
 CHROMIUM_FLAGS = (
@@ -192,9 +194,6 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rrd = args.rrd
         if rrd is None:
-            from dashboards.record import write_rrd
-            from dashboards.synthetic import synthetic_runlog
-
             rrd = write_rrd(synthetic_runlog(20.0, 500.0), Path(tmp) / "synthetic.rrd")
         print(screenshot(rrd, args.out, wait_s=args.wait_s))
 

@@ -20,6 +20,7 @@ import tempfile
 import time
 import urllib.parse
 import weakref
+import webbrowser
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +47,7 @@ def rerun_binary() -> str:
     if override:
         return override
     try:
+        # lazy: optional, looked up only when RERUN_CLI_PATH is unset
         import rerun_cli
 
         bundled = Path(rerun_cli.__file__).resolve().parent / "rerun"
@@ -384,8 +386,6 @@ def view(
     handle = ViewerHandle(url=url, mode=mode, process=proc, files=files, log_path=log_path, _tmpdir=tmpdir)
     print(f"[view] {mode} viewer: {url}", file=sys.stderr, flush=True)
     if mode == "web" and open_browser:
-        import webbrowser
-
         webbrowser.open(url)
     if block:
         try:

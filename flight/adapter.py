@@ -258,6 +258,7 @@ class FlightAdapter:
     # ------------------------------------------------------------------ lifecycle
     async def connect(self, timeout_s: float = 10.0) -> None:
         """Open MAVSDK, wait for the autopilot, start telemetry; raises :class:`LinkError`."""
+        # lazy: mavsdk loads libcmavsdk through ctypes; only a connected adapter needs it
         from mavsdk import ComponentType
         from mavsdk.asyncio import Configuration, Mavsdk
         from mavsdk.asyncio.plugins.action import ActionAsync
@@ -467,6 +468,7 @@ class FlightAdapter:
 
     async def arm(self) -> None:
         """Arm; raises :class:`ArmRefused` with the vehicle's reason."""
+        # lazy: mavsdk (ctypes) only on a connected adapter
         from mavsdk.plugins.action import ActionError
 
         self._require_link()
@@ -481,6 +483,7 @@ class FlightAdapter:
 
     async def disarm(self) -> None:
         """Disarm (PX4 refuses in the air); raises :class:`FlightAdapterError` with the reason."""
+        # lazy: mavsdk (ctypes) only on a connected adapter
         from mavsdk.plugins.action import ActionError
 
         self._require_link()
@@ -502,6 +505,7 @@ class FlightAdapter:
         thrust : normalized thrust [0, 1] of the initial set-point.
         rates_rad_s : (3,) initial body-rate set-point [rad/s], zeros by default.
         """
+        # lazy: mavsdk (ctypes) only on a connected adapter
         from mavsdk.plugins.offboard import OffboardError
 
         self._require_link()
@@ -534,6 +538,7 @@ class FlightAdapter:
         self, roll_deg_s: float, pitch_deg_s: float, yaw_deg_s: float, thrust: float
     ) -> None:
         """One MAVSDK ``set_attitude_rate`` (deg/s, thrust [0, 1]); MAVSDK repeats it at 20 Hz."""
+        # lazy: mavsdk (ctypes) only on a connected adapter
         from mavsdk.asyncio.plugins.offboard import AttitudeRate
 
         vals = (roll_deg_s, pitch_deg_s, yaw_deg_s, thrust)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -40,6 +41,8 @@ from flight.px4_control import (
     euler_to_quat,
     quat_to_euler,
 )
+from plant.params import nominal
+from plant.quadrotor import Quadrotor
 
 FloatArray = NDArray[np.float64]
 
@@ -121,8 +124,6 @@ class FlightScenario:
 
 def default_physics() -> tuple[Physics, float, ActuatorScale]:
     """The real bench plant at nominal parameters: (plant, mass [kg], actuator full scale)."""
-    from plant.params import nominal
-    from plant.quadrotor import Quadrotor
 
     params = nominal()
     mass = float(getattr(params, "mass_kg", getattr(params, "m", 1.8)))
@@ -387,8 +388,6 @@ class Px4Emulator(MavlinkVehicle):
         self.thrust_sp = float(np.clip(vals[3], 0.0, 1.0))
         self.note_setpoint()
         if self.setpoint_log_enabled:
-            import time
-
             self.setpoint_log.append(
                 (time.monotonic(), float(vals[0]), float(vals[1]), float(vals[2]), float(vals[3]))
             )

@@ -35,6 +35,8 @@ from flight.actuators import ActuatorScale, actuator_scale_from_params
 from flight.mavlink_vehicle import FlightMode, LinkConfig, MavlinkVehicle
 from flight.px4_control import euler_to_quat, quat_to_euler
 from flight.px4_emulator import Physics
+from plant.params import RigParams
+from plant.rig import GimbalRig
 
 #: MAV_CMD_USER_1: the bench's "run starts now" marker (emulators only).
 CMD_RUN_START = 31010
@@ -54,8 +56,6 @@ _SENSORS = (
 
 def default_rig() -> tuple[Physics, ActuatorScale]:
     """The bench rig plant at nominal parameters and its actuator full scale."""
-    from plant.params import RigParams
-    from plant.rig import GimbalRig
 
     params = RigParams()
     return GimbalRig(params, n=1), actuator_scale_from_params(params)

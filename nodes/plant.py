@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import signal
 import sys
 import threading
 import time
@@ -643,6 +644,7 @@ def main(
     if hardware is not None:
         if cfg.mode != "realtime":
             raise ValueError("hardware targets run in real time only (lockstep cannot pause a vehicle)")
+        # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
         from targets.hardware import HardwareError, make_hardware_side
 
         try:
@@ -700,6 +702,7 @@ def _main(  # type: ignore[no-untyped-def]
                 return None
             wait_peers(session, topics, cfg.peers, 30.0)
             if hw_side is not None:
+                # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
                 from targets.hardware import HardwareError
 
                 try:
@@ -786,6 +789,7 @@ def cli(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario, scenario_overrides(args))
     hardware = None
     if args.target != "sim":
+        # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
         from targets.hardware import HardwareConfig, HardwareError
 
         if args.mode != "realtime":
@@ -853,7 +857,6 @@ def cli(argv: list[str] | None = None) -> int:
 def _install_sigterm() -> None:
     """SIGTERM (bench up's teardown, Ctrl-C there) raises KeyboardInterrupt in the main thread, so
     the hardware side's ``finally`` disarms / takes the vehicle back."""
-    import signal
 
     def _raise(*_: object) -> None:
         raise KeyboardInterrupt

@@ -57,6 +57,8 @@ from bus import (
     decode,
 )
 from bus.errors import RejectError
+from dashboards.live import start_live_view
+from dashboards.record import HealthSeries, RrdStream
 from metrics.runlog import Event
 from nodes.transport import (
     Counters,
@@ -70,6 +72,7 @@ from nodes.transport import (
     write_json,
 )
 from scenarios.model import Scenario, load_scenario
+from scenarios.references import sample as sample_reference
 
 _LOG = logging.getLogger("nodes.recorder")
 
@@ -370,7 +373,6 @@ class Recorder:
         )
 
     def _open_rrd(self, scenario: Scenario, controller: str, view: str | None) -> Any:
-        from scenarios.references import sample as sample_reference
 
         t = np.arange(
             0.0,
@@ -387,15 +389,12 @@ class Recorder:
         )
         path = self.out / "run.rrd"
         if view in ("web", "native"):
-            from dashboards.live import start_live_view
-
             live = start_live_view(path, **kw)
             self.view_url, self._viewer = live.url, live.viewer
             print(f"[recorder] live view: {live.url}", flush=True)
             if view == "native":
                 _LOG.warning("native live viewer: open %s or run `rerun %s`", live.url, live.url)
             return live.stream
-        from dashboards.record import RrdStream
 
         return RrdStream(path, **kw)
 
@@ -434,8 +433,6 @@ class Recorder:
             if msg.kind != "exit":
                 self.stream.append_events([Event(msg.t_sim_us / 1e6, msg.kind, msg.message)])
         elif isinstance(msg, HealthMsg):
-            from dashboards.record import HealthSeries
-
             prev = self._health_missed.get(msg.node, 0)
             self._health_missed[msg.node] = msg.missed_deadlines
             if msg.node == "plant":

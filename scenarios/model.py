@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from scenarios.schema import SchemaError, apply_override, load, parse_override, spec
+from scenarios.schema import SchemaError, apply_override, describe, load, parse_override, spec
 
 SCENARIO_DIR = Path(__file__).parent / "shipped"
 
@@ -322,7 +322,6 @@ def list_scenarios() -> list[tuple[str, str, Path]]:
 
 def keys_markdown() -> str:
     """The scenario key reference (docs/scenarios.md), generated from the declarations above."""
-    from scenarios.schema import describe
 
     lines = [
         "# Scenario keys",

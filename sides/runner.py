@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
@@ -283,7 +284,6 @@ _LOG3 = (
 
 
 def _progress(total: int):  # type: ignore[no-untyped-def]
-    from tqdm import tqdm
 
     return tqdm(total=total, unit="tick", file=sys.stderr, mininterval=0.5)
 

@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 
 from bus.exit import ExitReason
 from controller.interface import Capability, Command, Measurement, NominalModel, Reference
+from controller.prefilter import PositionPrefilter, PrefilterNoise
+from controller.registry import make_controller
 from flight.rate_loop import RateLoop
 from metrics.runlog import Event
 from plant import params as pp
@@ -336,7 +338,6 @@ class ControllerSide:
     """Reference + optional pre-filter + control law (never sees the truth)."""
 
     def __init__(self, scenario: Scenario, controller: str, n: int = 1) -> None:
-        from controller.registry import make_controller
 
         self.scenario = scenario
         self.name = controller
@@ -353,8 +354,6 @@ class ControllerSide:
         self._nominal = nominal_model(scenario)
         self._last_thrust: F | None = None
         if scenario.prefilter.kind == "kalman":
-            from controller.prefilter import PositionPrefilter, PrefilterNoise
-
             s = scenario.sensors
             sd = (max(s.position_noise_xy_m, 1e-3),) * 2 + (max(s.position_noise_z_m, 1e-3),)
             acc = scenario.prefilter.process_accel_std_m_s2

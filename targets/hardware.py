@@ -34,6 +34,7 @@ import argparse
 import asyncio
 import contextlib
 import math
+import signal
 import sys
 import threading
 import time
@@ -47,11 +48,18 @@ from numpy.typing import NDArray
 from bus.exit import ExitReason
 from controller.interface import Capability, Command, Measurement
 from flight.actuators import actuator_scale_from_params
+from flight.adapter import ExitReason as FlightExitReason
+from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
+from flight.mavlink_vehicle import LinkConfig
 from flight.px4_control import euler_to_quat
+from flight.px4_emulator import FlightScenario, Px4Emulator
+from gimbal_rig.adapter import RigAdapter, RigAdapterError, RigLimits
+from gimbal_rig.emulator import RigEmulator
 from metrics.runlog import Event
 from plant import params as pp
 from plant.quadrotor import StepInfo
-from scenarios.model import Scenario
+from plant.state import euler_from_quat
+from scenarios.model import Scenario, load_scenario
 from sides.sim import ExitCheck, PlantMeasurement, PlantSide, Truth, _empty_info, true_params
 
 F = NDArray[np.float64]
@@ -232,7 +240,6 @@ class _HardwareSide:
 
     def truth(self) -> Truth:
         x = self.plant.state
-        from plant.state import euler_from_quat
 
         return Truth(x[:, 0:3], x[:, 3:6], euler_from_quat(x[:, 6:10]), x[:, 10:13], x[:, 13:17])
 
@@ -272,7 +279,6 @@ class RigPlantSide(_HardwareSide):
         self, scenario: Scenario, hw: HardwareConfig, pacer: Any, *, connect_timeout_s: float = 10.0
     ):
         super().__init__(scenario, hw, pacer)
-        from gimbal_rig.adapter import RigAdapter, RigAdapterError, RigLimits
 
         if scenario.target != "rig":
             raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not the rig")
@@ -290,7 +296,6 @@ class RigPlantSide(_HardwareSide):
 
     def arm(self) -> None:
         """Arm and enter OFFBOARD (zero controls, thrust ramp from now); start the run clock."""
-        from gimbal_rig.adapter import RigAdapterError
 
         if not self.hw.arm:
             raise HardwareError("arming not authorized: pass --arm (and confirm) or use --emulate")
@@ -403,7 +408,6 @@ class FlightPlantSide(_HardwareSide):
         if preflight_timeout_s is None:
             # a real vehicle may need a while for its GPS / EKF; the emulator reports at once
             preflight_timeout_s = 4.0 if hw.emulated else 30.0
-        from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
 
         if scenario.target != "flight":
             raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not flight")
@@ -445,7 +449,6 @@ class FlightPlantSide(_HardwareSide):
 
     def arm(self) -> None:
         """Arm, stream set-points, switch to OFFBOARD, fly to the initial position if airborne."""
-        from flight.adapter import FlightAdapterError
 
         if not self.hw.arm:
             raise HardwareError("arming not authorized: pass --arm (and confirm) or use --emulate")
@@ -584,7 +587,6 @@ class FlightPlantSide(_HardwareSide):
 
 
 def _exit_reason(name: str) -> Any:
-    from flight.adapter import ExitReason as FlightExitReason
 
     return FlightExitReason[name]
 
@@ -608,14 +610,11 @@ def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | No
     around the scenario's ``Quadrotor`` (its Dryden wind from emulator boot), booting on the
     ground. ``faults``: ``prearm`` / ``offboard`` refusal texts (flight).
     """
-    from flight.mavlink_vehicle import LinkConfig
 
     faults = faults or {}
     side = PlantSide(scenario, 1)  # plant + disturbances exactly as bench run builds them
     link = LinkConfig(remote_port=port)
     if scenario.target == "rig":
-        from gimbal_rig.emulator import RigEmulator
-
         e = np.radians(scenario.initial.euler_deg)
         return RigEmulator(
             link,
@@ -626,8 +625,6 @@ def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | No
             hold_until_start=True,
         )
     if scenario.target == "flight":
-        from flight.px4_emulator import FlightScenario, Px4Emulator
-
         q = side.quads[0]
         fs = FlightScenario(
             prearm_failure=faults.get("prearm"), offboard_denied_reason=faults.get("offboard")
@@ -645,7 +642,6 @@ def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | No
 
 def emulate_cli(argv: list[str] | None = None) -> int:
     """``python -m targets.hardware emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
-    from scenarios.model import load_scenario
 
     ap = argparse.ArgumentParser(prog="python -m targets.hardware emulate")
     ap.add_argument("--scenario", required=True)
@@ -667,7 +663,6 @@ def emulate_cli(argv: list[str] | None = None) -> int:
         f"from udp {emu.link.local_port}",
         flush=True,
     )
-    import signal
 
     signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())
     try:

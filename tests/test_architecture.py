@@ -162,3 +162,34 @@ def test_bench_holds_under_a_quarter_of_the_lines() -> None:
 
     total = sum(lines(p) for p in LAYERS)
     assert lines("bench") / total < 1 / 4
+
+
+def _function_level_imports(path: Path) -> list[tuple[int, int]]:
+    """(first line, last line) of every import statement inside a function of ``path``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found: set[tuple[int, int]] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            for ch in ast.walk(node):
+                if isinstance(ch, ast.Import | ast.ImportFrom):
+                    found.add((ch.lineno, ch.end_lineno or ch.lineno))
+    return sorted(found)
+
+
+def test_every_function_level_import_says_why_it_is_lazy() -> None:
+    """An import inside a function hides an arrow from the reader: it must give its cost reason as a
+    ``# lazy: ...`` comment on its line or just above its group of consecutive imports."""
+    missing = []
+    for pkg in LAYERS:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            lines = path.read_text(encoding="utf-8").splitlines()
+            stmts = _function_level_imports(path)
+            ends = {end: start for start, end in stmts}
+            for start, _ in stmts:
+                first = start
+                while first - 1 in ends:  # walk up the group of consecutive import statements
+                    first = ends[first - 1]
+                window = lines[first - 2 : start] if first >= 2 else lines[:start]
+                if not any("# lazy:" in ln for ln in window):
+                    missing.append(f"{path.relative_to(ROOT)}:{start}: {lines[start - 1].strip()}")
+    assert not missing, "function-level imports without a '# lazy: <reason>' comment:\n" + "\n".join(missing)

@@ -1,0 +1,77 @@
+"""The argument parsers of ``bench up`` and ``bench node`` (light: ``bench --help`` builds them without
+importing the nodes)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+NODES = ("plant", "controller", "recorder")
+
+
+def add_up_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``up`` on a sub-parsers object (``bench/cli.py``)."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "up", help="fly one scenario with plant, controller and recorder as separate Zenoh processes"
+    )
+    p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
+    p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
+    p.add_argument("--seed", type=int, help="override the scenario's random seed")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
+    )
+    p.add_argument(
+        "--out", help="directory for the recording and node logs (default: runs/<scenario>-<controller>-up)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (bench run's, plus `loop`)")
+    p.add_argument(
+        "--target",
+        default="sim",
+        choices=("sim", "rig", "flight"),
+        help="plant: the simulation, or the rig / a PX4 vehicle over MAVLink (real time only)",
+    )
+    p.add_argument(
+        "--emulate", action="store_true", help="rig/flight: start the MAVLink emulator of the target too"
+    )
+    p.add_argument(
+        "--mavlink",
+        help="rig/flight without --emulate: rig pymavlink URL or serial device (udpin:0.0.0.0:14550, "
+        "/dev/ttyACM0); flight MAVSDK URL (udpin://0.0.0.0:14540, serial:///dev/ttyACM0:921600)",
+    )
+    p.add_argument("--baud", type=int, default=921600, help="[bit/s] rig serial baud rate")
+    p.add_argument(
+        "--arm", action="store_true", help="real hardware: allow arming (asks for a typed 'yes' on the TTY)"
+    )
+    p.add_argument("--failsafe-land", action="store_true", help="flight: LAND instead of HOLD on failsafe")
+    p.add_argument(
+        "--emulator-fault",
+        action="append",
+        default=[],
+        metavar="prearm=TEXT|offboard=TEXT",
+        help="flight --emulate: make the emulated PX4 refuse arming / offboard with this reason",
+    )
+    p.add_argument(
+        "--realtime", action="store_true", help="pace the plant by the wall clock (default: lockstep)"
+    )
+    p.add_argument(
+        "--view", nargs="?", const="web", choices=("web", "native"), help="stream to a live Rerun viewer"
+    )
+    p.add_argument(
+        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
+    )
+    p.add_argument("--vehicle", default="uav1")
+    p.add_argument(
+        "--ready-timeout-s", type=float, default=90.0, help="[s] wait for every node's ready reply"
+    )
+    p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
+    return p
+
+
+def add_node_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``node`` (``bench node plant|controller|recorder ARGS...``)."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "node", help="run one bench node in the foreground (-h after the kind)"
+    )
+    p.add_argument("kind", choices=NODES)
+    p.add_argument("node_args", nargs=argparse.REMAINDER, help="the node's own arguments (e.g. --scenario X)")
+    return p
