@@ -54,6 +54,7 @@ from nodes import recorder as recorder_node
 from nodes.plant import operator_confirm_key, outcome_from_record
 from nodes.transport import control, request, session_config, subscribe
 from scenarios.schema import SchemaError
+from targets.registry import TargetEntry, target_entry
 
 EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -191,13 +192,15 @@ def cmd_up(args: argparse.Namespace) -> int:
     except (SchemaError, UsageError) as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    hardware = args.target != "sim"
+    entry = target_entry(args.target)
+    hardware = entry.hardware
     if hardware:
-        problem = _hardware_problem(args, scenario)
+        problem = _hardware_problem(args, scenario, entry)
         if problem is not None:
             print(f"bench up: error: {problem}", file=sys.stderr)
             return EXIT_BAD_INPUT
-        args.realtime = True  # hardware runs in real time only
+    if not entry.lockstep:
+        args.realtime = True  # only the wall clock paces real hardware
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{name}-up"
     out.mkdir(parents=True, exist_ok=True)
     mode = "realtime" if args.realtime else "lockstep"
@@ -227,8 +230,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         url = args.mavlink
         if args.emulate:
             udp = _free_udp_port()
-            url = f"udpin:127.0.0.1:{udp}" if args.target == "rig" else f"udpin://127.0.0.1:{udp}"
-            emulator_argv = ["-m", "targets.hardware", "emulate", "--scenario", args.scenario]
+            assert entry.emulator_url is not None
+            url = entry.emulator_url(udp)
+            emulator_argv = ["-m", "targets.emulate", "--scenario", args.scenario]
             emulator_argv += [a for ov in args.overrides for a in ("--set", ov)]
             if args.seed is not None:
                 emulator_argv += ["--seed", str(args.seed)]
@@ -351,10 +355,11 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _hardware_problem(args: argparse.Namespace, scenario: Any) -> str | None:
+def _hardware_problem(args: argparse.Namespace, scenario: Any, entry: TargetEntry) -> str | None:
     """Why ``--target rig|flight`` cannot run as asked (None if it can)."""
-    if scenario.target != args.target:
-        return f"scenario {scenario.name} targets {scenario.target!r}, not --target {args.target}"
+    problem = entry.problem(scenario, realtime=True)
+    if problem is not None:
+        return problem
     if args.emulate and args.mavlink:
         return "--emulate and --mavlink exclude each other (the emulator gets its own loopback port)"
     if not args.emulate:
@@ -364,8 +369,8 @@ def _hardware_problem(args: argparse.Namespace, scenario: Any) -> str | None:
             return "real hardware needs --arm (and a typed confirmation) to arm"
         if args.emulator_fault:
             return "--emulator-fault needs --emulate"
-    elif args.emulator_fault and args.target != "flight":
-        return "--emulator-fault is for --target flight"
+    elif args.emulator_fault and not entry.emulator_faults:
+        return f"--emulator-fault: the {entry.name} emulator injects no faults"
     return None
 
 
@@ -374,7 +379,7 @@ def _confirm_arm(args: argparse.Namespace) -> bool:
     if not sys.stdin.isatty():
         print("bench up: error: arming real hardware needs an interactive terminal", file=sys.stderr)
         return False
-    what = "the gimbal rig" if args.target == "rig" else "the vehicle"
+    what = target_entry(args.target).capability.noun
     print(
         f"About to ARM {what} at {args.mavlink} and fly {args.scenario}. Keep the kill switch in reach.",
         flush=True,

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from bus.targets import TARGET_NAMES
+
 NODES = ("plant", "controller", "recorder")
 
 
@@ -27,7 +29,7 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--target",
         default="sim",
-        choices=("sim", "rig", "flight"),
+        choices=TARGET_NAMES,
         help="plant: the simulation, or the rig / a PX4 vehicle over MAVLink (real time only)",
     )
     p.add_argument(

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import rerun.blueprint as rrb
 
+from bus.targets import target_capability
 from dashboards import paths as P
 
 _TRAIL_RANGE = rrb.VisibleTimeRanges(
@@ -77,7 +78,7 @@ def build_blueprint(target: str, compare: bool = False, *, labels: Sequence[str]
         if labels:
             raise ValueError("labels are only used with compare=True")
         roots = [""]
-    rig = target == "rig"
+    rig = not target_capability(target).measures_position  # no position panels
 
     def sv(path: str, name: str) -> rrb.TimeSeriesView:
         return _series_view(roots, path, name)
@@ -126,7 +127,7 @@ def build_blueprint(target: str, compare: bool = False, *, labels: Sequence[str]
     control: list[rrb.View] = [
         sv("plots/control/thrust", "Thrust u_z"),
         sv("plots/control/rates_sp", "Body-rate set-point")
-        if target == "flight"
+        if target_capability(target).command == "rates_thrust"
         else sv("plots/control/torque", "Torques u_phi, u_theta, u_psi"),
         rotor_view,
     ]

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Final
 
+from bus.targets import TARGET_NAMES
+
 #: Timeline carrying the log's own tick times ``RunLog.t_s`` [s] (duration timeline).
 SIM_TIME: Final = "sim_time"
 #: Optional timeline with the host wall clock of each tick [s since Unix epoch] (timestamp timeline).
@@ -73,7 +75,7 @@ POSITION_PLOTS: Final = frozenset(
     or p in ("plots/error/position", "plots/sliding/position", "plots/wind")
 )
 
-TARGETS: Final = ("sim", "rig", "flight")
+TARGETS: Final = TARGET_NAMES
 
 
 def rooted(root: str, path: str) -> str:

@@ -29,6 +29,7 @@ import numpy as np
 import rerun as rr
 from numpy.typing import ArrayLike, NDArray
 
+from bus.targets import target_capability
 from dashboards import paths as P
 from dashboards.blueprint import build_blueprint
 from metrics.runlog import Event, RunLog
@@ -285,7 +286,7 @@ class _Writer:
                     rr.LineStrips3D([ref], colors=[(90, 90, 90)], radii=0.01),
                     static=True,
                 )
-        if target == "rig":
+        if not target_capability(target).measures_position:  # the rig: draw its joint limits
             rec.log(self.path(P.RIG_LIMITS), rig_limit_strips(g), static=True)
         self.log_info(meta)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from bus.targets import target_capability
 from metrics.runlog import Event, RunLog
 
 _G = 9.81
@@ -138,7 +139,8 @@ def synthetic_runlog(
         ],
         exit_reason="completed",
     )
-    if target == "rig":
+    cap = target_capability(target)
+    if not cap.measures_position:
         nan3 = np.full((k, 3), np.nan)
         for name in (
             "position_ned_m",
@@ -153,7 +155,7 @@ def synthetic_runlog(
         ):
             setattr(log, name, nan3.copy())
         log.ref_euler_rad = euler_sp.copy()
-    elif target == "flight":
+    elif cap.command == "rates_thrust":
         log.torque_nm = np.full((k, 3), np.nan)
         log.rates_sp_rad_s = rates + 0.1 * e_att
         log.disturbance_true_position = np.full((k, 3), np.nan)

@@ -1,8 +1,8 @@
-"""The controller as a Zenoh node: a real :class:`~sides.sim.ControllerSide` on the bus.
+"""The controller as a Zenoh node: a real :class:`~sides.sim.LawControllerSide` on the bus.
 
 It loads the same scenario (file, ``--set`` overrides, seed) as the plant, so it builds the
 same reference, pre-filter and law. For every admitted ``StateMsg`` (tick ``k = seq``) it calls
-``ControllerSide.step(k, measurement)`` and publishes, in this order, the command
+``LawControllerSide.step(k, measurement)`` and publishes, in this order, the command
 (``TorqueCommandMsg`` or ``RateCommandMsg``, by the plant's declared capability) with its own
 tick ``k`` and ``state_seq = k``, the ``ObserverMsg`` (sliding variables, disturbance and velocity
 estimates, attitude set-point) and the ``ReferenceMsg``. A re-sent state (same ``seq``) is
@@ -52,7 +52,8 @@ from nodes.transport import (
     undeclare,
 )
 from scenarios.model import Scenario, load_scenario
-from sides.sim import ControllerSide, PlantMeasurement
+from sides.protocol import PlantMeasurement
+from sides.sim import LawControllerSide
 
 _LOG = logging.getLogger("nodes.controller")
 
@@ -63,7 +64,7 @@ class CapabilityMismatch(RuntimeError):
 
 def warm_up(scenario: Scenario, controller: str) -> None:
     """Run one tick of a throw-away copy of the law (loads the JIT cache before the run)."""
-    side = ControllerSide(scenario, controller)
+    side = LawControllerSide(scenario, controller)
     ic = scenario.initial
     meas = Measurement(
         position_ned_m=np.array([ic.position_ned_m], dtype=np.float64),
@@ -103,7 +104,7 @@ class ControllerNode:
     def __init__(
         self, session: zenoh.Session, topics: VehicleTopics, scenario: Scenario, controller: str, node: str
     ) -> None:
-        self.side = ControllerSide(scenario, controller)
+        self.side = LawControllerSide(scenario, controller)
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
         self.control = NodeControl(session, topics, node, start_needs_arm=False)

@@ -22,7 +22,7 @@ from bus import (
     TruthState,
 )
 from controller.interface import Command, Measurement
-from sides.sim import PlantMeasurement
+from sides.protocol import PlantMeasurement
 
 F = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """The simulated plant as a Zenoh node: ``sides.runner.fly`` with the controller on the bus.
 
 The node runs the very loop of ``bench run`` (``sides.runner.fly``) with the true
-:class:`~sides.sim.PlantSide` and, in place of the in-process controller side, a
+:class:`~sides.sim.SimPlantSide` and, in place of the in-process controller side, a
 :class:`RemoteControllerSide` whose ``step(k, measurement)`` publishes the tick's ``StateMsg``
 and returns the command the controller node sent back for that tick:
 
@@ -32,7 +32,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zenoh
@@ -53,8 +53,8 @@ from bus import (
     encode,
 )
 from bus.errors import BusError
-from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
+from bus.targets import TARGET_NAMES
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.runlog import Event
@@ -76,8 +76,12 @@ from nodes.transport import (
 from plant import params as pp
 from scenarios.model import Scenario, load_scenario
 from scenarios.references import sample as sample_reference
+from sides.paced import PacedSimPlantSide, Pacer
+from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
-from sides.sim import HOVER_THRUST, ExitCheck, PlantMeasurement, PlantSide
+from sides.sim import HOVER_THRUST
+from targets.hardware import HardwareConfig, HardwareError
+from targets.registry import target_entry
 
 _LOG = logging.getLogger("nodes.plant")
 
@@ -127,56 +131,6 @@ class PlantNodeConfig:
         return 0.1 if self.mode == "realtime" else 1.0
 
 
-class Pacer:
-    """Wall-clock pacing of run time ``t`` [s]: sleep, then spin for the last ``spin_s``."""
-
-    def __init__(self, spin_s: float = 200e-6) -> None:
-        self.spin_s = spin_s
-        self.t0: float | None = None
-
-    def target(self, t_s: float) -> float:
-        assert self.t0 is not None
-        return self.t0 + t_s
-
-    def wait(self, t_s: float) -> float:
-        """Block until ``t0 + t_s`` (the first call sets ``t0``); return the lateness [s]."""
-        now = time.perf_counter()
-        if self.t0 is None:
-            self.t0 = now - t_s
-            return 0.0
-        goal = self.t0 + t_s
-        rest = goal - now - self.spin_s
-        if rest > 0:
-            time.sleep(rest)
-        while time.perf_counter() < goal:
-            pass
-        return time.perf_counter() - goal
-
-
-class NodePlantSide(PlantSide):
-    """``PlantSide`` that can end the run for node reasons (watchdog, stop, kill) and paces
-    ``measure`` in realtime mode."""
-
-    def __init__(self, scenario: Scenario, pacer: Pacer | None = None) -> None:
-        super().__init__(scenario, 1)
-        self.pacer = pacer
-        self.end_reason: str | None = None
-
-    def measure(self, t_s: float) -> PlantMeasurement:
-        if self.pacer is not None:
-            self.pacer.wait(t_s)
-        return super().measure(t_s)
-
-    def check_exit(self, t_s: float) -> ExitCheck:
-        ex = super().check_exit(t_s)
-        if self.end_reason is not None and not ex.alive_mask_ended.any():
-            return ExitCheck(np.ones(self.n, dtype=bool), [self.end_reason] * self.n)
-        return ex
-
-    def exit_message(self, reason: str) -> str:  # type: ignore[override]
-        return ExitReason.message_of(reason)
-
-
 @dataclass
 class LoopStats:
     """What the plant measured about the loop (written into the outcome's ``loop`` object)."""
@@ -214,7 +168,7 @@ def _t3(v: Any) -> tuple[float, float, float]:
 
 
 class RemoteControllerSide:
-    """Stand-in for :class:`sides.sim.ControllerSide` whose law runs in the controller node.
+    """Stand-in for :class:`sides.sim.LawControllerSide` whose law runs in the controller node.
 
     Has the attributes ``fly`` reads (``t_ticks``, ``ref``, ``attitude_only``, ``events``) and
     ``step(k, pm) -> Command``. Commands and observer records arrive on Zenoh callbacks,
@@ -226,7 +180,7 @@ class RemoteControllerSide:
         scenario: Scenario,
         session: zenoh.Session,
         topics: VehicleTopics,
-        plant: NodePlantSide,
+        plant: PacedSimPlantSide,
         control: NodeControl,
         cfg: PlantNodeConfig,
         events: EventPublisher,
@@ -642,13 +596,12 @@ def main(
         raise ValueError(f"mode {cfg.mode!r}")
     pacer = Pacer() if cfg.mode == "realtime" else None
     if hardware is not None:
-        if cfg.mode != "realtime":
-            raise ValueError("hardware targets run in real time only (lockstep cannot pause a vehicle)")
-        # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
-        from targets.hardware import HardwareError, make_hardware_side
-
+        entry = target_entry(scenario.target)
+        problem = entry.problem(scenario, realtime=pacer is not None)
+        if problem is not None:
+            raise ValueError(problem)
         try:
-            hw_side = make_hardware_side(scenario, hardware, pacer)
+            hw_side = entry.side(scenario, hardware, pacer)
         except HardwareError as exc:
             _plant_error(out, "connect", str(exc))
             raise
@@ -672,7 +625,7 @@ def _main(  # type: ignore[no-untyped-def]
 ) -> RunOutcome | None:
     topics = VehicleTopics(vehicle)
     pacer = hw_side.pacer if hw_side is not None else (Pacer() if cfg.mode == "realtime" else None)
-    plant = hw_side if hw_side is not None else NodePlantSide(scenario, pacer)
+    plant = hw_side if hw_side is not None else PacedSimPlantSide(scenario, pacer)
     name = controller or scenario.controller
     with zenoh.open(conf) as session:
         control = NodeControl(
@@ -702,9 +655,6 @@ def _main(  # type: ignore[no-untyped-def]
                 return None
             wait_peers(session, topics, cfg.peers, 30.0)
             if hw_side is not None:
-                # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
-                from targets.hardware import HardwareError
-
                 try:
                     hw_side.pre_run_steps()
                     hw_side.arm()
@@ -718,7 +668,7 @@ def _main(  # type: ignore[no-untyped-def]
                 print(f"[plant] armed: flying {scenario.name} on {scenario.target}", flush=True)
             events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
             ctrl.start_clock()
-            outcome = fly(scenario, name, plant, ctrl, record=False)  # type: ignore[arg-type]  # duck-typed side
+            outcome = fly(scenario, name, plant, ctrl, record=False)
             if hw_side is not None:
                 hw_side.finish()
                 outcome.events.extend(ev for ev in hw_side.events if ev not in outcome.events)
@@ -774,7 +724,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="directory for plant_outcome.json")
     p.add_argument("--autostart", action="store_true", help="run without waiting for arm/start requests")
     p.add_argument("--no-truth", action="store_true", help="publish no ground truth (recorder gets none)")
-    p.add_argument("--target", choices=("sim", "rig", "flight"), default="sim", help="plant: sim or hardware")
+    p.add_argument("--target", choices=TARGET_NAMES, default="sim", help="plant: sim or hardware")
     p.add_argument("--mavlink", help="rig: pymavlink URL or serial device; flight: MAVSDK URL")
     p.add_argument("--baud", type=int, default=921600, help="[bit/s] serial baud rate (rig)")
     p.add_argument("--arm", action="store_true", help="hardware: arming authorized (bench up confirms)")
@@ -788,15 +738,11 @@ def cli(argv: list[str] | None = None) -> int:
     setup_logging(args.log_level)
     scenario = load_scenario(args.scenario, scenario_overrides(args))
     hardware = None
-    if args.target != "sim":
-        # lazy: hardware sides pull in pymavlink and MAVSDK; a sim run never loads them
-        from targets.hardware import HardwareConfig, HardwareError
-
-        if args.mode != "realtime":
-            print("[plant] error: hardware targets run in real time only (--mode realtime)", flush=True)
-            return 2
-        if scenario.target != args.target:
-            print(f"[plant] error: scenario targets {scenario.target!r}, not {args.target!r}", flush=True)
+    entry = target_entry(args.target)
+    if entry.hardware:
+        problem = entry.problem(scenario, realtime=args.mode == "realtime")
+        if problem is not None:
+            print(f"[plant] error: {problem}", flush=True)
             return 2
         if not args.mavlink:
             print("[plant] error: --mavlink URL is required for a hardware target", flush=True)
@@ -863,6 +809,11 @@ def _install_sigterm() -> None:
 
     signal.signal(signal.SIGTERM, _raise)
     signal.signal(signal.SIGINT, _raise)
+
+
+if TYPE_CHECKING:  # mypy checks that the node's sides satisfy the runner's Protocols
+    _plant_side: type[PlantSide] = PacedSimPlantSide
+    _controller_side: type[ControllerSide] = RemoteControllerSide
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from bus.targets import target_capability
 from scenarios.schema import SchemaError, apply_override, describe, load, parse_override, spec
 
 SCENARIO_DIR = Path(__file__).parent / "shipped"
@@ -252,7 +253,7 @@ class Scenario:
         """The controller mode (controller.interface.Capability value) this scenario needs."""
         if self.attitude_only:
             return "attitude_only"
-        return {"sim": "torque_thrust", "rig": "attitude_only", "flight": "rates_thrust"}[self.target]
+        return target_capability(self.target).command
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -304,12 +305,15 @@ def _check_reference_keys(s: Scenario, raw: dict[str, Any], source: str) -> None
         ts = [w[0] for w in s.reference.waypoints]
         if len(ts) < 2 or any(b <= a for a, b in zip(ts, ts[1:], strict=False)):
             raise SchemaError(source, "reference.waypoints", "need >= 2 rows with strictly increasing t_s")
-    if s.target == "rig" and s.reference.kind not in ("attitude_sine", "attitude_hold"):
+    cap = target_capability(s.target)
+    if not s.attitude_only and not cap.position_references:
         raise SchemaError(
-            source, "reference.kind", "the rig (attitude only) needs attitude_sine or attitude_hold"
+            source, "reference.kind", f"{cap.noun} (target {s.target}) needs attitude_sine or attitude_hold"
         )
-    if s.target == "flight" and s.reference.kind in ("attitude_sine", "attitude_hold"):
-        raise SchemaError(source, "reference.kind", "flight targets take position references")
+    if s.attitude_only and not cap.attitude_references:
+        raise SchemaError(
+            source, "reference.kind", f"{cap.noun} (target {s.target}) takes position references"
+        )
 
 
 def list_scenarios() -> list[tuple[str, str, Path]]:

@@ -29,7 +29,8 @@ from metrics.runlog import Event, RunLog
 from plant.quadrotor import StepInfo
 from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat
 from scenarios.model import Scenario
-from sides.sim import ControllerSide, PlantMeasurement, PlantSide, build_sides
+from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
+from sides.sim import build_sides
 
 F = NDArray[np.float64]
 
@@ -158,7 +159,7 @@ def fly(
         t = float(t_ticks[k])
         meas = plant.measure(t)
         cmd = ctrl.step(k, meas)
-        buf.add(t, plant.plant.state, cmd, meas, alive)
+        buf.add(t, plant.state, cmd, meas, alive)
         info = plant.actuate(t, cmd, advance=k < k_last)
         buf.add_info(info)
         if buf.size == block:

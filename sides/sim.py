@@ -9,13 +9,14 @@ Zenoh nodes carry exactly these objects (sides/runner.py states the lockstep sem
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bus.exit import ExitReason
+from bus.targets import target_capability
 from controller.interface import Capability, Command, Measurement, NominalModel, Reference
 from controller.prefilter import PositionPrefilter, PrefilterNoise
 from controller.registry import make_controller
@@ -32,6 +33,7 @@ from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, make_sta
 from scenarios.model import Scenario
 from scenarios.references import ReferenceSamples
 from scenarios.references import sample as sample_reference
+from sides.protocol import ControllerSide, ExitCheck, PlantMeasurement, PlantSide, Truth
 
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
@@ -39,31 +41,6 @@ B = NDArray[np.bool_]
 VARY = ("ic", "params", "wind", "seed")
 #: PX4 MPC_THR_HOVER of the emulated autopilot = NominalModel.hover_thrust_normalized default.
 HOVER_THRUST = 0.5
-
-
-@dataclass(frozen=True, slots=True)
-class Truth:
-    position: F  # (n, 3)
-    velocity: F
-    euler: F
-    rates: F
-    rotors: F  # (n, 4)
-
-
-@dataclass(frozen=True, slots=True)
-class ExitCheck:
-    alive_mask_ended: B  # (n,) vehicles that must stop now
-    reasons: list[str]  # per vehicle ("" when flying)
-
-
-@dataclass(frozen=True, slots=True)
-class PlantMeasurement:
-    """What the plant side publishes at a tick (the bus StateMsg carries the same)."""
-
-    measurement: Measurement
-    fresh_position: B  # (n,)
-    #: (n, 3) per-axis freshness (GPS x/y and lidar z run at different rates); None = use fresh_position
-    fresh_axes: B | None = None
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:
@@ -94,8 +71,8 @@ def _vehicle_rngs(seed: int, n: int, same: bool) -> list[np.random.Generator]:
     return list(np.random.default_rng(seed).spawn(n))
 
 
-class PlantSide:
-    """The truth: plant, disturbances, sensors, validation of commands, exit checks."""
+class SimPlantSide:
+    """The simulated plant side: the truth (plant, disturbances), sensors, command validation, exit checks."""
 
     def __init__(self, scenario: Scenario, n: int = 1, *, vary: str | None = None) -> None:
         if vary is not None and vary not in VARY:
@@ -156,7 +133,7 @@ class PlantSide:
                 else None
             ),
         )
-        self.rig = scenario.target == "rig"
+        self.rig = target_capability(scenario.target).sim_model == "gimbal_rig"
         self.plant: Quadrotor | GimbalRig
         if self.rig:
             self.rig_params = [pp.RigParams(quad=q) for q in quads]
@@ -250,7 +227,7 @@ class PlantSide:
         if not advance:
             return self._last_info if self._last_info is not None else _empty_info(self.n)
         info: StepInfo
-        if self.autopilot is None and hasattr(self.plant, "step_many"):
+        if self.autopilot is None:  # torque-commanded: the jitted multi-step path
             info = self.plant.step_many(t_s, self.dt_physics, u, self.steps_per_tick)
             for ev in info.events:
                 self.events.append(Event(t_s, ev, _EVENT_TEXT.get(ev, ev)))
@@ -307,8 +284,12 @@ class PlantSide:
     def freeze(self, mask: B) -> None:
         self._alive &= ~mask
 
-    @staticmethod
-    def exit_message(reason: str) -> str:
+    @property
+    def state(self) -> F:
+        """(n, 17) true state."""
+        return self.plant.state
+
+    def exit_message(self, reason: str) -> str:
         return ExitReason.message_of(reason)
 
 
@@ -334,8 +315,8 @@ def _empty_info(n: int) -> StepInfo:
     )
 
 
-class ControllerSide:
-    """Reference + optional pre-filter + control law (never sees the truth)."""
+class LawControllerSide:
+    """The controller side in this process: reference, optional pre-filter, control law (never the truth)."""
 
     def __init__(self, scenario: Scenario, controller: str, n: int = 1) -> None:
 
@@ -412,5 +393,10 @@ class ControllerSide:
 
 def build_sides(
     scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None
-) -> tuple[PlantSide, ControllerSide]:
-    return PlantSide(scenario, n, vary=vary), ControllerSide(scenario, controller, n)
+) -> tuple[SimPlantSide, LawControllerSide]:
+    return SimPlantSide(scenario, n, vary=vary), LawControllerSide(scenario, controller, n)
+
+
+if TYPE_CHECKING:  # mypy checks that the simulated sides satisfy the runner's Protocols
+    _plant_side: type[PlantSide] = SimPlantSide
+    _controller_side: type[ControllerSide] = LawControllerSide

@@ -2,7 +2,7 @@
 
 ``bench up --target rig|flight`` runs the plant node's usual real-time loop (``fly`` with a
 ``RemoteControllerSide``); only the plant side changes. :class:`RigPlantSide` and
-:class:`FlightPlantSide` have the interface of :class:`sides.sim.PlantSide` that ``fly`` and
+:class:`FlightPlantSide` have the interface of :class:`sides.protocol.PlantSide` that ``fly`` and
 the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, ``freeze``,
 ``events``, ``rejected_commands``, ``exit_message``, ``plant.state``, ``quads``, ``pacer``,
 ``end_reason``) plus the hardware life cycle (``arm``, ``finish``, ``close``, ``on_failsafe``,
@@ -30,17 +30,14 @@ attitude behind MAVLink).
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import math
-import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,17 +47,15 @@ from controller.interface import Capability, Command, Measurement
 from flight.actuators import actuator_scale_from_params
 from flight.adapter import ExitReason as FlightExitReason
 from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
-from flight.mavlink_vehicle import LinkConfig
 from flight.px4_control import euler_to_quat
-from flight.px4_emulator import FlightScenario, Px4Emulator
 from gimbal_rig.adapter import RigAdapter, RigAdapterError, RigLimits
-from gimbal_rig.emulator import RigEmulator
 from metrics.runlog import Event
 from plant import params as pp
 from plant.quadrotor import StepInfo
 from plant.state import euler_from_quat
-from scenarios.model import Scenario, load_scenario
-from sides.sim import ExitCheck, PlantMeasurement, PlantSide, Truth, _empty_info, true_params
+from scenarios.model import Scenario
+from sides.protocol import ExitCheck, PlantMeasurement, PlantSide, Truth
+from sides.sim import _empty_info, true_params
 
 F = NDArray[np.float64]
 T = TypeVar("T")
@@ -234,13 +229,17 @@ class _HardwareSide:
             self.pacer.wait(t_s)
         self._steps_at(t_s)
 
+    @property
+    def state(self) -> F:
+        """(1, 17) best-known state from the telemetry."""
+        return self.plant.state
+
     def freeze(self, mask: Any) -> None:
         if bool(np.asarray(mask)[0]):
             self._alive = False
 
     def truth(self) -> Truth:
         x = self.plant.state
-
         return Truth(x[:, 0:3], x[:, 3:6], euler_from_quat(x[:, 6:10]), x[:, 10:13], x[:, 13:17])
 
     def _end(self, reason: str) -> None:
@@ -280,8 +279,6 @@ class RigPlantSide(_HardwareSide):
     ):
         super().__init__(scenario, hw, pacer)
 
-        if scenario.target != "rig":
-            raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not the rig")
         self.rig_params = pp.RigParams(quad=self.quads[0])
         self.scale = actuator_scale_from_params(self.rig_params)
         self.adapter = RigAdapter(hw.url, self.scale, RigLimits(), baud=hw.baud)
@@ -347,7 +344,7 @@ class RigPlantSide(_HardwareSide):
         a = self.adapter
         w = max(wall_s, 1e-9)
         return {
-            "target": "rig",
+            "target": self.scenario.target,
             "url": self.hw.url,
             "firmware": ".".join(map(str, self.firmware)),
             "command_rate_hz": self.commands_sent / w,
@@ -409,8 +406,6 @@ class FlightPlantSide(_HardwareSide):
             # a real vehicle may need a while for its GPS / EKF; the emulator reports at once
             preflight_timeout_s = 4.0 if hw.emulated else 30.0
 
-        if scenario.target != "flight":
-            raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}, not flight")
         lim = scenario.limits
         self.limits = SafetyLimits(
             # the adapter's envelope (SafetyLimits defaults), tightened by the scenario's limits
@@ -536,7 +531,7 @@ class FlightPlantSide(_HardwareSide):
         a = self.adapter
         w = max(wall_s, 1e-9)
         return {
-            "target": "flight",
+            "target": self.scenario.target,
             "url": self.hw.url,
             "command_rate_hz": self.commands_sent / w,
             "setpoints_sent": a.commands_sent,
@@ -591,100 +586,6 @@ def _exit_reason(name: str) -> Any:
     return FlightExitReason[name]
 
 
-def make_hardware_side(scenario: Scenario, hw: HardwareConfig, pacer: Any) -> RigPlantSide | FlightPlantSide:
-    """The plant side of ``scenario.target`` (rig or flight) connected to ``hw.url``."""
-    if scenario.target == "rig":
-        return RigPlantSide(scenario, hw, pacer)
-    if scenario.target == "flight":
-        return FlightPlantSide(scenario, hw, pacer)
-    raise HardwareError(f"scenario {scenario.name} targets {scenario.target!r}: not hardware")
-
-
-# ================================================================================ emulators
-def build_emulator(scenario: Scenario, port: int, *, faults: dict[str, str] | None = None) -> Any:
-    """The emulator of ``scenario.target`` sending to the adapter's UDP ``port`` (loopback).
-
-    rig: :class:`gimbal_rig.emulator.RigEmulator` around the scenario's own ``GimbalRig`` (true
-    parameters, load / fan from ``scenario.disturbances`` on the run clock), held at
-    ``initial.euler_deg`` until the run starts. flight: :class:`flight.px4_emulator.Px4Emulator`
-    around the scenario's ``Quadrotor`` (its Dryden wind from emulator boot), booting on the
-    ground. ``faults``: ``prearm`` / ``offboard`` refusal texts (flight).
-    """
-
-    faults = faults or {}
-    side = PlantSide(scenario, 1)  # plant + disturbances exactly as bench run builds them
-    link = LinkConfig(remote_port=port)
-    if scenario.target == "rig":
-        e = np.radians(scenario.initial.euler_deg)
-        return RigEmulator(
-            link,
-            initial_euler_rad=(float(e[0]), float(e[1]), float(e[2])),
-            physics=side.plant,
-            scale=actuator_scale_from_params(side.rig_params[0]),
-            dt_s=0.002,
-            hold_until_start=True,
-        )
-    if scenario.target == "flight":
-        q = side.quads[0]
-        fs = FlightScenario(
-            prearm_failure=faults.get("prearm"), offboard_denied_reason=faults.get("offboard")
-        )
-        return Px4Emulator(
-            link,
-            fs,
-            physics=side.plant,
-            mass_kg=q.mass_kg,
-            scale=actuator_scale_from_params(q),
-            realtime=True,
-        )
-    raise ValueError(f"no emulator for target {scenario.target!r}")
-
-
-def emulate_cli(argv: list[str] | None = None) -> int:
-    """``python -m targets.hardware emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
-
-    ap = argparse.ArgumentParser(prog="python -m targets.hardware emulate")
-    ap.add_argument("--scenario", required=True)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--seed", type=int)
-    ap.add_argument("--port", type=int, required=True, help="the adapter's UDP port to send to")
-    ap.add_argument("--fault", action="append", default=[], metavar="prearm=TEXT|offboard=TEXT")
-    args = ap.parse_args(argv)
-    ov = list(args.overrides) + ([f"seed={args.seed}"] if args.seed is not None else [])
-    scenario = load_scenario(args.scenario, ov)
-    faults = dict(f.split("=", 1) for f in args.fault)
-    bad = set(faults) - {"prearm", "offboard"}
-    if bad:
-        print(f"emulator: unknown fault(s) {sorted(bad)}", file=sys.stderr)
-        return 2
-    emu = build_emulator(scenario, args.port, faults=faults)
-    print(
-        f"emulator ({scenario.target}, {scenario.name}): sending to 127.0.0.1:{args.port} "
-        f"from udp {emu.link.local_port}",
-        flush=True,
-    )
-
-    signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())
-    try:
-        emu.run()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-        print(
-            f"emulator: stopped at t = {emu.t_s:.2f} s, armed={emu.armed}, mode={emu.mode.name}", flush=True
-        )
-        lat = np.asarray(getattr(emu, "command_latency_s", []), dtype=float)
-        if lat.size:
-            p50, p99 = np.percentile(lat, [50, 99]) * 1e3
-            print(
-                f"emulator: {lat.size} commands, adapter->emulator latency p50 {p50:.2f} ms p99 {p99:.2f} ms"
-            )
-    return 0
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "emulate":
-        sys.exit(emulate_cli(sys.argv[2:]))
-    print("usage: python -m targets.hardware emulate --scenario S --port P", file=sys.stderr)
-    sys.exit(2)
+if TYPE_CHECKING:  # mypy checks that the hardware sides satisfy the runner's Protocol
+    _rig_side: type[PlantSide] = RigPlantSide
+    _flight_side: type[PlantSide] = FlightPlantSide

@@ -118,3 +118,12 @@ def test_docs_scenarios_md_is_the_generated_key_reference() -> None:
     doc = Path(__file__).resolve().parent.parent / "docs" / "scenarios.md"
     hint = "regenerate: bench scenarios --keys --markdown > docs/scenarios.md"
     assert doc.read_text() == keys_markdown(), hint
+
+
+def test_the_scenario_schema_accepts_exactly_the_declared_targets() -> None:
+    from typing import get_args
+
+    from bus.targets import TARGET_NAMES
+    from scenarios.model import Target
+
+    assert get_args(Target) == TARGET_NAMES

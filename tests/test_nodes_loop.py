@@ -22,6 +22,7 @@ from nodes import plant as plant_node
 from nodes.convert import command_from_msgs, plant_measurement, state_msg
 from nodes.transport import session_config
 from scenarios.model import load_scenario
+from sides.paced import PacedSimPlantSide
 from sides.runner import run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -240,7 +241,7 @@ def test_realtime_mode_flies_hover_and_measures_latency(free_port) -> None:  # t
 
 def test_state_message_round_trip_gives_the_same_measurement_bits() -> None:
     s = load_scenario("hover_smoke", ["duration_s=0.1", "sensors.noise=true"])
-    side = plant_node.NodePlantSide(s)
+    side = PacedSimPlantSide(s)
     pm = side.measure(0.0)
     back = plant_measurement(decode(encode(state_msg(0, 0.0, pm, None))))  # type: ignore[arg-type]
     for a, b in (

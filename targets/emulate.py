@@ -1,0 +1,67 @@
+"""``python -m targets.emulate``: the MAVLink emulator of a hardware target, as its own process.
+
+``bench up --target rig|flight --emulate`` starts it (log ``<out>/logs/emulator.log``); the
+emulator of each target comes from ``targets/registry.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+import numpy as np
+
+from scenarios.model import load_scenario
+from targets.registry import target_entry
+
+
+def emulate_cli(argv: list[str] | None = None) -> int:
+    """``python -m targets.emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
+
+    ap = argparse.ArgumentParser(prog="python -m targets.emulate")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--port", type=int, required=True, help="the adapter's UDP port to send to")
+    ap.add_argument("--fault", action="append", default=[], metavar="prearm=TEXT|offboard=TEXT")
+    args = ap.parse_args(argv)
+    ov = list(args.overrides) + ([f"seed={args.seed}"] if args.seed is not None else [])
+    scenario = load_scenario(args.scenario, ov)
+    entry = target_entry(scenario.target)
+    if entry.emulator is None:
+        print(f"emulator: target {scenario.target!r} has no emulator", file=sys.stderr)
+        return 2
+    faults = dict(f.split("=", 1) for f in args.fault)
+    bad = set(faults) - entry.emulator_faults
+    if bad:
+        print(f"emulator: unknown fault(s) {sorted(bad)} for target {scenario.target}", file=sys.stderr)
+        return 2
+    emu = entry.emulator(scenario, args.port, faults)
+    print(
+        f"emulator ({scenario.target}, {scenario.name}): sending to 127.0.0.1:{args.port} "
+        f"from udp {emu.link.local_port}",
+        flush=True,
+    )
+
+    signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())
+    try:
+        emu.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+        print(
+            f"emulator: stopped at t = {emu.t_s:.2f} s, armed={emu.armed}, mode={emu.mode.name}", flush=True
+        )
+        lat = np.asarray(getattr(emu, "command_latency_s", []), dtype=float)
+        if lat.size:
+            p50, p99 = np.percentile(lat, [50, 99]) * 1e3
+            print(
+                f"emulator: {lat.size} commands, adapter->emulator latency p50 {p50:.2f} ms p99 {p99:.2f} ms"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(emulate_cli(sys.argv[1:]))
