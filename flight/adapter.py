@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bus.exit import ExitReason
+
 FloatArray = NDArray[np.float64]
 
 
@@ -85,8 +87,9 @@ class FailsafeAction(enum.Enum):
     LAND = "land"
 
 
-class ExitReason(enum.Enum):
-    """Why an offboard session ended (value: a human message)."""
+class OffboardEnd(enum.Enum):
+    """Why an offboard session ended (value: a human message); :attr:`run_exit` is what the run
+    reports for it (one of :class:`bus.exit.ExitReason`)."""
 
     COMPLETED = "completed: offboard stopped by the caller"
     COMMAND_STALE = "controller commands stopped or went stale"
@@ -98,6 +101,11 @@ class ExitReason(enum.Enum):
     SIGNAL = "interrupted (SIGINT/SIGTERM)"
     ADAPTER_CLOSED = "adapter closed while flying offboard"
     ERROR = "adapter error"
+
+    @property
+    def run_exit(self) -> ExitReason:
+        """The run-level exit reason: the bench took the vehicle back (HOLD/LAND) unless completed."""
+        return ExitReason.COMPLETED if self is OffboardEnd.COMPLETED else ExitReason.FAILSAFE
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,7 +251,7 @@ class FlightAdapter:
         #: Update counts per telemetry stream (rates for benchmarks).
         self.update_counts: dict[str, int] = {}
         self.offboard_engaged = False
-        self.exit_reason: ExitReason | None = None
+        self.exit_reason: OffboardEnd | None = None
         self.failsafe_done = asyncio.Event()
         self._cmd_lock = threading.Lock()
         self._cmd: tuple[int, FloatArray, float, float] | None = None
@@ -306,7 +314,7 @@ class FlightAdapter:
         """Exit path: take the vehicle back if still offboard, then release MAVSDK. Idempotent."""
         try:
             if self.offboard_engaged:
-                await self._failsafe(ExitReason.ADAPTER_CLOSED)
+                await self._failsafe(OffboardEnd.ADAPTER_CLOSED)
         finally:
             for t in self._tasks:
                 t.cancel()
@@ -324,14 +332,14 @@ class FlightAdapter:
     async def __aexit__(self, exc_type: object, exc: object, tb: object) -> None:
         if exc is not None and self.offboard_engaged:
             with contextlib.suppress(Exception):
-                await self._failsafe(ExitReason.ERROR)
+                await self._failsafe(OffboardEnd.ERROR)
         await self.close()
 
     def install_signal_handlers(self) -> None:
         """SIGINT / SIGTERM -> failsafe (call from the main thread's running loop)."""
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, self.trip, ExitReason.SIGNAL)
+            loop.add_signal_handler(sig, self.trip, OffboardEnd.SIGNAL)
 
     # ------------------------------------------------------------------ telemetry
     def _count(self, name: str) -> None:
@@ -605,7 +613,7 @@ class FlightAdapter:
                 await self.set_attitude_rate(*_deg3(r), thrust)
 
     # ------------------------------------------------------------------ failsafe
-    def trip(self, reason: ExitReason) -> None:
+    def trip(self, reason: OffboardEnd) -> None:
         """Take the vehicle back now (thread-safe); no-op if not flying offboard."""
         loop = self._loop
         if loop is None:
@@ -617,27 +625,27 @@ class FlightAdapter:
 
         loop.call_soon_threadsafe(_start)
 
-    def _check_envelope(self, now: float) -> ExitReason | None:
+    def _check_envelope(self, now: float) -> OffboardEnd | None:
         lim, s = self.limits, self.state
         with self._cmd_lock:
             cmd = self._cmd
         if cmd is None or now - cmd[3] > lim.command_timeout_s:
-            return ExitReason.COMMAND_STALE
+            return OffboardEnd.COMMAND_STALE
         if np.all(np.isfinite(s.euler[:2])):
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(s.euler[0]) * math.cos(s.euler[1])))))
             if tilt > lim.max_tilt_deg:
-                return ExitReason.TILT_ENVELOPE
+                return OffboardEnd.TILT_ENVELOPE
         if np.all(np.isfinite(s.rates)) and math.degrees(float(np.linalg.norm(s.rates))) > lim.max_rate_deg_s:
-            return ExitReason.RATE_ENVELOPE
+            return OffboardEnd.RATE_ENVELOPE
         if np.all(np.isfinite(s.position)):
             if math.hypot(s.position[0], s.position[1]) > lim.geofence_radius_m:
-                return ExitReason.GEOFENCE
+                return OffboardEnd.GEOFENCE
             if -s.position[2] > lim.geofence_max_altitude_m:
-                return ExitReason.GEOFENCE
+                return OffboardEnd.GEOFENCE
         if math.isfinite(s.battery_fraction) and s.battery_fraction < lim.min_battery_fraction:
-            return ExitReason.LOW_BATTERY
+            return OffboardEnd.LOW_BATTERY
         if s.flight_mode != "OFFBOARD" and now - self._last_offboard_seen_mono > 3.0:
-            return ExitReason.VEHICLE_LEFT_OFFBOARD
+            return OffboardEnd.VEHICLE_LEFT_OFFBOARD
         return None
 
     async def _monitor(self) -> None:
@@ -649,7 +657,7 @@ class FlightAdapter:
             if reason is not None:
                 self._failsafe_task = asyncio.ensure_future(self._failsafe(reason))
 
-    async def _failsafe(self, reason: ExitReason) -> None:
+    async def _failsafe(self, reason: OffboardEnd) -> None:
         if not self.offboard_engaged:
             return
         self.offboard_engaged = False
@@ -674,10 +682,10 @@ class FlightAdapter:
     async def stop_offboard(self) -> None:
         """End the session normally: stop offboard, vehicle holds (exit reason COMPLETED)."""
         if self.offboard_engaged:
-            await self._failsafe(ExitReason.COMPLETED)
+            await self._failsafe(OffboardEnd.COMPLETED)
 
     async def land(self) -> None:
         """Stop offboard if engaged, then LAND."""
         if self.offboard_engaged:
-            await self._failsafe(ExitReason.COMPLETED)
+            await self._failsafe(OffboardEnd.COMPLETED)
         await self._take_back(FailsafeAction.LAND)

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bus.exit import ExitReason
+
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing, as PX4 speaks it; before mavutil loads
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -66,7 +68,8 @@ class RigCommandRefused(RigAdapterError):
 
 
 class CutReason(enum.Enum):
-    """Why the motors were cut (value: a human message)."""
+    """Why the motors were cut (value: a human message); :attr:`run_exit` is what the run reports
+    for it (one of :class:`bus.exit.ExitReason`)."""
 
     WATCHDOG = "commands stopped: watchdog zeroed the motors"
     ANGLE_ENVELOPE = "joint angle envelope exceeded"
@@ -74,6 +77,11 @@ class CutReason(enum.Enum):
     KILL = "kill requested"
     SIGNAL = "interrupted (SIGINT/SIGTERM)"
     CLOSED = "adapter closed"
+
+    @property
+    def run_exit(self) -> ExitReason:
+        """The run-level exit reason: every cut ends the run as ``motors_cut`` (the cause in its event)."""
+        return ExitReason.MOTORS_CUT
 
 
 @dataclass(frozen=True, slots=True)

@@ -53,6 +53,7 @@ from bus import (
     encode,
 )
 from bus.errors import BusError
+from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
 from bus.targets import TARGET_NAMES
 from controller.failsafe import failsafe_command
@@ -317,7 +318,7 @@ class RemoteControllerSide:
             self._event(
                 t, "killed" if killed else "stopped", "operator " + ("kill: motors cut" if killed else "stop")
             )
-            self._end("killed" if killed else "stopped")
+            self._end((ExitReason.KILLED if killed else ExitReason.STOPPED).value)
             hook = getattr(self.plant, "on_operator_end", None)
             if hook is not None:  # hardware: disarm / take the vehicle back now
                 hook(t, killed)
@@ -389,7 +390,7 @@ class RemoteControllerSide:
         if t - self._failsafe_since >= self.cfg.failsafe_grace_s - 1e-9:
             self._event(t, "failsafe_idle", "failsafe grace period over: motors idle")
             self._idle = True
-            self._end("watchdog")
+            self._end(ExitReason.WATCHDOG.value)
         return failsafe_command(
             pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=self._idle
         )

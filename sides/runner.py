@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from bus.exit import ExitReason
 from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
 from metrics.runlog import Event, RunLog
@@ -57,7 +58,7 @@ class RunOutcome:
     @property
     def completed(self) -> NDArray[np.bool_]:
         """(n,) True where the vehicle flew to the end of the scenario."""
-        return np.asarray([r == "completed" for r in self.exit_reasons], dtype=bool)
+        return np.asarray([r == ExitReason.COMPLETED.value for r in self.exit_reasons], dtype=bool)
 
     def metrics_for(self, i: int = 0) -> dict[str, dict[str, float | None]]:
         """Per-axis metrics of vehicle ``i`` as JSON-friendly floats (None for NaN)."""
@@ -127,7 +128,7 @@ def fly(
     )
     buf = _Block(block, n, record)
     rec = LogBuilder(scenario, name, k_total) if record else None
-    exit_reason = ["completed"] * n
+    exit_reason = [ExitReason.COMPLETED.value] * n
     exit_t = np.full(n, t_ticks[-1])
     alive = np.ones(n, dtype=bool)
     bar = _progress(k_total) if progress else None
@@ -180,7 +181,7 @@ def fly(
     if bar is not None:
         bar.close()
     events = plant.events + ctrl.events
-    if exit_reason[0] != "completed":
+    if exit_reason[0] != ExitReason.COMPLETED.value:
         events.append(Event(float(exit_t[0]), "exit", f"vehicle 0: {plant.exit_message(exit_reason[0])}"))
     events.append(Event(float(exit_t[0]), "exit", f"run ended: {exit_reason[0]}"))
     events.sort(key=lambda ev: ev.t_s)

@@ -45,8 +45,7 @@ from numpy.typing import NDArray
 from bus.exit import ExitReason
 from controller.interface import Capability, Command, Measurement
 from flight.actuators import actuator_scale_from_params
-from flight.adapter import ExitReason as FlightExitReason
-from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, SafetyLimits
+from flight.adapter import FailsafeAction, FlightAdapter, FlightAdapterError, OffboardEnd, SafetyLimits
 from flight.px4_control import euler_to_quat
 from gimbal_rig.adapter import RigAdapter, RigAdapterError, RigLimits
 from metrics.runlog import Event
@@ -316,11 +315,11 @@ class RigPlantSide(_HardwareSide):
         if cut is not None and self.end_reason is None:
             self.cut_t_s = t_s
             self.event(t_s, "motors_cut", f"rig adapter: {cut.value}")
-            self._end("motors_cut")
+            self._end(cut.run_exit.value)
         if time.monotonic() - t_att > self.hw.link_timeout_s and self.end_reason is None:
             self.event(t_s, "link_lost", f"no ATTITUDE for {time.monotonic() - t_att:.2f} s: motors cut")
             self.adapter.kill()
-            self._end("link_lost")
+            self._end(ExitReason.LINK_LOST.value)
         if not self.adapter.armed and self._armed and self._disarm_seen_t is None and self.end_reason:
             self._disarm_seen_t = t_s
             self.event(t_s, "disarmed", "the rig reports disarmed (motors zero)")
@@ -359,7 +358,7 @@ class RigPlantSide(_HardwareSide):
         self.adapter.kill()
         self.cut_t_s = t_s
         self.event(t_s, "motors_cut", f"{why}: motors zeroed and rig disarmed")
-        self._end("watchdog")
+        self._end(ExitReason.WATCHDOG.value)
 
     def on_operator_end(self, t_s: float, killed: bool) -> None:
         self.adapter.kill()
@@ -497,7 +496,8 @@ class FlightPlantSide(_HardwareSide):
             if kind == "failsafe":
                 self.event(t_s, "failsafe_hold", f"flight adapter: {msg}")
                 if self.end_reason is None:
-                    self._end("failsafe")
+                    why = self.adapter.exit_reason
+                    self._end((why.run_exit if why is not None else ExitReason.FAILSAFE).value)
 
     def measure(self, t_s: float) -> PlantMeasurement:
         self._pace(t_s)
@@ -510,8 +510,8 @@ class FlightPlantSide(_HardwareSide):
         self.plant.state = _row17(pos, vel, euler, rates)
         if not (np.all(np.isfinite(euler)) and np.all(np.isfinite(rates))) and self.end_reason is None:
             self.event(t_s, "link_lost", "no attitude telemetry")
-            self.adapter.trip(_exit_reason("COMMAND_STALE"))
-            self._end("link_lost")
+            self.adapter.trip(OffboardEnd.COMMAND_STALE)
+            self._end(ExitReason.LINK_LOST.value)
             euler, rates = np.nan_to_num(euler), np.nan_to_num(rates)
         return self._measurement(pos, euler, rates, fresh)
 
@@ -542,9 +542,9 @@ class FlightPlantSide(_HardwareSide):
 
     def on_failsafe(self, t_s: float, why: str) -> None:
         """The node's watchdog fired: stop offboard, HOLD (or LAND), and wait for the mode."""
-        self.adapter.trip(_exit_reason("COMMAND_STALE"))
+        self.adapter.trip(OffboardEnd.COMMAND_STALE)
         self.cut_t_s = t_s
-        self._end("watchdog")
+        self._end(ExitReason.WATCHDOG.value)
         want = "LAND" if self.hw.failsafe_land else "HOLD"
         t_end = time.monotonic() + 2.0
         while time.monotonic() < t_end and self.adapter.state.flight_mode != want:
@@ -556,7 +556,7 @@ class FlightPlantSide(_HardwareSide):
         )
 
     def on_operator_end(self, t_s: float, killed: bool) -> None:
-        self.adapter.trip(_exit_reason("SIGNAL" if killed else "COMPLETED"))
+        self.adapter.trip(OffboardEnd.SIGNAL if killed else OffboardEnd.COMPLETED)
 
     def finish(self, land_timeout_s: float = 30.0) -> None:
         """End of the run: stop offboard, LAND, wait for the disarm (PX4's land detector)."""
@@ -579,11 +579,6 @@ class FlightPlantSide(_HardwareSide):
             self._run(self.adapter.close(), 10.0)
         self.loop.call_soon_threadsafe(self.loop.stop)
         self._thread.join(timeout=5.0)
-
-
-def _exit_reason(name: str) -> Any:
-
-    return FlightExitReason[name]
 
 
 if TYPE_CHECKING:  # mypy checks that the hardware sides satisfy the runner's Protocol

@@ -13,8 +13,8 @@ from test_flight_emulator import free_port, make_emulator
 from flight.adapter import (
     ArmRefused,
     CommandRejected,
-    ExitReason,
     FlightAdapter,
+    OffboardEnd,
     OffboardRefused,
     PreflightError,
     SafetyLimits,
@@ -103,7 +103,7 @@ def test_hover_and_yaw_rate_sequence_then_hold_and_land() -> None:
             dyaw = math.degrees(math.remainder(fa.state.euler[2] - yaw0, 2 * math.pi))
             assert dyaw == pytest.approx(30.0, abs=6.0)  # 30 deg/s for 1 s through MAVSDK + rate loop
             await fa.stop_offboard()
-            assert fa.exit_reason is ExitReason.COMPLETED
+            assert fa.exit_reason is OffboardEnd.COMPLETED
             assert await fa.wait_for(lambda a: a.state.flight_mode == "HOLD", 3.0)
             await fa.land()
             assert await fa.wait_for(lambda a: not a.state.armed, 10.0)
@@ -129,7 +129,7 @@ def test_stalled_commands_make_adapter_command_hold_within_timeout() -> None:
             # The controller dies; MAVSDK keeps re-sending its last set-point at 20 Hz.
             await asyncio.wait_for(fa.failsafe_done.wait(), timeout=2.0)
             t_trip = time.monotonic() - t_stall
-            assert fa.exit_reason is ExitReason.COMMAND_STALE
+            assert fa.exit_reason is OffboardEnd.COMMAND_STALE
             assert t_trip < limits.command_timeout_s + 0.2
             assert tick > 0
             assert await fa.wait_for(lambda a: a.state.flight_mode == "HOLD", 3.0)
@@ -152,7 +152,7 @@ def test_geofence_breach_trips_hold() -> None:
             await fa.arm()
             await fa.start_offboard(thrust=0.6)
             await fly(fa, Level(3.0), 5.0, 0)
-            assert fa.exit_reason is ExitReason.GEOFENCE
+            assert fa.exit_reason is OffboardEnd.GEOFENCE
             assert await fa.wait_for(lambda a: a.state.flight_mode == "HOLD", 3.0)
             assert -emu.x[2] < 1.5
 
