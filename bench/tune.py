@@ -3,7 +3,7 @@
 Procedure (identical for ibsmc, rbssmc, cntsmc_ctc, ranftsmc, fnhntsmc; same budget, same seed):
 
 * search: :func:`controller.tuning.tune` (base point, ``budget // 2`` log-uniform random points,
-  then shrinking local steps) over the knobs of :func:`controller.tuning.space_of`: for the
+  then shrinking local steps) over the knobs of :func:`controller.registry.space_of`: for the
   baselines ``pos`` / ``att`` bandwidth multipliers and ``robust`` switching-gain multiplier; for
   fnhntsmc only the attitude EFESO, which the seed does not give (``obs_c`` time scale, ``obs_d``
   d_bar multiplier; every other fnhntsmc gain is the seed's §4);
@@ -30,8 +30,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from controller.interface import Capability
-from controller.registry import make_controller
-from controller.tuning import TUNABLE, TUNED_PATH, base_knobs, gains_from_knobs, load_tuned, space_of, tune
+from controller.registry import TUNABLE, base_knobs, gains_from_knobs, load_tuned, make_controller, space_of
+from controller.tuning import TUNED_PATH, tune
 from scenarios.model import Scenario, load_scenario
 from sides.runner import fly
 from sides.sim import build_sides, nominal_model
@@ -81,7 +81,7 @@ def simulate(name: str, knobs: Mapping[str, float], scenario: Scenario | None = 
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Tune the laws of :data:`controller.tuning.TUNABLE` and write ``controller/tuned_gains.toml``."""
+    """Tune the laws of :data:`controller.registry.TUNABLE` and write ``controller/tuned_gains.toml``."""
     ap = argparse.ArgumentParser(prog="python -m bench.tune", description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=TUNABLE, action="append", help="tune only this law (repeatable)")
     ap.add_argument("--budget", type=int, default=BUDGET)
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> None:
         f"# {FAIL_COST:g} if the run does not complete.",
         "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier;",
         "# fnhntsmc: obs_c / obs_d = attitude-EFESO time scale / d_bar multipliers (the only",
-        "# fnhntsmc gains the seed does not give); controller.tuning.gains_from_knobs,",
+        "# fnhntsmc gains the seed does not give); controller.registry.gains_from_knobs,",
         "# 1.0 = the base gains of controller/gains.py.",
         "",
     ]

@@ -14,7 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_continuous_lyapunov
 
-from controller.gains import EfesoGains, FnhntsmcGains, HomogeneousLoopGains
+from controller.gains import EfesoGains, HomogeneousLoopGains
+from controller.laws.fnhntsmc import FnhntsmcGains
 
 FloatArray = NDArray[np.float64]
 

@@ -1,8 +1,10 @@
 """The hierarchical position -> attitude cascade of seed Fig. 3, shared by every law.
 
-One class per law (registry key = ``name``); all of them run the same jitted kernel
-(:mod:`controller._kernel`) so that limits, thrust/tilt extraction, the RATES_THRUST
-outer loop and the NaN guards are identical for every law (fair comparisons).
+:class:`CascadeController` is the template of a law: one subclass per law, one module each under
+``controller/laws/`` (see its README), declaring its name, sources, gains record, kernel codes and
+how it packs its gains. All of them run the same jitted kernel (:mod:`controller._kernel`) so that
+limits, thrust/tilt extraction, the RATES_THRUST outer loop and the NaN guards are identical for
+every law (fair comparisons).
 
 Capabilities:
 
@@ -21,26 +23,14 @@ Capabilities:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from controller import _kernel as K
-from controller.gains import (
-    BacksteppingLoopGains,
-    CascadeLimits,
-    CntsmcCtcGains,
-    EfesoGains,
-    FiniteTimeGains,
-    FnhntsmcGains,
-    HomogeneousLoopGains,
-    IbsmcGains,
-    PidGains,
-    RanftsmcGains,
-    RanftsmcLoopGains,
-    RbssmcGains,
-)
+from controller.gains import BacksteppingLoopGains, CascadeLimits, EfesoGains, HomogeneousLoopGains
 from controller.interface import Capability, Command, FloatArray, Measurement, NominalModel, Reference
 
 _MODE = {
@@ -60,6 +50,24 @@ class ControllerInputError(ValueError):
 
 
 @dataclass(frozen=True, slots=True)
+class LawInfo:
+    """What ``bench controllers`` says of a law."""
+
+    #: Registry key (``--controller NAME``).
+    name: str
+    #: One line: what the law is.
+    description: str
+    #: Where it comes from (seed equations, references).
+    source: str
+    #: Where its default gains come from ("seed §4", "PX4 v1.14 defaults", "tuned ...").
+    gains_origin: str
+
+
+#: The gains origin of every law whose defaults come from the one tuning procedure.
+TUNED_ORIGIN = "tuned (tuned_gains.toml)"
+
+
+@dataclass(frozen=True, slots=True)
 class Rows:
     """Packed per-law parameters for the kernel."""
 
@@ -71,7 +79,7 @@ class Rows:
     obs_att: EfesoGains | None
 
 
-def _obs_row(o: EfesoGains | None) -> FloatArray:
+def obs_row(o: EfesoGains | None) -> FloatArray:
     r = np.zeros(K.PW)
     if o is None or not o.enabled:
         r[K.OB_TAU] = 1.0
@@ -190,11 +198,27 @@ class CascadeController:
         ATTITUDE_ONLY thrust [N] (default m g).
     """
 
+    #: Name, description, source and gains origin (``bench controllers``); a law sets only this,
+    #: the four ClassVars below are filled from it.
+    info: ClassVar[LawInfo]
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     source: ClassVar[str] = ""
+    gains_origin: ClassVar[str] = ""
     supports: ClassVar[frozenset[Capability]] = ALL_CAPABILITIES
+    #: The law's gains record (a frozen dataclass; ``gains_type()`` = the defaults).
     gains_type: ClassVar[type[Any]] = object
+    #: The kernel's law codes for the position and the attitude loop (``controller._kernel.LAW_*``).
+    kernel_laws: ClassVar[tuple[int, int]] = (-1, -1)
+    #: Knob -> (low, high) log-uniform range of the one tuning procedure; None = not tuned.
+    tuning_space: ClassVar[dict[str, tuple[float, float]] | None] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        info = cls.__dict__.get("info")
+        if info is not None:
+            cls.name, cls.description, cls.source = info.name, info.description, info.source
+            cls.gains_origin = info.gains_origin
 
     def __init__(
         self,
@@ -227,8 +251,8 @@ class CascadeController:
         P = np.zeros((K.P_ROWS, K.PW))
         P[0:3] = rows.pos
         P[3:6] = rows.att
-        P[K.ROW_OBS_POS] = _obs_row(rows.obs_pos)
-        P[K.ROW_OBS_ATT] = _obs_row(rows.obs_att)
+        P[K.ROW_OBS_POS] = obs_row(rows.obs_pos)
+        P[K.ROW_OBS_ATT] = obs_row(rows.obs_att)
         P[K.ROW_LIM] = _limits_row(nominal, self.limits, held)
         P[K.ROW_IDS, 0:3] = (rows.law_pos, rows.law_att, _MODE[capability])
         self._P = P
@@ -237,9 +261,30 @@ class CascadeController:
         self._shape = (n, 3)
         self._out_shape = (n, K.OW)
 
-    # -- per-law packing
-    def _rows(self) -> Rows:
+    # -- per-law packing: what a law module writes
+    def pack_position(self, gains: Any) -> FloatArray:
+        """(3, PW) kernel parameters of the position loop (one row per axis)."""
         raise NotImplementedError
+
+    def pack_attitude(self, gains: Any) -> FloatArray:
+        """(3, PW) kernel parameters of the attitude loop (one row per axis)."""
+        raise NotImplementedError
+
+    def observers(self, gains: Any) -> tuple[EfesoGains | None, EfesoGains | None]:
+        """EFESO gains of the (position, attitude) loop; None = no observer (the default)."""
+        return None, None
+
+    @classmethod
+    def gains_from_knobs(cls, knobs: Mapping[str, float]) -> Any:
+        """The gains at tuning knobs ``knobs`` (the keys of ``tuning_space``); laws that are tuned
+        override this."""
+        raise KeyError(f"{cls.name!r} is not tunable")
+
+    def _rows(self) -> Rows:
+        g = self.gains
+        obs_pos, obs_att = self.observers(g)
+        law_pos, law_att = self.kernel_laws
+        return Rows(law_pos, law_att, self.pack_position(g), self.pack_attitude(g), obs_pos, obs_att)
 
     # -- interface
     def reset(self, t_s: float, measurement: Measurement) -> None:
@@ -313,8 +358,8 @@ class CascadeController:
     safe_reactions: int = 0
 
 
-# ----------------------------------------------------------------------------- row builders
-def _homog_rows(
+# ----------------------------------------------------------------------------- row builders shared by laws
+def homogeneous_rows(
     lg: HomogeneousLoopGains, g1: float, g2: float, gb1: float, gb2: float, alpha: float, beta: float
 ) -> FloatArray:
     r = np.zeros((3, K.PW))
@@ -337,7 +382,7 @@ def _homog_rows(
     return r
 
 
-def _bs_rows(lg: BacksteppingLoopGains, integral: bool) -> FloatArray:
+def backstepping_rows(lg: BacksteppingLoopGains, integral: bool) -> FloatArray:
     r = np.zeros((3, K.PW))
     for j in range(3):
         if integral:
@@ -345,159 +390,3 @@ def _bs_rows(lg: BacksteppingLoopGains, integral: bool) -> FloatArray:
         else:
             r[j, :3] = (lg.c1[j], lg.c2[j], lg.k_sw[j])
     return r
-
-
-def _nftsm_rows(lg: RanftsmcLoopGains) -> FloatArray:
-    r = np.zeros((3, K.PW))
-    for j in range(3):
-        r[j, :8] = (lg.a[j], lg.b[j], lg.gamma, lg.p_over_q, lg.mu, lg.leak, lg.k_max, lg.k0)
-    return r
-
-
-class Fnhntsmc(CascadeController):
-    """FNHNTSMC + EFESO, seed §3.1-3.3: (64)-(68), (71), (73), observers (74)-(76)."""
-
-    name = "fnhntsmc"
-    description = "Fixed-time non-switching homogeneous NTSMC + EFESO (seed §3.1-3.3, eqs. 64-76)"
-    source = "seed §3.1-3.3, eqs. (34)-(36), (64)-(68), (71), (73)-(76); gains §4"
-    gains_type = FnhntsmcGains
-
-    def _rows(self) -> Rows:
-        g: FnhntsmcGains = self.gains
-        args = (g.gamma1, g.gamma2, g.gamma1_bar, g.gamma2_bar, g.alpha, g.beta)
-        return Rows(
-            K.LAW_FNHNTSMC,
-            K.LAW_FNHNTSMC,
-            _homog_rows(g.position, *args),
-            _homog_rows(g.attitude, *args),
-            g.observer_position,
-            g.observer_attitude,
-        )
-
-
-class FiniteTime(CascadeController):
-    """The finite-time law (33) of [59] inside the same sliding structure, no omega, no observer."""
-
-    name = "finite_time"
-    description = "Finite-time law (33) [59]: FNHNTSMC structure without omega terms and observer"
-    source = "seed §2.3 eq. (33) (from [59]); comparison of Tables 2-3"
-    gains_type = FiniteTimeGains
-
-    def _rows(self) -> Rows:
-        g: FiniteTimeGains = self.gains
-        args = (g.gamma1, g.gamma2, 1.5, 1.5, g.alpha, g.beta)
-        zero = (0.0, 0.0, 0.0)
-
-        def no_bar(lg: HomogeneousLoopGains) -> HomogeneousLoopGains:
-            return HomogeneousLoopGains(lg.k1, lg.k2, zero, zero, lg.k1_s, lg.k2_s, lg.integral_limit)
-
-        return Rows(
-            K.LAW_FNHNTSMC,
-            K.LAW_FNHNTSMC,
-            _homog_rows(no_bar(g.position), *args),
-            _homog_rows(no_bar(g.attitude), *args),
-            None,
-            None,
-        )
-
-
-class Pid(CascadeController):
-    """FCS 1: PX4-style cascaded PID (position P -> velocity PID -> attitude P -> rate PID)."""
-
-    name = "pid"
-    description = "FCS1 PX4-style cascaded PID with PX4 MPC_*/MC_* defaults (seed Table 4)"
-    source = "PX4 PositionControl.cpp, AttitudeControl.cpp, rate_control.cpp (v1.14 defaults)"
-    gains_type = PidGains
-
-    def _rows(self) -> Rows:
-        g: PidGains = self.gains
-        pos = np.zeros((3, K.PW))
-        for j in range(3):
-            xy = j < 2
-            pos[j, :9] = (
-                g.xy_p if xy else g.z_p,
-                g.xy_vel_p if xy else g.z_vel_p,
-                g.xy_vel_i if xy else g.z_vel_i,
-                g.xy_vel_d if xy else g.z_vel_d,
-                g.xy_vel_max,
-                g.z_vel_max_up,
-                g.z_vel_max_dn,
-                g.vel_int_limit,
-                1.0 / (2.0 * np.pi * g.vel_deriv_lp_hz),
-            )
-        att = np.zeros((3, K.PW))
-        for j in range(3):
-            att[j, :6] = (
-                g.att_p[j],
-                g.rate_p[j],
-                g.rate_i[j],
-                g.rate_d[j],
-                self.limits.max_rates_rad_s[j],
-                g.rate_int_limit[j],
-            )
-        return Rows(K.LAW_PID, K.LAW_PID, pos, att, None, None)
-
-
-class Ibsmc(CascadeController):
-    """FCS 2: integral backstepping SMC with sign (ref. [21] style); chattering expected."""
-
-    name = "ibsmc"
-    description = "FCS2 integral backstepping SMC with sign switching, position+attitude (ref. [21])"
-    source = "seed Table 4 FCS 2, ref. [21]"
-    gains_type = IbsmcGains
-
-    def _rows(self) -> Rows:
-        g: IbsmcGains = self.gains
-        return Rows(
-            K.LAW_IBSMC, K.LAW_IBSMC, _bs_rows(g.position, True), _bs_rows(g.attitude, True), None, None
-        )
-
-
-class Rbssmc(CascadeController):
-    """Robust backstepping SMC (ref. [21]), the attitude comparison of seed §5.1.3."""
-
-    name = "rbssmc"
-    description = "Robust backstepping SMC (ref. [21]), attitude comparison of seed §5.1.3 / Table 6"
-    source = "seed §5.1.3, Table 6, ref. [21]"
-    gains_type = RbssmcGains
-
-    def _rows(self) -> Rows:
-        g: RbssmcGains = self.gains
-        return Rows(
-            K.LAW_RBSSMC, K.LAW_RBSSMC, _bs_rows(g.position, False), _bs_rows(g.attitude, False), None, None
-        )
-
-
-class CntsmcCtc(CascadeController):
-    """FCS 3: CNTSMC [59] on position + continuous twisting [14] on attitude."""
-
-    name = "cntsmc_ctc"
-    description = "FCS3 CNTSMC [59] (with (eta+T|u|)sign(s)) for position + CTC [14] for attitude"
-    source = "seed Table 4 FCS 3, refs. [59], [14]"
-    gains_type = CntsmcCtcGains
-
-    def _rows(self) -> Rows:
-        g: CntsmcCtcGains = self.gains
-        pos = np.zeros((3, K.PW))
-        p = g.position
-        for j in range(3):
-            pos[j, :7] = (p.k1[j], p.k2[j], p.gamma1, p.gamma2, p.eta[j], p.t_gain[j], p.integral_limit)
-        att = np.zeros((3, K.PW))
-        for j in range(3):
-            att[j, :5] = (*g.attitude.k(j), g.attitude.eta_limit)
-        return Rows(K.LAW_CNTSMC, K.LAW_CTC, pos, att, None, None)
-
-
-class Ranftsmc(CascadeController):
-    """Robust adaptive nonsingular fast TSMC (ref. [70]), attitude comparison of §5.1.3."""
-
-    name = "ranftsmc"
-    description = "Robust adaptive nonsingular fast terminal SMC (ref. [70]), seed §5.1.3 / Table 6"
-    source = "seed §5.1.3, Table 6, ref. [70]"
-    gains_type = RanftsmcGains
-
-    def _rows(self) -> Rows:
-        g: RanftsmcGains = self.gains
-        return Rows(
-            K.LAW_RANFTSMC, K.LAW_RANFTSMC, _nftsm_rows(g.position), _nftsm_rows(g.attitude), None, None
-        )

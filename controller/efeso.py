@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from controller import _kernel as K
-from controller.cascade import _obs_row
+from controller.cascade import obs_row
 from controller.gains import EfesoGains
 from controller.interface import FloatArray
 
@@ -37,7 +37,7 @@ class Efeso:
 
     def __init__(self, gains: EfesoGains | None = None, n: int = 1, wrap_angles: bool = False) -> None:
         self.gains = gains if gains is not None else EfesoGains()
-        self._op = _obs_row(self.gains)
+        self._op = obs_row(self.gains)
         self._S = np.zeros((n, 12))
         self._t0 = 0.0
         self.n = n

@@ -1,13 +1,16 @@
-"""Typed, validated gain records of every law (units and sources on every field).
+"""Typed, validated gain records shared by several laws (units and sources on every field).
 
-Every record is a frozen dataclass; ``__post_init__`` raises ``ValueError`` naming the
-offending field. Triples are per axis: (x, y, z) for position, (phi, theta, psi) for attitude.
+The limits every law runs under (:class:`CascadeLimits`), the EFESO observer, and the loop records
+two laws share (homogeneous loops: fnhntsmc, finite_time; backstepping loops: ibsmc, rbssmc). A
+law's own gains record lives in its module under ``controller/laws/``. Every record is a frozen
+dataclass; ``__post_init__`` raises ``ValueError`` naming the offending field (``check_*``
+helpers). Triples are per axis: (x, y, z) for position, (phi, theta, psi) for attitude.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -15,7 +18,7 @@ import numpy as np
 Triple = tuple[float, float, float]
 
 
-def _positive(obj: Any, *names: str, allow_zero: bool = False) -> None:
+def check_positive(obj: Any, *names: str, allow_zero: bool = False) -> None:
     for name in names:
         val = getattr(obj, name)
         vals = val if isinstance(val, tuple) else (val,)
@@ -28,14 +31,14 @@ def _positive(obj: Any, *names: str, allow_zero: bool = False) -> None:
                 )
 
 
-def _triples(obj: Any) -> None:
+def check_triples(obj: Any) -> None:
     for f in fields(obj):
         val = getattr(obj, f.name)
         if isinstance(val, tuple) and len(val) != 3:
             raise ValueError(f"{type(obj).__name__}.{f.name}={val!r} must have 3 entries")
 
 
-def _in(obj: Any, name: str, lo: float, hi: float) -> None:
+def check_open(obj: Any, name: str, lo: float, hi: float) -> None:
     v = getattr(obj, name)
     if not (isinstance(v, (int, float)) and lo < v < hi):
         raise ValueError(f"{type(obj).__name__}.{name}={v!r} must lie in ({lo}, {hi})")
@@ -94,22 +97,22 @@ class CascadeLimits:
     rate_p: Triple = (6.5, 6.5, 2.8)
 
     def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "thrust_to_weight", "arm_length_m", "yaw_moment_coeff_m", "max_rates_rad_s")
-        _positive(self, "velocity_derivative_tau_s", "rate_derivative_tau_s", "error_limit")
-        _positive(self, "rate_k1_s", "rate_k2_s", "rate_p")
+        check_triples(self)
+        check_positive(self, "thrust_to_weight", "arm_length_m", "yaw_moment_coeff_m", "max_rates_rad_s")
+        check_positive(self, "velocity_derivative_tau_s", "rate_derivative_tau_s", "error_limit")
+        check_positive(self, "rate_k1_s", "rate_k2_s", "rate_p")
         if self.rate_outer_loop not in RATE_OUTER_LOOPS:
             raise ValueError(
                 f"CascadeLimits.rate_outer_loop={self.rate_outer_loop!r} must be one of {RATE_OUTER_LOOPS}"
             )
-        _positive(self, "setpoint_derivative_tau_s", allow_zero=True)
+        check_positive(self, "setpoint_derivative_tau_s", allow_zero=True)
         if self.thrust_to_weight <= 1.0:
             raise ValueError(f"CascadeLimits.thrust_to_weight={self.thrust_to_weight} must exceed 1")
-        _in(self, "min_thrust_fraction", 0.0, 1.0 / self.thrust_to_weight)
-        _in(self, "max_tilt_rad", 0.0, math.radians(80.0))
+        check_open(self, "min_thrust_fraction", 0.0, 1.0 / self.thrust_to_weight)
+        check_open(self, "max_tilt_rad", 0.0, math.radians(80.0))
         if not self.rate_alpha > 1.0:
             raise ValueError(f"CascadeLimits.rate_alpha={self.rate_alpha} must exceed 1")
-        _in(self, "rate_beta", 0.0, 1.0)
+        check_open(self, "rate_beta", 0.0, 1.0)
 
 
 # ----------------------------------------------------------------------------- EFESO
@@ -150,10 +153,10 @@ class EfesoGains:
     held_sample_injection: bool = False
 
     def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "d_bar", "rho_bar_gains", "t_u_s", "tau_bar_s", "error_limit")
-        _in(self, "sigma_bar", 2.0 / 3.0, 1.0)  # sigma_3 = 3 sigma_bar - 2 > 0
-        _in(self, "rho_bar", 1.0, 2.0)
+        check_triples(self)
+        check_positive(self, "d_bar", "rho_bar_gains", "t_u_s", "tau_bar_s", "error_limit")
+        check_open(self, "sigma_bar", 2.0 / 3.0, 1.0)  # sigma_3 = 3 sigma_bar - 2 > 0
+        check_open(self, "rho_bar", 1.0, 2.0)
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 64):
             raise ValueError(f"EfesoGains.substeps={self.substeps!r} must be an int in [1, 64]")
         a = self.observer_matrix()
@@ -189,7 +192,7 @@ class EfesoGains:
 ATTITUDE_EFESO = EfesoGains(d_bar=270.0, rho_bar_gains=(15.0, 90.0, 324.0), error_limit=1.0)
 
 
-# ----------------------------------------------------------------------------- FNHNTSMC
+# ------------------------------------------------------------ homogeneous loops (fnhntsmc, finite_time)
 @dataclass(frozen=True, slots=True)
 class HomogeneousLoopGains:
     """Gains of one FNHNTSMC loop, eqs. (64)-(68) / (73). Units: k1 [1/s^2 per unit^(g1-1)] etc."""
@@ -204,9 +207,9 @@ class HomogeneousLoopGains:
     integral_limit: float = 20.0
 
     def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "k1", "k2", "k1_s", "k2_s", "integral_limit")
-        _positive(self, "k1_bar", "k2_bar", allow_zero=True)
+        check_triples(self)
+        check_positive(self, "k1", "k2", "k1_s", "k2_s", "integral_limit")
+        check_positive(self, "k1_bar", "k2_bar", allow_zero=True)
 
 
 #: Seed §4 (i): attitude gains.
@@ -231,107 +234,7 @@ SEED_POSITION = HomogeneousLoopGains(
 )
 
 
-@dataclass(frozen=True, slots=True)
-class FnhntsmcGains:
-    """FNHNTSMC + EFESO (seed §3.1-3.3), defaults = seed §4."""
-
-    attitude: HomogeneousLoopGains = SEED_ATTITUDE
-    position: HomogeneousLoopGains = SEED_POSITION
-    gamma1: float = 0.6  # gamma_1 = gamma / (2 - gamma) (Remark 10 / §2.3), §4
-    gamma2: float = 0.75  # gamma_2 = gamma, §4
-    gamma1_bar: float = 1.67  # gammabar_1 = gammabar / (2 - gammabar), §4
-    gamma2_bar: float = 1.25  # gammabar_2 = gammabar, §4
-    alpha: float = 1.2  # reaching law (68), > 1, §4
-    beta: float = 0.8  # reaching law (68), in (0, 1), §4
-    observer_position: EfesoGains = field(default_factory=EfesoGains)
-    observer_attitude: EfesoGains = ATTITUDE_EFESO
-
-    def __post_init__(self) -> None:
-        _in(self, "gamma1", 0.0, 1.0)
-        _in(self, "gamma2", 0.0, 1.0)
-        _in(self, "gamma1_bar", 1.0, 3.0)
-        _in(self, "gamma2_bar", 1.0, 2.0)
-        _in(self, "alpha", 1.0, 3.0)
-        _in(self, "beta", 0.0, 1.0)
-        # homogeneity recurrence with gamma_3 = 1: gamma_1 = gamma_2 / (2 - gamma_2)
-        if abs(self.gamma1 - self.gamma2 / (2.0 - self.gamma2)) > 0.02 * self.gamma1:
-            raise ValueError(
-                f"FnhntsmcGains.gamma1={self.gamma1} violates gamma1 = gamma2/(2-gamma2) (Rem. 10)"
-            )
-        if abs(self.gamma1_bar - self.gamma2_bar / (2.0 - self.gamma2_bar)) > 0.02 * self.gamma1_bar:
-            raise ValueError(
-                f"FnhntsmcGains.gamma1_bar={self.gamma1_bar} violates gamma1_bar = gamma2_bar/(2-gamma2_bar)"
-            )
-
-    @property
-    def gamma(self) -> float:
-        """gamma = gamma_n = gamma_2 (§2.3)."""
-        return self.gamma2
-
-    @property
-    def gamma_bar(self) -> float:
-        """gammabar = gammabar_n = gammabar_2 (Remark 10)."""
-        return self.gamma2_bar
-
-
-@dataclass(frozen=True, slots=True)
-class FiniteTimeGains:
-    """The finite-time law (33) ([59]) in the same sliding-mode structure, no omega, no observer.
-
-    Default gains: the seed's FNHNTSMC k1, k2, k^s (so the comparison isolates omega and the observer).
-    """
-
-    attitude: HomogeneousLoopGains = SEED_ATTITUDE
-    position: HomogeneousLoopGains = SEED_POSITION
-    gamma1: float = 0.6
-    gamma2: float = 0.75
-    alpha: float = 1.2
-    beta: float = 0.8
-
-    def __post_init__(self) -> None:
-        _in(self, "gamma1", 0.0, 1.0)
-        _in(self, "gamma2", 0.0, 1.0)
-        _in(self, "alpha", 1.0, 3.0)
-        _in(self, "beta", 0.0, 1.0)
-
-
-# ----------------------------------------------------------------------------- PID (PX4)
-@dataclass(frozen=True, slots=True)
-class PidGains:
-    """PX4 cascaded PID (FCS 1), defaults = PX4 v1.14 parameter defaults (names in comments).
-
-    Source: PX4-Autopilot ``src/modules/mc_pos_control/PositionControl/PositionControl.cpp``,
-    ``src/modules/mc_att_control/AttitudeControl/AttitudeControl.cpp``,
-    ``src/lib/rate_control/rate_control.cpp`` and their ``*_params.c``.
-    """
-
-    xy_p: float = 0.95  # MPC_XY_P [1/s]
-    z_p: float = 1.0  # MPC_Z_P [1/s]
-    xy_vel_p: float = 1.8  # MPC_XY_VEL_P_ACC [1/s]
-    xy_vel_i: float = 0.4  # MPC_XY_VEL_I_ACC [1/s^2]
-    xy_vel_d: float = 0.2  # MPC_XY_VEL_D_ACC [-]
-    z_vel_p: float = 4.0  # MPC_Z_VEL_P_ACC [1/s]
-    z_vel_i: float = 2.0  # MPC_Z_VEL_I_ACC [1/s^2]
-    z_vel_d: float = 0.0  # MPC_Z_VEL_D_ACC [-]
-    xy_vel_max: float = 12.0  # MPC_XY_VEL_MAX [m/s]
-    z_vel_max_up: float = 3.0  # MPC_Z_VEL_MAX_UP [m/s]
-    z_vel_max_dn: float = 1.5  # MPC_Z_VEL_MAX_DN [m/s]
-    vel_int_limit: float = 9.81  # PX4 clamps the vertical velocity integral at g [m/s^2]
-    vel_deriv_lp_hz: float = 5.0  # MPC_VELD_LP [Hz]: low-pass cutoff of the velocity derivative (D term)
-    att_p: Triple = (6.5, 6.5, 2.8)  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s]
-    rate_p: Triple = (0.15, 0.15, 0.2)  # MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P [s/rad, normalized]
-    rate_i: Triple = (0.2, 0.2, 0.1)  # MC_*RATE_I [1/rad, normalized]
-    rate_d: Triple = (0.003, 0.003, 0.0)  # MC_*RATE_D [s^2/rad, normalized]
-    rate_int_limit: Triple = (0.3, 0.3, 0.3)  # MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM [normalized]
-
-    def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "xy_p", "z_p", "xy_vel_p", "z_vel_p", "xy_vel_max", "z_vel_max_up", "z_vel_max_dn")
-        _positive(self, "vel_int_limit", "vel_deriv_lp_hz", "att_p", "rate_p", "rate_int_limit")
-        _positive(self, "xy_vel_i", "xy_vel_d", "z_vel_i", "z_vel_d", "rate_i", "rate_d", allow_zero=True)
-
-
-# ----------------------------------------------------------------------------- IBSMC / RBSSMC
+# ------------------------------------------------------------ backstepping loops (ibsmc, rbssmc)
 @dataclass(frozen=True, slots=True)
 class BacksteppingLoopGains:
     """One loop of integral backstepping SMC (ref. [21] style): s = e2 + c1 e1 + lam int e1,
@@ -344,115 +247,6 @@ class BacksteppingLoopGains:
     integral_limit: float = 5.0  # [unit s] clip of int e1 (anti-windup), choice
 
     def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "c1", "c2", "integral_limit")
-        _positive(self, "lam", "k_sw", allow_zero=True)
-
-
-@dataclass(frozen=True, slots=True)
-class IbsmcGains:
-    """FCS 2 (ref. [21]): IBSMC on position and attitude. Base values, then tuned (tuning.py)."""
-
-    position: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.5, 0.5, 0.5), k_sw=(0.5, 0.5, 0.5)
-    )
-    attitude: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(2.0, 2.0, 1.0), k_sw=(3.0, 3.0, 1.0)
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class RbssmcGains:
-    """Robust backstepping SMC (ref. [21]), attitude comparisons of §5.1.3 (no integral)."""
-
-    position: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.0, 0.0, 0.0), k_sw=(0.5, 0.5, 0.5)
-    )
-    attitude: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(0.0, 0.0, 0.0), k_sw=(3.0, 3.0, 1.0)
-    )
-
-
-# ----------------------------------------------------------------------------- CNTSMC + CTC
-@dataclass(frozen=True, slots=True)
-class CntsmcLoopGains:
-    """CNTSMC ([59] as summarised by the seed): s = e2 + int(k1 sign^g1 e1 + k2 sign^g2 e2),
-    v = u_n - (eta + T |u_n|) sign(s), u_n = -k1 sign^g1 e1 - k2 sign^g2 e2 + acc_d."""
-
-    k1: Triple
-    k2: Triple
-    eta: Triple  # [unit/s^2]
-    t_gain: Triple  # T [-]
-    gamma1: float = 0.6
-    gamma2: float = 0.75
-    integral_limit: float = 10.0
-
-    def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "k1", "k2", "integral_limit")
-        _positive(self, "eta", "t_gain", allow_zero=True)
-        _in(self, "gamma1", 0.0, 1.0)
-        _in(self, "gamma2", 0.0, 1.0)
-
-
-@dataclass(frozen=True, slots=True)
-class CtcLoopGains:
-    """Continuous twisting algorithm (ref. [14], Torres-Gonzalez, Fridman, Moreno 2015):
-    v = -k1 sign^(1/3)(e1) - k2 sign^(1/2)(e2) + eta, eta' = -k3 sign(e1) - k4 sign(e2),
-    k_i = c_i L^(2/3, 1/2, 1, 1) with c = (7, 5, 2.3, 1.1) and L the disturbance-derivative bound."""
-
-    lipschitz: Triple  # L [rad/s^3]
-    coeffs: tuple[float, float, float, float] = (7.0, 5.0, 2.3, 1.1)
-    eta_limit: float = 100.0  # [rad/s^2] clip of the integral state, choice
-
-    def __post_init__(self) -> None:
-        _positive(self, "lipschitz", "coeffs", "eta_limit")
-        if len(self.lipschitz) != 3 or len(self.coeffs) != 4:
-            raise ValueError("CtcLoopGains.lipschitz needs 3 entries and coeffs 4")
-
-    def k(self, j: int) -> tuple[float, float, float, float]:
-        lj = self.lipschitz[j]
-        c = self.coeffs
-        return (c[0] * lj ** (2 / 3), c[1] * lj**0.5, c[2] * lj, c[3] * lj)
-
-
-@dataclass(frozen=True, slots=True)
-class CntsmcCtcGains:
-    """FCS 3: CNTSMC [59] for position + CTC [14] for attitude. Base values, then tuned."""
-
-    position: CntsmcLoopGains = CntsmcLoopGains(
-        k1=(1.75, 1.75, 3.2), k2=(2.28, 2.28, 1.2), eta=(0.3, 0.3, 0.3), t_gain=(0.05, 0.05, 0.05)
-    )
-    attitude: CtcLoopGains = CtcLoopGains(lipschitz=(4.0, 4.0, 2.0))
-
-
-# ----------------------------------------------------------------------------- RANFTSMC
-@dataclass(frozen=True, slots=True)
-class RanftsmcLoopGains:
-    """Robust adaptive nonsingular fast TSMC (ref. [70] style, NFTSM of Yang & Yang 2011):
-    s = e1 + a sign^g(e1) + b sign^(p/q)(e2), 1 < p/q < 2, g > p/q;
-    v = acc_d - (1/(b p/q)) sign^(2-p/q)(e2)(1 + a g |e1|^(g-1)) - (k_hat + k0) sign(s),
-    k_hat' = mu |s| - leak k_hat (sigma-modification), 0 <= k_hat <= k_max."""
-
-    a: Triple  # [unit^(1-g)]
-    b: Triple  # [unit s^(p/q) / unit^(p/q)]
-    gamma: float = 2.0
-    p_over_q: float = 1.4
-    mu: float = 2.0
-    leak: float = 0.1
-    k_max: float = 20.0
-    k0: float = 0.1
-
-    def __post_init__(self) -> None:
-        _triples(self)
-        _positive(self, "a", "b", "mu", "k_max")
-        _positive(self, "leak", "k0", allow_zero=True)
-        _in(self, "p_over_q", 1.0, 2.0)
-        if not self.gamma > self.p_over_q:
-            raise ValueError(f"RanftsmcLoopGains.gamma={self.gamma} must exceed p_over_q={self.p_over_q}")
-
-
-@dataclass(frozen=True, slots=True)
-class RanftsmcGains:
-    position: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.5, 0.5, 0.5), b=(0.8, 0.8, 0.8), k_max=5.0)
-    attitude: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.2, 0.2, 0.3), b=(0.25, 0.25, 0.35), k_max=30.0)
+        check_triples(self)
+        check_positive(self, "c1", "c2", "integral_limit")
+        check_positive(self, "lam", "k_sw", allow_zero=True)

@@ -8,23 +8,17 @@ procedure (controller/tuning.py) stored in ``controller/tuned_gains.toml``.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from controller.cascade import (
-    CascadeController,
-    CntsmcCtc,
-    FiniteTime,
-    Fnhntsmc,
-    Ibsmc,
-    Pid,
-    Ranftsmc,
-    Rbssmc,
-)
+from controller.cascade import CascadeController
 from controller.gains import CascadeLimits
 from controller.interface import Capability, NominalModel
-from controller.tuning import TUNABLE, gains_from_knobs, load_tuned
+from controller.laws import LAWS
+from controller.tuning import TUNED_PATH
 
 
 class UnknownControllerError(KeyError):
@@ -39,18 +33,54 @@ class Entry:
     gains_origin: str  # "seed §4", "PX4 defaults", "tuned (tuned_gains.toml)"
 
 
-CONTROLLERS: dict[str, Entry] = {
-    c.name: Entry(c, c.description, c.source, origin)
-    for c, origin in (
-        (Fnhntsmc, "seed §4; attitude EFESO (not in the seed) tuned (tuned_gains.toml); position kbar = k"),
-        (FiniteTime, "seed §4 k1, k2, k^s (same as fnhntsmc)"),
-        (Pid, "PX4 v1.14 defaults"),
-        (Ibsmc, "tuned (tuned_gains.toml)"),
-        (CntsmcCtc, "tuned (tuned_gains.toml)"),
-        (Ranftsmc, "tuned (tuned_gains.toml)"),
-        (Rbssmc, "tuned (tuned_gains.toml)"),
-    )
-}
+CONTROLLERS: dict[str, Entry] = {c.name: Entry(c, c.description, c.source, c.gains_origin) for c in LAWS}
+
+#: Laws whose default gains come from the one tuning procedure (they declare a ``tuning_space``).
+TUNABLE: tuple[str, ...] = tuple(c.name for c in LAWS if c.tuning_space is not None)
+
+
+def space_of(name: str) -> dict[str, tuple[float, float]]:
+    """Knob -> (low, high) log-uniform range of law ``name``.
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not tunable.
+    """
+    space = CONTROLLERS[name].cls.tuning_space if name in CONTROLLERS else None
+    if space is None:
+        raise KeyError(f"{name!r} is not tunable; tunable: {', '.join(TUNABLE)}")
+    return dict(space)
+
+
+def base_knobs(name: str) -> dict[str, float]:
+    """All knobs of law ``name`` at 1.0 (= the base gains of its module)."""
+    return {k: 1.0 for k in space_of(name)}
+
+
+def gains_from_knobs(name: str, knobs: Mapping[str, float]) -> Any:
+    """The gains record of law ``name`` at knob values ``knobs`` (the keys of :func:`space_of`).
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not tunable, or a knob is missing.
+    """
+    space_of(name)
+    return CONTROLLERS[name].cls.gains_from_knobs(knobs)
+
+
+def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
+    """Knobs per law from ``tuned_gains.toml`` ({} if the file is absent)."""
+    if not path.exists():
+        return {}
+    with path.open("rb") as fh:
+        data = tomllib.load(fh)
+    return {
+        k: {kk: float(vv) for kk, vv in v.items() if kk in space_of(k)}
+        for k, v in data.items()
+        if k in TUNABLE
+    }
 
 
 def default_gains(name: str) -> Any:

@@ -12,9 +12,9 @@ from collections.abc import Mapping
 import numpy as np
 
 from controller.interface import Capability, NominalModel
-from controller.registry import make_controller
+from controller.registry import TUNABLE, base_knobs, gains_from_knobs, make_controller, space_of
 from controller.simmodel import RigidBodyModel, RigidBodyParams, fly, hover_reference
-from controller.tuning import BUDGET, SEED, TUNABLE, TUNED_PATH, base_knobs, gains_from_knobs, space_of, tune
+from controller.tuning import BUDGET, SEED, TUNED_PATH, tune
 
 
 def tuning_cost(name: str, knobs: Mapping[str, float], t_end_s: float = 12.0, dt_s: float = 0.004) -> float:

@@ -100,9 +100,8 @@ def test_rates_thrust_flight_tracks_the_seed_trajectory_within_a_metre(name: str
 def test_fnhntsmc_runs_the_seed_gains_except_the_tuned_attitude_observer() -> None:
     # the seed gives every fnhntsmc gain except the attitude EFESO: only that record may differ
     # from the seed's defaults, and it must be the one stored by the tuning procedure
-    from controller.gains import FnhntsmcGains
-    from controller.registry import default_gains
-    from controller.tuning import gains_from_knobs, load_tuned
+    from controller.laws.fnhntsmc import FnhntsmcGains
+    from controller.registry import default_gains, gains_from_knobs, load_tuned
 
     knobs = load_tuned()["fnhntsmc"]
     g = default_gains("fnhntsmc")

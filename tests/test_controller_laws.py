@@ -11,8 +11,9 @@ from filterpy.kalman import KalmanFilter
 
 from controller.cascade import CascadeController
 from controller.efeso import Efeso
-from controller.gains import EfesoGains, FnhntsmcGains, HomogeneousLoopGains
+from controller.gains import EfesoGains, HomogeneousLoopGains
 from controller.interface import Capability, Measurement, NominalModel, Reference
+from controller.laws.fnhntsmc import FnhntsmcGains
 from controller.prefilter import PositionPrefilter, PrefilterNoise
 from controller.registry import CONTROLLERS, UnknownControllerError, make_controller
 from controller.simmodel import RigidBodyModel, RigidBodyParams, fly, hover_reference
@@ -174,7 +175,7 @@ def _disturbed_run(name: str, gains: object = None) -> tuple[float, float]:
 
 
 def test_continuous_law_iadu_is_a_fraction_of_sign_based_ibsmc_once_ibsmc_is_robust() -> None:
-    from controller.tuning import gains_from_knobs
+    from controller.registry import gains_from_knobs
 
     robust_ibsmc = gains_from_knobs("ibsmc", {"pos": 1.0, "att": 1.0, "robust": 5.0})  # K = 2.5 > |d|
     iadu_fn, err_fn = _disturbed_run("fnhntsmc")
@@ -295,8 +296,9 @@ def test_gain_validation_names_the_field() -> None:
 
 
 def test_fnhntsmc_tuning_knobs_touch_only_the_attitude_observer() -> None:
-    from controller.gains import ATTITUDE_EFESO, FnhntsmcGains
-    from controller.tuning import base_knobs, gains_from_knobs, space_of
+    from controller.gains import ATTITUDE_EFESO
+    from controller.laws.fnhntsmc import FnhntsmcGains
+    from controller.registry import base_knobs, gains_from_knobs, space_of
 
     assert set(space_of("fnhntsmc")) == {"obs_c", "obs_d"}
     assert gains_from_knobs("fnhntsmc", base_knobs("fnhntsmc")) == FnhntsmcGains()

@@ -7,7 +7,7 @@ import pytest
 
 from controller._kernel import homogeneous_nu_omega
 from controller.bounds import settling_time_bounds, t_r_max, t_x_max
-from controller.gains import FnhntsmcGains
+from controller.laws.fnhntsmc import FnhntsmcGains
 
 G = FnhntsmcGains()
 THRESH = 1e-4  # settled: ||x|| stays below this [state units]

@@ -1,0 +1,132 @@
+"""FNHNTSMC + EFESO, the seed's law: fixed-time non-switching homogeneous NTSMC (§3.1-3.3).
+
+Gains: seed §4; the attitude EFESO, which the seed does not give, comes from the one tuning
+procedure (knobs ``obs_c``, ``obs_d``; ``controller/tuned_gains.toml``). Kernel: ``LAW_FNHNTSMC``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from controller import _kernel as K
+from controller.cascade import CascadeController, LawInfo, homogeneous_rows
+from controller.gains import (
+    ATTITUDE_EFESO,
+    SEED_ATTITUDE,
+    SEED_POSITION,
+    EfesoGains,
+    HomogeneousLoopGains,
+    check_open,
+)
+from controller.interface import FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class FnhntsmcGains:
+    """FNHNTSMC + EFESO (seed §3.1-3.3), defaults = seed §4."""
+
+    attitude: HomogeneousLoopGains = SEED_ATTITUDE
+    position: HomogeneousLoopGains = SEED_POSITION
+    gamma1: float = 0.6  # gamma_1 = gamma / (2 - gamma) (Remark 10 / §2.3), §4
+    gamma2: float = 0.75  # gamma_2 = gamma, §4
+    gamma1_bar: float = 1.67  # gammabar_1 = gammabar / (2 - gammabar), §4
+    gamma2_bar: float = 1.25  # gammabar_2 = gammabar, §4
+    alpha: float = 1.2  # reaching law (68), > 1, §4
+    beta: float = 0.8  # reaching law (68), in (0, 1), §4
+    observer_position: EfesoGains = field(default_factory=EfesoGains)
+    observer_attitude: EfesoGains = ATTITUDE_EFESO
+
+    def __post_init__(self) -> None:
+        check_open(self, "gamma1", 0.0, 1.0)
+        check_open(self, "gamma2", 0.0, 1.0)
+        check_open(self, "gamma1_bar", 1.0, 3.0)
+        check_open(self, "gamma2_bar", 1.0, 2.0)
+        check_open(self, "alpha", 1.0, 3.0)
+        check_open(self, "beta", 0.0, 1.0)
+        # homogeneity recurrence with gamma_3 = 1: gamma_1 = gamma_2 / (2 - gamma_2)
+        if abs(self.gamma1 - self.gamma2 / (2.0 - self.gamma2)) > 0.02 * self.gamma1:
+            raise ValueError(
+                f"FnhntsmcGains.gamma1={self.gamma1} violates gamma1 = gamma2/(2-gamma2) (Rem. 10)"
+            )
+        if abs(self.gamma1_bar - self.gamma2_bar / (2.0 - self.gamma2_bar)) > 0.02 * self.gamma1_bar:
+            raise ValueError(
+                f"FnhntsmcGains.gamma1_bar={self.gamma1_bar} violates gamma1_bar = gamma2_bar/(2-gamma2_bar)"
+            )
+
+    @property
+    def gamma(self) -> float:
+        """gamma = gamma_n = gamma_2 (§2.3)."""
+        return self.gamma2
+
+    @property
+    def gamma_bar(self) -> float:
+        """gammabar = gammabar_n = gammabar_2 (Remark 10)."""
+        return self.gamma2_bar
+
+
+#: FNHNTSMC's knobs: only the attitude EFESO is not given by the seed (§4 gives the position observer).
+FNHNTSMC_SPACE: dict[str, tuple[float, float]] = {"obs_c": (0.25, 4.0), "obs_d": (1.0 / 64.0, 64.0)}
+
+
+def fnhntsmc_attitude_observer(obs_c: float, obs_d: float) -> EfesoGains:
+    """The attitude EFESO at knobs ``obs_c``, ``obs_d`` (both [-], 1.0 = :data:`ATTITUDE_EFESO`).
+
+    Parameters
+    ----------
+    obs_c : float
+        Time scale of the high-power phase relative to the base c = 3: rho_bar_i^theta =
+        (3 obs_c)^i rho_bar_i^xi, rho_bar_i^xi = the seed's §4 (5, 10, 12). Positive.
+    obs_d : float
+        d_bar^theta = 270 obs_d [rad/s^3] (the Lipschitz bound of Assumption 2 for the attitude
+        loop; it sets the fractional-phase gains, §3.3). Positive.
+
+    Returns
+    -------
+    EfesoGains
+        sigma_bar, rho_bar, T_u, error limit etc. as :data:`ATTITUDE_EFESO` (seed §4 where given).
+    """
+    if not (math.isfinite(obs_c) and math.isfinite(obs_d) and obs_c > 0.0 and obs_d > 0.0):
+        raise ValueError(f"obs_c={obs_c!r}, obs_d={obs_d!r} must be finite and > 0")
+    pos = EfesoGains()
+    c = 3.0 * obs_c
+    rb = pos.rho_bar_gains
+    return dataclasses.replace(
+        ATTITUDE_EFESO,
+        d_bar=ATTITUDE_EFESO.d_bar * obs_d,
+        rho_bar_gains=(rb[0] * c, rb[1] * c**2, rb[2] * c**3),
+    )
+
+
+class Fnhntsmc(CascadeController):
+    """FNHNTSMC + EFESO, seed §3.1-3.3: (64)-(68), (71), (73), observers (74)-(76)."""
+
+    info = LawInfo(
+        "fnhntsmc",
+        "Fixed-time non-switching homogeneous NTSMC + EFESO (seed §3.1-3.3, eqs. 64-76)",
+        "seed §3.1-3.3, eqs. (34)-(36), (64)-(68), (71), (73)-(76); gains §4",
+        "seed §4; attitude EFESO (not in the seed) tuned (tuned_gains.toml); position kbar = k",
+    )
+    gains_type = FnhntsmcGains
+    kernel_laws = (K.LAW_FNHNTSMC, K.LAW_FNHNTSMC)
+    tuning_space = FNHNTSMC_SPACE
+
+    def _args(self, g: FnhntsmcGains) -> tuple[float, float, float, float, float, float]:
+        return (g.gamma1, g.gamma2, g.gamma1_bar, g.gamma2_bar, g.alpha, g.beta)
+
+    def pack_position(self, gains: FnhntsmcGains) -> FloatArray:
+        return homogeneous_rows(gains.position, *self._args(gains))
+
+    def pack_attitude(self, gains: FnhntsmcGains) -> FloatArray:
+        return homogeneous_rows(gains.attitude, *self._args(gains))
+
+    def observers(self, gains: FnhntsmcGains) -> tuple[EfesoGains | None, EfesoGains | None]:
+        return gains.observer_position, gains.observer_attitude
+
+    @classmethod
+    def gains_from_knobs(cls, knobs: Mapping[str, float]) -> Any:
+        obs = fnhntsmc_attitude_observer(float(knobs["obs_c"]), float(knobs["obs_d"]))
+        return FnhntsmcGains(observer_attitude=obs)

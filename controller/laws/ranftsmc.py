@@ -1,0 +1,91 @@
+"""Robust adaptive nonsingular fast TSMC (ref. [70]), the attitude comparison of seed §5.1.3.
+
+Gains: base values here, then the one tuning procedure (knobs ``pos``, ``att``, ``robust``).
+Kernel: ``LAW_RANFTSMC``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controller import _kernel as K
+from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo
+from controller.gains import Triple, check_open, check_positive, check_triples
+from controller.interface import FloatArray
+from controller.tuning import BANDWIDTH_SPACE, scale3
+
+
+@dataclass(frozen=True, slots=True)
+class RanftsmcLoopGains:
+    """Robust adaptive nonsingular fast TSMC (ref. [70] style, NFTSM of Yang & Yang 2011):
+    s = e1 + a sign^g(e1) + b sign^(p/q)(e2), 1 < p/q < 2, g > p/q;
+    v = acc_d - (1/(b p/q)) sign^(2-p/q)(e2)(1 + a g |e1|^(g-1)) - (k_hat + k0) sign(s),
+    k_hat' = mu |s| - leak k_hat (sigma-modification), 0 <= k_hat <= k_max."""
+
+    a: Triple  # [unit^(1-g)]
+    b: Triple  # [unit s^(p/q) / unit^(p/q)]
+    gamma: float = 2.0
+    p_over_q: float = 1.4
+    mu: float = 2.0
+    leak: float = 0.1
+    k_max: float = 20.0
+    k0: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_triples(self)
+        check_positive(self, "a", "b", "mu", "k_max")
+        check_positive(self, "leak", "k0", allow_zero=True)
+        check_open(self, "p_over_q", 1.0, 2.0)
+        if not self.gamma > self.p_over_q:
+            raise ValueError(f"RanftsmcLoopGains.gamma={self.gamma} must exceed p_over_q={self.p_over_q}")
+
+
+@dataclass(frozen=True, slots=True)
+class RanftsmcGains:
+    position: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.5, 0.5, 0.5), b=(0.8, 0.8, 0.8), k_max=5.0)
+    attitude: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.2, 0.2, 0.3), b=(0.25, 0.25, 0.35), k_max=30.0)
+
+
+def nftsm_rows(lg: RanftsmcLoopGains) -> FloatArray:
+    r = np.zeros((3, K.PW))
+    for j in range(3):
+        r[j, :8] = (lg.a[j], lg.b[j], lg.gamma, lg.p_over_q, lg.mu, lg.leak, lg.k_max, lg.k0)
+    return r
+
+
+class Ranftsmc(CascadeController):
+    """Robust adaptive nonsingular fast TSMC (ref. [70]), attitude comparison of §5.1.3."""
+
+    info = LawInfo(
+        "ranftsmc",
+        "Robust adaptive nonsingular fast terminal SMC (ref. [70]), seed §5.1.3 / Table 6",
+        "seed §5.1.3, Table 6, ref. [70]",
+        TUNED_ORIGIN,
+    )
+    gains_type = RanftsmcGains
+    kernel_laws = (K.LAW_RANFTSMC, K.LAW_RANFTSMC)
+    tuning_space = BANDWIDTH_SPACE
+
+    def pack_position(self, gains: RanftsmcGains) -> FloatArray:
+        return nftsm_rows(gains.position)
+
+    def pack_attitude(self, gains: RanftsmcGains) -> FloatArray:
+        return nftsm_rows(gains.attitude)
+
+    @classmethod
+    def gains_from_knobs(cls, knobs: Mapping[str, float]) -> Any:
+        cp, ca, r = float(knobs["pos"]), float(knobs["att"]), float(knobs["robust"])
+        b = RanftsmcGains()
+
+        def nf(lg: RanftsmcLoopGains, c: float) -> RanftsmcLoopGains:
+            # s = e1 + a e1^g + b e2^pq : time scale 1/c -> b scaled by c^-pq
+            return dataclasses.replace(
+                lg, b=scale3(lg.b, c ** (-lg.p_over_q)), mu=lg.mu * r, k_max=lg.k_max * r, k0=lg.k0 * r
+            )
+
+        return RanftsmcGains(nf(b.position, cp), nf(b.attitude, ca))
