@@ -18,6 +18,9 @@ from typing import ClassVar, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from specs import seed as seed_table1
+from specs.px4 import MPC_THR_HOVER
+
 FloatArray = NDArray[np.float64]
 
 
@@ -37,11 +40,11 @@ class Capability(enum.Enum):
 class NominalModel:
     """What the controller believes about the vehicle (seed Table 1). Never the truth."""
 
-    mass_kg: float = 1.80
-    inertia_kg_m2: tuple[float, float, float] = (0.0232, 0.0249, 0.0342)
-    gravity_m_s2: float = 9.81
+    mass_kg: float = seed_table1.MASS_KG
+    inertia_kg_m2: tuple[float, float, float] = seed_table1.INERTIA_KG_M2
+    gravity_m_s2: float = seed_table1.GRAVITY_M_S2
     #: Thrust at which the vehicle hovers, as a fraction of max thrust (RATES_THRUST only).
-    hover_thrust_normalized: float = 0.5
+    hover_thrust_normalized: float = MPC_THR_HOVER
 
     def __post_init__(self) -> None:
         if not (0.05 <= self.mass_kg <= 100.0):

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from controller.interface import Capability, Command, FloatArray, Measurement, Reference
+from specs import seed as seed_table1
 
 # state columns: 0:3 position NED [m], 3:6 velocity NED [m/s], 6:9 Euler ZYX [rad], 9:12 body rates [rad/s]
 
@@ -26,11 +27,11 @@ from controller.interface import Capability, Command, FloatArray, Measurement, R
 class RigidBodyParams:
     """True vehicle of the test model (defaults = seed Table 1; the controller may believe otherwise)."""
 
-    mass_kg: float = 1.80
-    inertia_kg_m2: tuple[float, float, float] = (0.0232, 0.0249, 0.0342)
-    gravity_m_s2: float = 9.81
+    mass_kg: float = seed_table1.MASS_KG
+    inertia_kg_m2: tuple[float, float, float] = seed_table1.INERTIA_KG_M2
+    gravity_m_s2: float = seed_table1.GRAVITY_M_S2
     drag_1_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  # k/m of (13) [1/s]
-    max_thrust_n: float = 2.0 * 1.80 * 9.81
+    max_thrust_n: float = 2.0 * seed_table1.MASS_KG * seed_table1.GRAVITY_M_S2
     max_torque_nm: tuple[float, float, float] = (3.97, 3.97, 0.28)
 
 

@@ -14,9 +14,10 @@ from numpy.typing import NDArray
 
 from bus.targets import target_capability
 from metrics.runlog import Event, RunLog
+from specs import seed as seed_table1
 
-_G = 9.81
-_M = 1.80  # kg, seed Table 1
+_G = seed_table1.GRAVITY_M_S2
+_M = seed_table1.MASS_KG
 _CT = 1.1e-5  # N/(rad/s)^2, see dashboards.record.VehicleGeometry
 
 
@@ -80,7 +81,7 @@ def synthetic_runlog(
     euler = _lag(euler_sp, dt, 0.05)
     rates = np.gradient(euler, dt, axis=0)
     thrust = _M * (_G - acc[:, 2]) / (np.cos(euler[:, 0]) * np.cos(euler[:, 1]))
-    torque = np.gradient(rates, dt, axis=0) * np.array([0.0232, 0.0249, 0.0342])
+    torque = np.gradient(rates, dt, axis=0) * np.array(seed_table1.INERTIA_KG_M2)
     # invert seed eq. (9) (X layout, lever l = 0.225 m, c_d = 0.016 c_t m)
     arm, cd = 0.225, 0.016 * _CT
     mix = np.array(

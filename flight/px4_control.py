@@ -20,6 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from specs.px4 import MPC_THR_HOVER
+from specs.seed import GRAVITY_M_S2
+
 FloatArray = NDArray[np.float64]
 
 
@@ -221,8 +224,8 @@ class PositionHold:
     gains : PositionGains
     """
 
-    hover_thrust: float = 0.5
-    gravity_m_s2: float = 9.81
+    hover_thrust: float = MPC_THR_HOVER
+    gravity_m_s2: float = GRAVITY_M_S2
     gains: PositionGains = field(default_factory=PositionGains)
 
     def update(

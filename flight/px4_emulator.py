@@ -43,6 +43,7 @@ from flight.px4_control import (
 )
 from plant.params import nominal
 from plant.quadrotor import Quadrotor
+from specs.px4 import MPC_THR_HOVER
 
 FloatArray = NDArray[np.float64]
 
@@ -91,7 +92,7 @@ class FlightScenario:
     home_lon_deg: float = 8.545594
     home_alt_m: float = 488.0
     #: MPC_THR_HOVER: normalized thrust that hovers the vehicle [-].
-    hover_thrust: float = 0.5
+    hover_thrust: float = MPC_THR_HOVER
     #: If set, arming is refused with "Preflight Fail: <this>" and SYS_STATUS pre-arm bit clear.
     prearm_failure: str | None = None
     #: If set, DO_SET_MODE OFFBOARD is denied with this STATUSTEXT (PX4 mode-requirement failure).

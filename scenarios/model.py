@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from bus.targets import target_capability
-from scenarios.schema import SchemaError, apply_override, describe, load, parse_override, spec
+from scenarios.schema import SchemaError, apply_override, describe, load, parse_override
+from specs import param
 
 SCENARIO_DIR = Path(__file__).parent / "shipped"
 
@@ -27,16 +28,16 @@ Target = Literal["sim", "rig", "flight"]
 
 @dataclass(frozen=True)
 class Rates:
-    physics_hz: float = spec(
+    physics_hz: float = param(
         1000.0, doc="plant integration rate (fixed-step RK4)", unit="Hz", min=100, max=20000
     )
-    controller_hz: float = spec(
+    controller_hz: float = param(
         500.0, doc="control loop rate (zero-order hold between ticks)", unit="Hz", min=10, max=5000
     )
-    position_xy_hz: float = spec(
+    position_xy_hz: float = param(
         10.0, doc="GPS x/y sample rate (held between samples)", unit="Hz", min=0.1, max=5000
     )
-    position_z_hz: float = spec(
+    position_z_hz: float = param(
         50.0, doc="lidar/baro z sample rate (held between samples)", unit="Hz", min=0.1, max=5000
     )
 
@@ -55,9 +56,11 @@ class Rates:
 class Vehicle:
     """Overrides of the true vehicle's parameters (plant.params.QuadrotorParams field names)."""
 
-    mass_kg: float | None = spec(None, doc="true mass override", unit="kg", min=0.2, max=20)
-    inertia_kg_m2: Vec3 | None = spec(None, doc="true Jxx, Jyy, Jzz override", unit="kg m^2", min=1e-4, max=5)
-    motor_time_constant_s: float | None = spec(
+    mass_kg: float | None = param(None, doc="true mass override", unit="kg", min=0.2, max=20)
+    inertia_kg_m2: Vec3 | None = param(
+        None, doc="true Jxx, Jyy, Jzz override", unit="kg m^2", min=1e-4, max=5
+    )
+    motor_time_constant_s: float | None = param(
         None, doc="rotor speed first-order lag", unit="s", min=0.0, max=0.5
     )
 
@@ -66,19 +69,19 @@ class Vehicle:
 class Uncertainty:
     """Seed §4.1.2(a): the true plant differs from the nominal model the controller uses."""
 
-    enabled: bool = spec(False, doc="apply the parametric uncertainty to the true plant")
-    mass_frac: float = spec(0.2, doc="m = m_N (1 + mass_frac)", min=-0.5, max=1.0)
-    inertia_frac: Vec3 = spec((0.3, -0.3, 0.3), doc="J_ii = J_N,ii (1 + frac_i)", min=-0.6, max=1.0)
+    enabled: bool = param(False, doc="apply the parametric uncertainty to the true plant")
+    mass_frac: float = param(0.2, doc="m = m_N (1 + mass_frac)", min=-0.5, max=1.0)
+    inertia_frac: Vec3 = param((0.3, -0.3, 0.3), doc="J_ii = J_N,ii (1 + frac_i)", min=-0.6, max=1.0)
 
 
 @dataclass(frozen=True)
 class Initial:
-    position_ned_m: Vec3 = spec(
+    position_ned_m: Vec3 = param(
         (0.0, 0.0, 0.0), doc="initial position (NED; z = -altitude)", unit="m", min=-1e4, max=1e4
     )
-    velocity_ned_m_s: Vec3 = spec((0.0, 0.0, 0.0), doc="initial velocity", unit="m/s", min=-100, max=100)
-    euler_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="initial roll, pitch, yaw", unit="deg", min=-180, max=180)
-    body_rates_deg_s: Vec3 = spec((0.0, 0.0, 0.0), doc="initial p, q, r", unit="deg/s", min=-2000, max=2000)
+    velocity_ned_m_s: Vec3 = param((0.0, 0.0, 0.0), doc="initial velocity", unit="m/s", min=-100, max=100)
+    euler_deg: Vec3 = param((0.0, 0.0, 0.0), doc="initial roll, pitch, yaw", unit="deg", min=-180, max=180)
+    body_rates_deg_s: Vec3 = param((0.0, 0.0, 0.0), doc="initial p, q, r", unit="deg/s", min=-2000, max=2000)
 
 
 @dataclass(frozen=True)
@@ -87,30 +90,32 @@ class Reference:
     only if left at their defaults (setting one for the wrong kind is an error)."""
 
     kind: Literal["hover", "seed_trajectory", "lissajous", "waypoints", "attitude_sine", "attitude_hold"] = (
-        spec("hover", doc="reference family")
+        param("hover", doc="reference family")
     )
-    position_ned_m: Vec3 = spec(
+    position_ned_m: Vec3 = param(
         (0.0, 0.0, -1.0), doc="hover set-point (kind=hover)", unit="m", min=-1e4, max=1e4
     )
-    yaw_deg: float = spec(0.0, doc="yaw set-point for position references", unit="deg", min=-180, max=180)
+    yaw_deg: float = param(0.0, doc="yaw set-point for position references", unit="deg", min=-180, max=180)
     # lissajous / figure-eight: p_i(t) = offset_i + amplitude_i sin(2 pi f_i t + phase_i)
-    amplitude_m: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous amplitudes (x, y, z)", unit="m", min=0, max=1000)
-    frequency_hz: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous frequencies", unit="Hz", min=0, max=5)
-    phase_deg: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous phases", unit="deg", min=-360, max=360)
-    offset_ned_m: Vec3 = spec((0.0, 0.0, 0.0), doc="lissajous offset", unit="m", min=-1e4, max=1e4)
+    amplitude_m: Vec3 = param(
+        (0.0, 0.0, 0.0), doc="lissajous amplitudes (x, y, z)", unit="m", min=0, max=1000
+    )
+    frequency_hz: Vec3 = param((0.0, 0.0, 0.0), doc="lissajous frequencies", unit="Hz", min=0, max=5)
+    phase_deg: Vec3 = param((0.0, 0.0, 0.0), doc="lissajous phases", unit="deg", min=-360, max=360)
+    offset_ned_m: Vec3 = param((0.0, 0.0, 0.0), doc="lissajous offset", unit="m", min=-1e4, max=1e4)
     # waypoints: rows [t_s, x, y, z], smoothed by a shape-preserving cubic spline (PCHIP, no overshoot)
-    waypoints: tuple[tuple[float, float, float, float], ...] = spec(
+    waypoints: tuple[tuple[float, float, float, float], ...] = param(
         (), doc="waypoints [[t_s, x_m, y_m, z_m], ...] (kind=waypoints), strictly increasing t"
     )
     # attitude references (rig): a_i sin(2 pi f t) or a_i cos(...) per axis, plus hold values
-    attitude_amplitude_deg: Vec3 = spec(
+    attitude_amplitude_deg: Vec3 = param(
         (0.0, 0.0, 0.0), doc="attitude sine amplitudes", unit="deg", min=-60, max=60
     )
-    attitude_frequency_hz: float = spec(0.0, doc="attitude sine frequency f", unit="Hz", min=0, max=5)
-    attitude_wave: tuple[Literal["sin", "cos"], Literal["sin", "cos"], Literal["sin", "cos"]] = spec(
+    attitude_frequency_hz: float = param(0.0, doc="attitude sine frequency f", unit="Hz", min=0, max=5)
+    attitude_wave: tuple[Literal["sin", "cos"], Literal["sin", "cos"], Literal["sin", "cos"]] = param(
         ("sin", "sin", "cos"), doc="per-axis wave of the attitude reference"
     )
-    attitude_hold_deg: Vec3 = spec(
+    attitude_hold_deg: Vec3 = param(
         (0.0, 0.0, 0.0), doc="attitude_hold set-point", unit="deg", min=-60, max=60
     )
 
@@ -119,14 +124,14 @@ class Reference:
 class Dryden:
     """Dryden turbulence (MIL-F-8785C), applied as the seed's §4.2(a) drag force."""
 
-    enabled: bool = spec(False, doc="switch the wind on")
-    start_s: float = spec(
+    enabled: bool = param(False, doc="switch the wind on")
+    start_s: float = param(
         32.0, doc="time the vehicle enters the windy area (seed: 32 s)", unit="s", min=0, max=1e5
     )
-    wind_speed_20ft_m_s: float = spec(
+    wind_speed_20ft_m_s: float = param(
         7.5, doc="wind speed at 6 m (W20) setting the low-altitude intensities", unit="m/s", min=0, max=30
     )
-    mean_wind_ned_m_s: Vec3 = spec(
+    mean_wind_ned_m_s: Vec3 = param(
         (0.0, 0.0, 0.0), doc="steady wind added to the turbulence", unit="m/s", min=-30, max=30
     )
 
@@ -135,28 +140,28 @@ class Dryden:
 class Fan:
     """A fan blowing a directed wind field with turbulence (rig / indoor, seed §5.1.3.2)."""
 
-    enabled: bool = spec(False, doc="switch the fan on")
-    start_s: float = spec(0.0, doc="fan on at", unit="s", min=0, max=1e5)
-    stop_s: float = spec(1e9, doc="fan off at", unit="s", min=0, max=1e9)
-    speed_m_s: float = spec(4.0, doc="mean air speed at the vehicle", unit="m/s", min=0, max=30)
-    direction_ned: Vec3 = spec((1.0, 0.0, 0.0), doc="blowing direction (normalised)", min=-1, max=1)
-    turbulence_intensity: float = spec(0.2, doc="std of speed as a fraction of the mean", min=0, max=2)
+    enabled: bool = param(False, doc="switch the fan on")
+    start_s: float = param(0.0, doc="fan on at", unit="s", min=0, max=1e5)
+    stop_s: float = param(1e9, doc="fan off at", unit="s", min=0, max=1e9)
+    speed_m_s: float = param(4.0, doc="mean air speed at the vehicle", unit="m/s", min=0, max=30)
+    direction_ned: Vec3 = param((1.0, 0.0, 0.0), doc="blowing direction (normalised)", min=-1, max=1)
+    turbulence_intensity: float = param(0.2, doc="std of speed as a fraction of the mean", min=0, max=2)
 
 
 @dataclass(frozen=True)
 class Load:
     """An attached mass (seed §5.1.3.1: 140 g on the front-left arm)."""
 
-    enabled: bool = spec(False, doc="attach the load")
-    mass_kg: float = spec(0.14, doc="load mass", unit="kg", min=0, max=5)
-    position_body_m: Vec3 = spec(
+    enabled: bool = param(False, doc="attach the load")
+    mass_kg: float = param(0.14, doc="load mass", unit="kg", min=0, max=5)
+    position_body_m: Vec3 = param(
         (0.159, -0.159, 0.0),
         doc="load position in body FRD (front-left arm tip of a 0.225 m arm)",
         unit="m",
         min=-2,
         max=2,
     )
-    attach_s: float = spec(0.0, doc="time the load is attached", unit="s", min=0, max=1e5)
+    attach_s: float = param(0.0, doc="time the load is attached", unit="s", min=0, max=1e5)
 
 
 @dataclass(frozen=True)
@@ -170,28 +175,28 @@ class Disturbances:
 class Sensors:
     """Seed §4.1.2(b) measurement models."""
 
-    noise: bool = spec(False, doc="add sensor noise and bias")
-    gyro_bias_rad_s: Vec3 = spec(
+    noise: bool = param(False, doc="add sensor noise and bias")
+    gyro_bias_rad_s: Vec3 = param(
         (0.002, -0.002, 0.001), doc="constant gyro bias zeta_mb", unit="rad/s", min=-1, max=1
     )
-    gyro_noise_rad_s: float = spec(0.005, doc="gyro noise level N_sd", unit="rad/s", min=0, max=1)
-    position_noise_xy_m: float = spec(0.05, doc="GPS deviation xi_e (x, y)", unit="m", min=0, max=10)
-    position_noise_z_m: float = spec(0.02, doc="lidar/baro deviation xi_e (z)", unit="m", min=0, max=10)
-    attitude_noise_rad: float = spec(0.001, doc="attitude estimate noise std", unit="rad", min=0, max=0.5)
-    distribution: Literal["seed_uniform", "gaussian"] = spec(
+    gyro_noise_rad_s: float = param(0.005, doc="gyro noise level N_sd", unit="rad/s", min=0, max=1)
+    position_noise_xy_m: float = param(0.05, doc="GPS deviation xi_e (x, y)", unit="m", min=0, max=10)
+    position_noise_z_m: float = param(0.02, doc="lidar/baro deviation xi_e (z)", unit="m", min=0, max=10)
+    attitude_noise_rad: float = param(0.001, doc="attitude estimate noise std", unit="rad", min=0, max=0.5)
+    distribution: Literal["seed_uniform", "gaussian"] = param(
         "seed_uniform", doc="seed: N_sd*rand() with rand() uniform on (0,1); or zero-mean Gaussian"
     )
 
 
 @dataclass(frozen=True)
 class Prefilter:
-    kind: Literal["none", "kalman"] = spec(
+    kind: Literal["none", "kalman"] = param(
         "none", doc="position pre-filter before the controller (seed §5.2)"
     )
-    process_accel_std_m_s2: float = spec(
+    process_accel_std_m_s2: float = param(
         2.0, doc="Kalman white-acceleration process noise", unit="m/s^2", min=1e-4, max=100
     )
-    accel_aided: bool = spec(
+    accel_aided: bool = param(
         True, doc="predict with the last command's acceleration (as PX4 EKF2 fuses the accelerometer)"
     )
 
@@ -200,38 +205,38 @@ class Prefilter:
 class Limits:
     """Why a run ends early (besides completing)."""
 
-    ground: bool = spec(False, doc="a ground plane at z = 0: touching it while descending is a crash")
-    max_distance_m: float = spec(
+    ground: bool = param(False, doc="a ground plane at z = 0: touching it while descending is a crash")
+    max_distance_m: float = param(
         1e4, doc="diverged when farther than this from the origin", unit="m", min=1, max=1e6
     )
-    max_body_rate_deg_s: float = spec(2000.0, doc="spin too high above this", unit="deg/s", min=10, max=1e5)
+    max_body_rate_deg_s: float = param(2000.0, doc="spin too high above this", unit="deg/s", min=10, max=1e5)
 
 
 @dataclass(frozen=True)
 class Metrics:
-    settling_band: float = spec(
+    settling_band: float = param(
         0.02, doc="settling: error stays within band x initial error (2 %)", min=1e-4, max=0.5
     )
-    settling_abs: float = spec(0.0, doc="absolute floor of the settling band (m or rad)", min=0, max=10)
-    start_s: float = spec(
+    settling_abs: float = param(0.0, doc="absolute floor of the settling band (m or rad)", min=0, max=10)
+    start_s: float = param(
         0.0, doc="metrics (ISE, RMSE, IADU) integrate from this time", unit="s", min=0, max=1e5
     )
 
 
 @dataclass(frozen=True)
 class Scenario:
-    name: str = spec(doc="scenario name (file stem by convention)")
-    description: str = spec(doc="one line: what the experiment is and where it comes from")
-    duration_s: float = spec(doc="simulated duration", unit="s", min=0.01, max=1e5)
-    seed: int = spec(
+    name: str = param(doc="scenario name (file stem by convention)")
+    description: str = param(doc="one line: what the experiment is and where it comes from")
+    duration_s: float = param(doc="simulated duration", unit="s", min=0.01, max=1e5)
+    seed: int = param(
         1, doc="random seed for wind and sensor noise (one Generator per run)", min=0, max=2**63 - 1
     )
-    target: Target = spec(
+    target: Target = param(
         "sim", doc="sim | rig | flight (rig/flight: emulated or real hardware via `bench up`)"
     )
-    controller: str = spec("fnhntsmc", doc="controller used by `bench run` (see `bench controllers`)")
-    controllers: tuple[str, ...] = spec((), doc="controllers compared by `bench compare` by default")
-    seed_table: str = spec("", doc="the seed table this scenario reproduces (e.g. 'table5'), for reports")
+    controller: str = param("fnhntsmc", doc="controller used by `bench run` (see `bench controllers`)")
+    controllers: tuple[str, ...] = param((), doc="controllers compared by `bench compare` by default")
+    seed_table: str = param("", doc="the seed table this scenario reproduces (e.g. 'table5'), for reports")
     rates: Rates = field(default_factory=Rates)
     vehicle: Vehicle = field(default_factory=Vehicle)
     uncertainty: Uncertainty = field(default_factory=Uncertainty)

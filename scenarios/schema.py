@@ -1,9 +1,10 @@
 """Strict loading of nested dataclasses from TOML-like data.
 
 One mechanism for every scenario key: each field's type comes from its annotation, its
-documentation, unit and range from :func:`spec` metadata. Unknown keys, wrong types and
-out-of-range values raise :class:`SchemaError` naming the file, the dotted key and what was
-expected. This is what makes a typo in a scenario a clear error rather than a silent default.
+documentation, unit, range and source from the :func:`specs.param` metadata it is declared
+with. Unknown keys, wrong types and out-of-range values raise :class:`SchemaError` naming the
+file, the dotted key and what was expected. This is what makes a typo in a scenario a clear
+error rather than a silent default.
 """
 
 from __future__ import annotations
@@ -27,22 +28,6 @@ class SchemaError(ValueError):
         self.key = key
         self.problem = problem
         super().__init__(f"{source}: key '{key}': {problem}")
-
-
-def spec(
-    default: Any = MISSING,
-    *,
-    doc: str,
-    unit: str = "",
-    min: float | None = None,  # noqa: A002 - reads naturally in declarations
-    max: float | None = None,  # noqa: A002
-    default_factory: Any = MISSING,
-) -> Any:
-    """Declare a schema field with documentation, unit and an inclusive range."""
-    md = {"doc": doc, "unit": unit, "min": min, "max": max}
-    if default_factory is not MISSING:
-        return dataclasses.field(default_factory=default_factory, metadata=md)
-    return dataclasses.field(default=default, metadata=md)
 
 
 @dataclass(frozen=True)

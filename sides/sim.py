@@ -34,13 +34,14 @@ from scenarios.model import Scenario
 from scenarios.references import ReferenceSamples
 from scenarios.references import sample as sample_reference
 from sides.protocol import ControllerSide, ExitCheck, PlantMeasurement, PlantSide, Truth
+from specs.px4 import MPC_THR_HOVER
 
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 VARY = ("ic", "params", "wind", "seed")
-#: PX4 MPC_THR_HOVER of the emulated autopilot = NominalModel.hover_thrust_normalized default.
-HOVER_THRUST = 0.5
+#: PX4 MPC_THR_HOVER of the emulated autopilot (= NominalModel.hover_thrust_normalized default).
+HOVER_THRUST = MPC_THR_HOVER
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:

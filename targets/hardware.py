@@ -55,6 +55,7 @@ from plant.state import euler_from_quat
 from scenarios.model import Scenario
 from sides.protocol import ExitCheck, PlantMeasurement, PlantSide, Truth
 from sides.sim import _empty_info, true_params
+from specs.px4 import MPC_THR_HOVER
 
 F = NDArray[np.float64]
 T = TypeVar("T")
@@ -462,7 +463,7 @@ class FlightPlantSide(_HardwareSide):
     def _preposition(self, target: F, timeout_s: float = 40.0) -> None:
         """Bench climb law (engineering choice, not a seed law): rates = level PD on a small tilt
         towards the target, thrust = hover + PD on altitude; settled within 0.3 m and 0.3 m/s for 1 s."""
-        hover = 0.5  # MPC_THR_HOVER = NominalModel.hover_thrust_normalized
+        hover = MPC_THR_HOVER  # = NominalModel.hover_thrust_normalized
         t_end = time.monotonic() + timeout_s
         settled_since: float | None = None
         while time.monotonic() < t_end:

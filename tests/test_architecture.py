@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: strictly lower layer; two packages of one layer never import each other.
 LAYERS: dict[str, int] = {
     "bus": 0,  # wire: messages, codec, topics, session configs, the one ExitReason (numpy only)
+    "specs": 0,  # the one field helper, seed Table 1, PX4's shared parameters (standard library)
     "plant": 1,  # pure cores: no zenoh, no clock
     "controller": 1,
     "metrics": 1,
@@ -31,7 +32,7 @@ LAYERS: dict[str, int] = {
     "nodes": 6,  # the Zenoh processes and their transport
     "bench": 7,  # CLI, orchestration, reports
 }
-PURE = ("bus", "plant", "controller", "metrics")
+PURE = ("bus", "specs", "plant", "controller", "metrics")
 FORBIDDEN_IN_PURE = ("zenoh", "rerun", "mavsdk", "pymavlink")
 
 

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_up_rig import ENV, ROOT, bench_up, children, cmdline, wait_for_line
+from test_up_rig import ENV, ROOT, bench_up, children, cmdline, run_report, wait_for_line
 
 pytestmark = [pytest.mark.sockets, pytest.mark.slow]
 #: 100 Hz as on the seed's companion computer (§5.2); MAVSDK telemetry arrives at 50 Hz.
@@ -36,7 +36,7 @@ def test_takeoff_and_hover_track_the_altitude_then_land_and_disarm(tmp_path: Pat
         text=True,
         timeout=150,
     )
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode == 0, run_report(r)
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
     assert rec["exit_reasons"] == ["completed"]
     # stated error: altitude RMSE over the climb to 2 m and the hover below 0.3 m
@@ -78,7 +78,7 @@ def test_seed_outdoor_trajectory_through_mavsdk_completes_within_the_in_process_
         text=True,
         timeout=150,
     )
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode == 0, run_report(r)
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
     assert rec["exit_reasons"] == ["completed"], rec["events"]
     assert any(e["kind"] == "prepositioned" for e in rec["events"])

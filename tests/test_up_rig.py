@@ -20,6 +20,18 @@ def bench_up(out: Path, *args: str) -> list[str]:
     return [sys.executable, "-m", "bench.up", "up", *args, "--out", str(out), "--no-recorder", "--json"]
 
 
+def run_report(r: subprocess.CompletedProcess[str]) -> str:
+    """Why a `bench up --json` run failed: its exit reason, last events and loop figures (stdout),
+    then the tail of stderr, so a rare real-time failure in CI says what happened."""
+    try:
+        d = json.loads(r.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return f"stdout: {r.stdout[-1500:]}\nstderr: {r.stderr[-1500:]}"
+    events = [(round(e["t_s"], 3), e["kind"], e["message"][:120]) for e in d.get("events", [])][-8:]
+    loop = {k: v for k, v in d.get("loop", {}).items() if not isinstance(v, dict | list)}
+    return f"exit {d.get('exit_reason')}; events {events}; loop {loop}; stderr: {r.stderr[-800:]}"
+
+
 def children(pid: int) -> list[int]:
     """Direct children of ``pid`` (from /proc), to find one node process by its own pid."""
     out: list[int] = []
@@ -76,7 +88,7 @@ def test_rig_stabilisation_flies_to_completion_then_disarms(tmp_path: Path) -> N
         text=True,
         timeout=120,
     )
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode == 0, run_report(r)
     obj = json.loads(r.stdout)
     assert obj["loop"]["mode"] == "realtime" and obj["loop"]["hardware"]["target"] == "rig"
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
