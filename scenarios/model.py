@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from bus.targets import target_capability
+from plant.disturbances import DrydenConfig, FanConfig, LoadConfig
 from scenarios.schema import SchemaError, apply_override, describe, load, parse_override
 from specs import param
 
@@ -121,54 +122,12 @@ class Reference:
 
 
 @dataclass(frozen=True)
-class Dryden:
-    """Dryden turbulence (MIL-F-8785C), applied as the seed's §4.2(a) drag force."""
-
-    enabled: bool = param(False, doc="switch the wind on")
-    start_s: float = param(
-        32.0, doc="time the vehicle enters the windy area (seed: 32 s)", unit="s", min=0, max=1e5
-    )
-    wind_speed_20ft_m_s: float = param(
-        7.5, doc="wind speed at 6 m (W20) setting the low-altitude intensities", unit="m/s", min=0, max=30
-    )
-    mean_wind_ned_m_s: Vec3 = param(
-        (0.0, 0.0, 0.0), doc="steady wind added to the turbulence", unit="m/s", min=-30, max=30
-    )
-
-
-@dataclass(frozen=True)
-class Fan:
-    """A fan blowing a directed wind field with turbulence (rig / indoor, seed §5.1.3.2)."""
-
-    enabled: bool = param(False, doc="switch the fan on")
-    start_s: float = param(0.0, doc="fan on at", unit="s", min=0, max=1e5)
-    stop_s: float = param(1e9, doc="fan off at", unit="s", min=0, max=1e9)
-    speed_m_s: float = param(4.0, doc="mean air speed at the vehicle", unit="m/s", min=0, max=30)
-    direction_ned: Vec3 = param((1.0, 0.0, 0.0), doc="blowing direction (normalised)", min=-1, max=1)
-    turbulence_intensity: float = param(0.2, doc="std of speed as a fraction of the mean", min=0, max=2)
-
-
-@dataclass(frozen=True)
-class Load:
-    """An attached mass (seed §5.1.3.1: 140 g on the front-left arm)."""
-
-    enabled: bool = param(False, doc="attach the load")
-    mass_kg: float = param(0.14, doc="load mass", unit="kg", min=0, max=5)
-    position_body_m: Vec3 = param(
-        (0.159, -0.159, 0.0),
-        doc="load position in body FRD (front-left arm tip of a 0.225 m arm)",
-        unit="m",
-        min=-2,
-        max=2,
-    )
-    attach_s: float = param(0.0, doc="time the load is attached", unit="s", min=0, max=1e5)
-
-
-@dataclass(frozen=True)
 class Disturbances:
-    dryden: Dryden = field(default_factory=Dryden)
-    fan: Fan = field(default_factory=Fan)
-    load: Load = field(default_factory=Load)
+    """The plant's own disturbance configs (``plant/disturbances/``): each section is the record."""
+
+    dryden: DrydenConfig = field(default_factory=DrydenConfig)
+    fan: FanConfig = field(default_factory=FanConfig)
+    load: LoadConfig = field(default_factory=LoadConfig)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from controller.registry import make_controller
 from flight.rate_loop import RateLoop
 from metrics.runlog import Event
 from plant import params as pp
-from plant.disturbances import Disturbances, DrydenConfig, FanConfig, LoadConfig
+from plant.disturbances import Disturbances
 from plant.exit import check_exit
 from plant.exit_screen import sanitize_inputs, screen
 from plant.quadrotor import Quadrotor, StepInfo
@@ -103,36 +103,14 @@ class SimPlantSide:
             ]
         self.quads = quads
         d = scenario.disturbances
+        dryden = d.dryden
+        if dryden.altitude_m is None:  # intensities at the vehicle's initial altitude
+            dryden = replace(dryden, altitude_m=max(0.0, -scenario.initial.position_ned_m[2]))
         dist = Disturbances(
             wind_rngs,
-            dryden=(
-                DrydenConfig(
-                    start_s=d.dryden.start_s,
-                    wind_speed_20ft_m_s=d.dryden.wind_speed_20ft_m_s,
-                    altitude_m=max(0.0, -scenario.initial.position_ned_m[2]),
-                    mean_wind_ned_m_s=d.dryden.mean_wind_ned_m_s,
-                )
-                if d.dryden.enabled
-                else None
-            ),
-            fan=(
-                FanConfig(
-                    speed_m_s=d.fan.speed_m_s,
-                    direction_ned=d.fan.direction_ned,
-                    on_s=d.fan.start_s,
-                    off_s=d.fan.stop_s,
-                    turbulence_intensity=d.fan.turbulence_intensity,
-                )
-                if d.fan.enabled
-                else None
-            ),
-            load=(
-                LoadConfig(
-                    mass_kg=d.load.mass_kg, position_body_m=d.load.position_body_m, attach_s=d.load.attach_s
-                )
-                if d.load.enabled
-                else None
-            ),
+            dryden=dryden if dryden.enabled else None,
+            fan=d.fan if d.fan.enabled else None,
+            load=d.load if d.load.enabled else None,
         )
         self.rig = target_capability(scenario.target).sim_model == "gimbal_rig"
         self.plant: Quadrotor | GimbalRig

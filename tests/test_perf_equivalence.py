@@ -43,7 +43,7 @@ def _disturbances(seed: int) -> Disturbances:
     return Disturbances(
         np.random.default_rng(seed),
         dryden=DrydenConfig(start_s=DRYDEN_START_S),
-        fan=FanConfig(on_s=FAN_ON_S, off_s=FAN_OFF_S, spin_up_s=0.005),
+        fan=FanConfig(start_s=FAN_ON_S, stop_s=FAN_OFF_S, spin_up_s=0.005),
         load=LoadConfig(attach_s=LOAD_ATTACH_S),
     )
 
@@ -169,7 +169,7 @@ def test_sensor_samples_are_fresh_and_independent_of_the_input_layout() -> None:
 
 
 def test_disturbance_switches_are_re_evaluated_when_time_goes_back() -> None:
-    dist = Disturbances(np.random.default_rng(1), fan=FanConfig(on_s=1.0, off_s=2.0))
+    dist = Disturbances(np.random.default_rng(1), fan=FanConfig(start_s=1.0, stop_s=2.0))
     dist.bind(1)
     assert dist.prepare(0.5, DT) == []
     assert dist.valid_until_s == 1.0

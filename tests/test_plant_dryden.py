@@ -78,13 +78,20 @@ def test_dryden_statistics_do_not_depend_on_step() -> None:
 
 
 def test_wind_is_zero_before_start_and_on_after() -> None:
-    w = _record(DrydenConfig(start_s=0.5), n=2, steps=20, dt=0.05)
+    w = _record(DrydenConfig(start_s=0.5, mean_wind_ned_m_s=None), n=2, steps=20, dt=0.05)  # log-profile mean
     assert np.all(w[:10] == 0.0)
     assert np.all(np.linalg.norm(w[10:], axis=2) > 1.0)
 
 
 def test_fan_spins_up_blows_along_its_direction_and_stops() -> None:
-    fan = FanConfig(speed_m_s=5.0, direction_ned=(0.0, 2.0, 0.0), on_s=0.0, off_s=10.0, spin_up_s=0.5)
+    fan = FanConfig(
+        speed_m_s=5.0,
+        direction_ned=(0.0, 2.0, 0.0),
+        start_s=0.0,
+        stop_s=10.0,
+        spin_up_s=0.5,
+        turbulence_intensity=0.15,
+    )
     dist = Disturbances(np.random.default_rng(1), fan=fan)
     dist.bind(4)
     w = np.array([dist.advance(k * 0.01, 0.01) for k in range(1500)])

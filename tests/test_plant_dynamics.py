@@ -148,7 +148,7 @@ def _disturbances(rng: object) -> Disturbances:
     return Disturbances(
         rng,  # type: ignore[arg-type]
         dryden=DrydenConfig(start_s=0.01),
-        fan=FanConfig(on_s=0.005, speed_m_s=3.0),
+        fan=FanConfig(start_s=0.005, speed_m_s=3.0),
         load=LoadConfig(attach_s=0.02),
     )
 
