@@ -336,13 +336,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 130
     finally:
         for p in procs.values():
-            p.stop(grace_s=0.5 if failed_early else 10.0 if p.name != "plant" or not hardware else 30.0)
+            p.stop(grace_s=0.5 if failed_early else _STOP_GRACE_S.get((p.name, hardware), 10.0))
             p.close()
         if emulator is not None:  # last: the plant's disarm must reach it
             emulator.stop(grace_s=0.0)
             emulator.close()
         signal.signal(signal.SIGTERM, old_term)
     return _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
+
+
+#: [s, wall] How long a node may take to finish after the run before it is terminated. The
+#: recorder writes the recording's tail and footer at a lower priority (RECORDER_NICE) and its
+#: Rerun flush alone may take up to 30 s on a loaded machine: terminating it earlier loses data.
+#: A hardware plant lands and disarms first.
+_STOP_GRACE_S = {("recorder", False): 60.0, ("recorder", True): 60.0, ("plant", True): 30.0}
 
 
 def _raise_interrupt(*_: object) -> None:

@@ -114,6 +114,9 @@ class PlantNodeConfig:
     peers : tuple of str
         Nodes whose ready queryable is queried before the first tick (causal ordering of their
         subscriptions on the peer links).
+    peer_ready_s : float
+        [s, wall] How long to wait for them. Engineering choice 90 s, as ``bench up
+        --ready-timeout-s``: a peer loading its JIT cache on a loaded machine takes tens of seconds.
     """
 
     mode: str = "lockstep"
@@ -123,6 +126,7 @@ class PlantNodeConfig:
     deadline_frac: float = 0.8
     resend_s: float = 0.05
     peers: tuple[str, ...] = ("controller",)
+    peer_ready_s: float = 90.0
     truth: bool = True
 
     @property
@@ -654,7 +658,7 @@ def _main(  # type: ignore[no-untyped-def]
             if st is not NodeState.RUNNING:
                 _LOG.warning("plant node: not started (state %s)", st.name)
                 return None
-            wait_peers(session, topics, cfg.peers, 30.0)
+            wait_peers(session, topics, cfg.peers, cfg.peer_ready_s)
             if hw_side is not None:
                 try:
                     hw_side.pre_run_steps()
