@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bus.exit import ExitReason
+from specs import check_ranges, param
 
 FloatArray = NDArray[np.float64]
 
@@ -110,34 +111,54 @@ class OffboardEnd(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class SafetyLimits:
-    """The bench-owned envelope of a flight (every field is a hard trip)."""
+    """The bench-owned envelope of a flight (every numeric field is a hard trip)."""
 
-    #: Controller commands older than this (by their ``t_mono``) or missing this long trip [s].
-    command_timeout_s: float = 0.3
-    #: Tilt (angle between body z and vertical) limit [deg].
-    max_tilt_deg: float = 45.0
-    #: Body-rate magnitude limit, measured [deg/s]; commands are clipped to it too.
-    max_rate_deg_s: float = 300.0
-    #: Horizontal geofence radius around the local NED origin (PX4: EKF origin = home) [m].
-    geofence_radius_m: float = 50.0
-    #: Maximum altitude above the local origin [m].
-    geofence_max_altitude_m: float = 30.0
-    #: Minimum battery state of charge [0, 1]; below it trips (and fails preflight).
-    min_battery_fraction: float = 0.2
-    #: What to command on a trip.
-    failsafe_action: FailsafeAction = FailsafeAction.HOLD
+    command_timeout_s: float = param(
+        0.3,
+        doc="controller commands older than this (by their t_mono), or missing this long, trip",
+        unit="s",
+        min=0.02,
+        max=5.0,
+        source="bench choice (PX4 COM_OF_LOSS_T is 1 s)",
+    )
+    max_tilt_deg: float = param(
+        45.0,
+        doc="tilt (body z to vertical) limit",
+        unit="deg",
+        min=5.0,
+        max=90.0,
+        source="PX4 MPC_TILTMAX_AIR",
+    )
+    max_rate_deg_s: float = param(
+        300.0,
+        doc="measured body-rate magnitude limit; commands are clipped to it too",
+        unit="deg/s",
+        min=10.0,
+        max=2000.0,
+        source="bench choice",
+    )
+    geofence_radius_m: float = param(
+        50.0,
+        doc="horizontal geofence radius around the local NED origin (PX4: EKF origin = home)",
+        unit="m",
+        min=0.1,
+        max=1e5,
+        source="bench choice",
+    )
+    geofence_max_altitude_m: float = param(
+        30.0, doc="maximum altitude above the local origin", unit="m", min=0.1, max=1e4, source="bench choice"
+    )
+    min_battery_fraction: float = param(
+        0.2,
+        doc="minimum battery state of charge; below it trips (and fails preflight)",
+        min=0.0,
+        max=0.99,
+        source="bench choice",
+    )
+    failsafe_action: FailsafeAction = param(FailsafeAction.HOLD, doc="what to command on a trip")
 
     def __post_init__(self) -> None:
-        if not (0.02 <= self.command_timeout_s <= 5.0):
-            raise ValueError(f"command_timeout_s={self.command_timeout_s} outside [0.02, 5] s")
-        if not (5.0 <= self.max_tilt_deg <= 90.0):
-            raise ValueError("max_tilt_deg outside [5, 90] deg")
-        if not (10.0 <= self.max_rate_deg_s <= 2000.0):
-            raise ValueError("max_rate_deg_s outside [10, 2000] deg/s")
-        if not (self.geofence_radius_m > 0 and self.geofence_max_altitude_m > 0):
-            raise ValueError("geofence sizes must be > 0")
-        if not (0.0 <= self.min_battery_fraction < 1.0):
-            raise ValueError("min_battery_fraction outside [0, 1)")
+        check_ranges(self)
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bus.exit import ExitReason
+from specs import check_ranges, param
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing, as PX4 speaks it; before mavutil loads
 from pymavlink import mavutil  # noqa: E402
@@ -86,24 +87,46 @@ class CutReason(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class RigLimits:
-    """Controller-independent safety limits of the rig."""
+    """Controller-independent safety limits of the rig (each numeric field a hard trip or bound)."""
 
-    #: |roll|, |pitch| limit [deg] (inside the 30 deg mechanical stops of plant.params.RigParams).
-    max_angle_deg: float = 25.0
-    #: Body-rate magnitude limit [deg/s].
-    max_rate_deg_s: float = 250.0
-    #: Commands older than this zero the motors [s].
-    watchdog_s: float = 0.2
-    #: Thrust ramp after arming: normalized thrust is limited to ``t / ramp_s`` [s].
-    throttle_ramp_s: float = 1.0
-    #: Stream rate requested for ATTITUDE / ATTITUDE_QUATERNION / HIGHRES_IMU [Hz].
-    stream_rate_hz: float = 250.0
+    max_angle_deg: float = param(
+        25.0,
+        doc="|roll|, |pitch| limit (inside the 30 deg mechanical stops of plant.params.RigParams)",
+        unit="deg",
+        min=0.1,
+        max=90.0,
+        source="bench choice",
+    )
+    max_rate_deg_s: float = param(
+        250.0, doc="body-rate magnitude limit", unit="deg/s", min=0.1, max=2000.0, source="bench choice"
+    )
+    watchdog_s: float = param(
+        0.2,
+        doc="commands older than this zero the motors",
+        unit="s",
+        min=0.02,
+        max=5.0,
+        source="bench choice",
+    )
+    throttle_ramp_s: float = param(
+        1.0,
+        doc="thrust ramp after arming: normalized thrust is limited to t / ramp_s",
+        unit="s",
+        min=0.0,
+        max=60.0,
+        source="bench choice",
+    )
+    stream_rate_hz: float = param(
+        250.0,
+        doc="stream rate requested for ATTITUDE / ATTITUDE_QUATERNION / HIGHRES_IMU",
+        unit="Hz",
+        min=1.0,
+        max=1000.0,
+        source="bench choice",
+    )
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.max_angle_deg <= 90.0 and 0.0 < self.max_rate_deg_s <= 2000.0):
-            raise ValueError("envelope limits out of range")
-        if not (0.02 <= self.watchdog_s <= 5.0) or self.throttle_ramp_s < 0.0:
-            raise ValueError("watchdog_s outside [0.02, 5] s or negative ramp")
+        check_ranges(self)
 
 
 class RigAdapter:
