@@ -298,13 +298,14 @@ def keys_markdown() -> str:
         "(a test checks this file is current). Tables are TOML tables (`[rates]`,",
         "`[disturbances.dryden]`, ...); any key can be overridden with `--set key=value`.",
         "",
-        "| key | type | default | unit | range | meaning |",
-        "|---|---|---|---|---|---|",
+        "| key | type | default | unit | range | meaning | source |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in describe(Scenario):
         if r.type == "table":
             continue
         doc = r.doc.replace("|", "\\|")
         typ = r.type.replace("|", "\\|")
-        lines.append(f"| `{r.key}` | {typ} | `{r.default}` | {r.unit} | {r.range} | {doc} |")
+        src = r.source.replace("|", "\\|")
+        lines.append(f"| `{r.key}` | {typ} | `{r.default}` | {r.unit} | {r.range} | {doc} | {src} |")
     return "\n".join(lines) + "\n"

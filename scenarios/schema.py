@@ -17,6 +17,8 @@ import typing
 from dataclasses import MISSING, Field, dataclass
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
+from specs import in_range, range_text
+
 T = TypeVar("T")
 
 
@@ -38,6 +40,7 @@ class FieldDoc:
     unit: str
     range: str
     doc: str
+    source: str = ""
 
 
 def _type_name(tp: Any) -> str:
@@ -61,12 +64,11 @@ def _type_name(tp: Any) -> str:
 
 
 def _check_range(value: float, f: Field[Any], source: str, key: str) -> None:
-    lo, hi = f.metadata.get("min"), f.metadata.get("max")
     unit = f.metadata.get("unit", "")
     if not math.isfinite(value):
         raise SchemaError(source, key, f"must be finite, got {value!r}")
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise SchemaError(source, key, f"{value!r} is out of range [{lo}, {hi}] {unit}".rstrip())
+    if not in_range(value, f.metadata):
+        raise SchemaError(source, key, f"{value!r} is out of range {range_text(f.metadata)} {unit}".rstrip())
 
 
 def _convert(tp: Any, value: Any, source: str, key: str, f: Field[Any] | None) -> Any:
@@ -192,10 +194,17 @@ def describe(cls: type[Any], prefix: str = "") -> list[FieldDoc]:
             default = "(table)" if inner else repr(f.default_factory())
         else:
             default = "required"
-        lo, hi = f.metadata.get("min"), f.metadata.get("max")
-        rng = f"[{lo}, {hi}]" if (lo is not None or hi is not None) else ""
+        md = f.metadata
         out.append(
-            FieldDoc(key, _type_name(tp), default, f.metadata.get("unit", ""), rng, f.metadata.get("doc", ""))
+            FieldDoc(
+                key,
+                _type_name(tp),
+                default,
+                md.get("unit", ""),
+                range_text(md),
+                md.get("doc", ""),
+                md.get("source", ""),
+            )
         )
         for sub in inner:
             out.extend(describe(sub, key))  # type: ignore[arg-type]

@@ -24,11 +24,15 @@ def param(
     min: float | None = None,  # noqa: A002 - reads naturally in declarations
     max: float | None = None,  # noqa: A002
     source: str = "",
+    open_min: bool = False,
+    open_max: bool = False,
     default_factory: Any = MISSING,
 ) -> Any:
-    """Declare a dataclass field with its documentation, unit, inclusive range and source.
+    """Declare a dataclass field with its documentation, unit, range and source.
 
-    ``source`` names the seed equation / table, a reference, or says "bench choice".
+    The range is ``[min, max]``; ``open_min`` / ``open_max`` exclude an end (a gain that must be
+    strictly positive: ``min=0, open_min=True``). ``source`` names the seed equation / table, a
+    reference, or says "bench choice".
 
     Examples
     --------
@@ -39,7 +43,15 @@ def param(
     ...                             source="seed Table 1")
     >>> check_ranges(Arm(0.3))
     """
-    md = {"doc": doc, "unit": unit, "min": min, "max": max, "source": source}
+    md = {
+        "doc": doc,
+        "unit": unit,
+        "min": min,
+        "max": max,
+        "source": source,
+        "open_min": open_min,
+        "open_max": open_max,
+    }
     if default_factory is not MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=md)
     return dataclasses.field(default=default, metadata=md)
@@ -66,8 +78,26 @@ def check_ranges(obj: Any) -> None:
         for v in values:
             if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(float(v)):
                 raise ValueError(f"{owner}.{f.name}={value!r}: not a finite number [{unit}]")
-            if (lo is not None and float(v) < lo) or (hi is not None and float(v) > hi):
-                lo_s = "-inf" if lo is None else f"{lo:g}"
-                hi_s = "inf" if hi is None else f"{hi:g}"
-                where = f"[{lo_s}, {hi_s}] {unit}".rstrip()
+            if not in_range(float(v), f.metadata):
+                where = f"{range_text(f.metadata)} {unit}".rstrip()
                 raise ValueError(f"{owner}.{f.name}={value!r} outside the admissible range {where}")
+
+
+def in_range(x: float, md: Any) -> bool:
+    """``x`` lies in the range of a field's metadata (open or closed ends; no range: True)."""
+    lo, hi = md.get("min"), md.get("max")
+    below = lo is not None and (x <= lo if md.get("open_min") else x < lo)
+    above = hi is not None and (x >= hi if md.get("open_max") else x > hi)
+    return not (below or above)
+
+
+def range_text(md: Any) -> str:
+    """``[lo, hi]``, ``(0, inf)`` etc. of a field's metadata ("" when it has no range)."""
+    lo, hi = md.get("min"), md.get("max")
+    if lo is None and hi is None:
+        return ""
+    left = "(" if lo is None or md.get("open_min") else "["
+    right = ")" if hi is None or md.get("open_max") else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    return f"{left}{lo_s}, {hi_s}{right}"

@@ -18,6 +18,7 @@ from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo, backste
 from controller.gains import BacksteppingLoopGains
 from controller.interface import FloatArray
 from controller.tuning import BANDWIDTH_SPACE, scale_backstepping
+from specs import param
 
 
 class BacksteppingLaw(CascadeController):
@@ -44,11 +45,19 @@ class BacksteppingLaw(CascadeController):
 class IbsmcGains:
     """FCS 2 (ref. [21]): IBSMC on position and attitude. Base values, then tuned (tuning.py)."""
 
-    position: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.5, 0.5, 0.5), k_sw=(0.5, 0.5, 0.5)
+    position: BacksteppingLoopGains = param(
+        BacksteppingLoopGains(
+            c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.5, 0.5, 0.5), k_sw=(0.5, 0.5, 0.5)
+        ),
+        doc="position loop",
+        source="bench base values, then tuned",
     )
-    attitude: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(2.0, 2.0, 1.0), k_sw=(3.0, 3.0, 1.0)
+    attitude: BacksteppingLoopGains = param(
+        BacksteppingLoopGains(
+            c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(2.0, 2.0, 1.0), k_sw=(3.0, 3.0, 1.0)
+        ),
+        doc="attitude loop",
+        source="bench base values, then tuned",
     )
 
 
@@ -70,11 +79,19 @@ class Ibsmc(BacksteppingLaw):
 class RbssmcGains:
     """Robust backstepping SMC (ref. [21]), attitude comparisons of §5.1.3 (no integral)."""
 
-    position: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.0, 0.0, 0.0), k_sw=(0.5, 0.5, 0.5)
+    position: BacksteppingLoopGains = param(
+        BacksteppingLoopGains(
+            c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.0, 0.0, 0.0), k_sw=(0.5, 0.5, 0.5)
+        ),
+        doc="position loop",
+        source="bench base values, then tuned",
     )
-    attitude: BacksteppingLoopGains = BacksteppingLoopGains(
-        c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(0.0, 0.0, 0.0), k_sw=(3.0, 3.0, 1.0)
+    attitude: BacksteppingLoopGains = param(
+        BacksteppingLoopGains(
+            c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(0.0, 0.0, 0.0), k_sw=(3.0, 3.0, 1.0)
+        ),
+        doc="attitude loop",
+        source="bench base values, then tuned",
     )
 
 

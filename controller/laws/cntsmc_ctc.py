@@ -14,9 +14,10 @@ import numpy as np
 
 from controller import _kernel as K
 from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo
-from controller.gains import Triple, check_open, check_positive, check_triples
+from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
 from controller.tuning import BANDWIDTH_SPACE, scale3
+from specs import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,20 +25,19 @@ class CntsmcLoopGains:
     """CNTSMC ([59] as summarised by the seed): s = e2 + int(k1 sign^g1 e1 + k2 sign^g2 e2),
     v = u_n - (eta + T |u_n|) sign(s), u_n = -k1 sign^g1 e1 - k2 sign^g2 e2 + acc_d."""
 
-    k1: Triple
-    k2: Triple
-    eta: Triple  # [unit/s^2]
-    t_gain: Triple  # T [-]
-    gamma1: float = 0.6
-    gamma2: float = 0.75
-    integral_limit: float = 10.0
+    k1: Triple = param(doc="k_1", min=0, open_min=True, source="[59]; base = seed §4 FNHNTSMC k1, tuned")
+    k2: Triple = param(doc="k_2", min=0, open_min=True, source="[59]; base = seed §4 FNHNTSMC k2, tuned")
+    eta: Triple = param(doc="switching gain eta", unit="unit/s^2", min=0, source="[59]; bench base, tuned")
+    t_gain: Triple = param(doc="T of (eta + T |u_n|)", unit="-", min=0, source="[59]; bench base, tuned")
+    gamma1: float = param(0.6, doc="gamma_1", min=0, max=1, open_min=True, open_max=True, source="seed §4")
+    gamma2: float = param(0.75, doc="gamma_2", min=0, max=1, open_min=True, open_max=True, source="seed §4")
+    integral_limit: float = param(
+        10.0, doc="anti-windup clip of the integral", min=0, open_min=True, source="bench choice"
+    )
 
     def __post_init__(self) -> None:
         check_triples(self)
-        check_positive(self, "k1", "k2", "integral_limit")
-        check_positive(self, "eta", "t_gain", allow_zero=True)
-        check_open(self, "gamma1", 0.0, 1.0)
-        check_open(self, "gamma2", 0.0, 1.0)
+        check_ranges(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,12 +46,26 @@ class CtcLoopGains:
     v = -k1 sign^(1/3)(e1) - k2 sign^(1/2)(e2) + eta, eta' = -k3 sign(e1) - k4 sign(e2),
     k_i = c_i L^(2/3, 1/2, 1, 1) with c = (7, 5, 2.3, 1.1) and L the disturbance-derivative bound."""
 
-    lipschitz: Triple  # L [rad/s^3]
-    coeffs: tuple[float, float, float, float] = (7.0, 5.0, 2.3, 1.1)
-    eta_limit: float = 100.0  # [rad/s^2] clip of the integral state, choice
+    lipschitz: Triple = param(
+        doc="L, the disturbance-derivative bound",
+        unit="rad/s^3",
+        min=0,
+        open_min=True,
+        source="bench base, tuned",
+    )
+    coeffs: tuple[float, float, float, float] = param(
+        (7.0, 5.0, 2.3, 1.1),
+        doc="c_1..c_4",
+        min=0,
+        open_min=True,
+        source="[14] (Torres-Gonzalez et al. 2015)",
+    )
+    eta_limit: float = param(
+        100.0, doc="clip of the integral state", unit="rad/s^2", min=0, open_min=True, source="bench choice"
+    )
 
     def __post_init__(self) -> None:
-        check_positive(self, "lipschitz", "coeffs", "eta_limit")
+        check_ranges(self)
         if len(self.lipschitz) != 3 or len(self.coeffs) != 4:
             raise ValueError("CtcLoopGains.lipschitz needs 3 entries and coeffs 4")
 
@@ -65,10 +79,18 @@ class CtcLoopGains:
 class CntsmcCtcGains:
     """FCS 3: CNTSMC [59] for position + CTC [14] for attitude. Base values, then tuned."""
 
-    position: CntsmcLoopGains = CntsmcLoopGains(
-        k1=(1.75, 1.75, 3.2), k2=(2.28, 2.28, 1.2), eta=(0.3, 0.3, 0.3), t_gain=(0.05, 0.05, 0.05)
+    position: CntsmcLoopGains = param(
+        CntsmcLoopGains(
+            k1=(1.75, 1.75, 3.2), k2=(2.28, 2.28, 1.2), eta=(0.3, 0.3, 0.3), t_gain=(0.05, 0.05, 0.05)
+        ),
+        doc="CNTSMC position loop",
+        source="bench base values, then tuned",
     )
-    attitude: CtcLoopGains = CtcLoopGains(lipschitz=(4.0, 4.0, 2.0))
+    attitude: CtcLoopGains = param(
+        CtcLoopGains(lipschitz=(4.0, 4.0, 2.0)),
+        doc="CTC attitude loop",
+        source="bench base values, then tuned",
+    )
 
 
 class CntsmcCtc(CascadeController):

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 from controller import _kernel as K
 from controller.cascade import CascadeController, LawInfo, homogeneous_rows
-from controller.gains import SEED_ATTITUDE, SEED_POSITION, HomogeneousLoopGains, check_open
+from controller.gains import SEED_ATTITUDE, SEED_POSITION, HomogeneousLoopGains
 from controller.interface import FloatArray
+from specs import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
@@ -21,18 +22,25 @@ class FiniteTimeGains:
     Default gains: the seed's FNHNTSMC k1, k2, k^s (so the comparison isolates omega and the observer).
     """
 
-    attitude: HomogeneousLoopGains = SEED_ATTITUDE
-    position: HomogeneousLoopGains = SEED_POSITION
-    gamma1: float = 0.6
-    gamma2: float = 0.75
-    alpha: float = 1.2
-    beta: float = 0.8
+    attitude: HomogeneousLoopGains = param(SEED_ATTITUDE, doc="attitude loop (kbar unused)", source="seed §4")
+    position: HomogeneousLoopGains = param(SEED_POSITION, doc="position loop (kbar unused)", source="seed §4")
+    gamma1: float = param(0.6, doc="gamma_1", min=0, max=1, open_min=True, open_max=True, source="seed §4")
+    gamma2: float = param(0.75, doc="gamma_2", min=0, max=1, open_min=True, open_max=True, source="seed §4")
+    alpha: float = param(
+        1.2, doc="reaching-law exponent > 1", min=1, max=3, open_min=True, open_max=True, source="seed §4"
+    )
+    beta: float = param(
+        0.8,
+        doc="reaching-law exponent in (0, 1)",
+        min=0,
+        max=1,
+        open_min=True,
+        open_max=True,
+        source="seed §4",
+    )
 
     def __post_init__(self) -> None:
-        check_open(self, "gamma1", 0.0, 1.0)
-        check_open(self, "gamma2", 0.0, 1.0)
-        check_open(self, "alpha", 1.0, 3.0)
-        check_open(self, "beta", 0.0, 1.0)
+        check_ranges(self)
 
 
 _ZERO = (0.0, 0.0, 0.0)

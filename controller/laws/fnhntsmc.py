@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from controller import _kernel as K
@@ -20,33 +20,68 @@ from controller.gains import (
     SEED_POSITION,
     EfesoGains,
     HomogeneousLoopGains,
-    check_open,
 )
 from controller.interface import FloatArray
+from specs import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
 class FnhntsmcGains:
     """FNHNTSMC + EFESO (seed §3.1-3.3), defaults = seed §4."""
 
-    attitude: HomogeneousLoopGains = SEED_ATTITUDE
-    position: HomogeneousLoopGains = SEED_POSITION
-    gamma1: float = 0.6  # gamma_1 = gamma / (2 - gamma) (Remark 10 / §2.3), §4
-    gamma2: float = 0.75  # gamma_2 = gamma, §4
-    gamma1_bar: float = 1.67  # gammabar_1 = gammabar / (2 - gammabar), §4
-    gamma2_bar: float = 1.25  # gammabar_2 = gammabar, §4
-    alpha: float = 1.2  # reaching law (68), > 1, §4
-    beta: float = 0.8  # reaching law (68), in (0, 1), §4
-    observer_position: EfesoGains = field(default_factory=EfesoGains)
-    observer_attitude: EfesoGains = ATTITUDE_EFESO
+    attitude: HomogeneousLoopGains = param(SEED_ATTITUDE, doc="attitude loop", source="seed §4 (i)")
+    position: HomogeneousLoopGains = param(
+        SEED_POSITION, doc="position loop (kbar not given: kbar = k)", source="seed §4 (ii)"
+    )
+    gamma1: float = param(
+        0.6,
+        doc="gamma_1 = gamma / (2 - gamma) (Remark 10 / §2.3)",
+        min=0,
+        max=1,
+        open_min=True,
+        open_max=True,
+        source="seed §4",
+    )
+    gamma2: float = param(
+        0.75, doc="gamma_2 = gamma", min=0, max=1, open_min=True, open_max=True, source="seed §4"
+    )
+    gamma1_bar: float = param(
+        1.67,
+        doc="gammabar_1 = gammabar / (2 - gammabar)",
+        min=1,
+        max=3,
+        open_min=True,
+        open_max=True,
+        source="seed §4",
+    )
+    gamma2_bar: float = param(
+        1.25, doc="gammabar_2 = gammabar", min=1, max=2, open_min=True, open_max=True, source="seed §4"
+    )
+    alpha: float = param(
+        1.2,
+        doc="reaching law (68) exponent > 1",
+        min=1,
+        max=3,
+        open_min=True,
+        open_max=True,
+        source="seed §4",
+    )
+    beta: float = param(
+        0.8,
+        doc="reaching law (68) exponent in (0, 1)",
+        min=0,
+        max=1,
+        open_min=True,
+        open_max=True,
+        source="seed §4",
+    )
+    observer_position: EfesoGains = param(doc="position EFESO", source="seed §4", default_factory=EfesoGains)
+    observer_attitude: EfesoGains = param(
+        ATTITUDE_EFESO, doc="attitude EFESO", source="not in the seed: the one tuning procedure"
+    )
 
     def __post_init__(self) -> None:
-        check_open(self, "gamma1", 0.0, 1.0)
-        check_open(self, "gamma2", 0.0, 1.0)
-        check_open(self, "gamma1_bar", 1.0, 3.0)
-        check_open(self, "gamma2_bar", 1.0, 2.0)
-        check_open(self, "alpha", 1.0, 3.0)
-        check_open(self, "beta", 0.0, 1.0)
+        check_ranges(self)
         # homogeneity recurrence with gamma_3 = 1: gamma_1 = gamma_2 / (2 - gamma_2)
         if abs(self.gamma1 - self.gamma2 / (2.0 - self.gamma2)) > 0.02 * self.gamma1:
             raise ValueError(

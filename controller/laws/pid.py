@@ -11,47 +11,126 @@ import numpy as np
 
 from controller import _kernel as K
 from controller.cascade import CascadeController, LawInfo
-from controller.gains import Triple, check_positive, check_triples
+from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
+from specs import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
 class PidGains:
-    """PX4 cascaded PID (FCS 1), defaults = PX4 v1.14 parameter defaults (names in comments).
+    """PX4 cascaded PID (FCS 1), defaults = PX4 v1.14 parameter defaults (names in each source).
 
     Source: PX4-Autopilot ``src/modules/mc_pos_control/PositionControl/PositionControl.cpp``,
     ``src/modules/mc_att_control/AttitudeControl/AttitudeControl.cpp``,
     ``src/lib/rate_control/rate_control.cpp`` and their ``*_params.c``.
     """
 
-    xy_p: float = 0.95  # MPC_XY_P [1/s]
-    z_p: float = 1.0  # MPC_Z_P [1/s]
-    xy_vel_p: float = 1.8  # MPC_XY_VEL_P_ACC [1/s]
-    xy_vel_i: float = 0.4  # MPC_XY_VEL_I_ACC [1/s^2]
-    xy_vel_d: float = 0.2  # MPC_XY_VEL_D_ACC [-]
-    z_vel_p: float = 4.0  # MPC_Z_VEL_P_ACC [1/s]
-    z_vel_i: float = 2.0  # MPC_Z_VEL_I_ACC [1/s^2]
-    z_vel_d: float = 0.0  # MPC_Z_VEL_D_ACC [-]
-    xy_vel_max: float = 12.0  # MPC_XY_VEL_MAX [m/s]
-    z_vel_max_up: float = 3.0  # MPC_Z_VEL_MAX_UP [m/s]
-    z_vel_max_dn: float = 1.5  # MPC_Z_VEL_MAX_DN [m/s]
-    vel_int_limit: float = 9.81  # PX4 clamps the vertical velocity integral at g [m/s^2]
-    vel_deriv_lp_hz: float = 5.0  # MPC_VELD_LP [Hz]: low-pass cutoff of the velocity derivative (D term)
-    att_p: Triple = (6.5, 6.5, 2.8)  # MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s]
-    rate_p: Triple = (0.15, 0.15, 0.2)  # MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P [s/rad, normalized]
-    rate_i: Triple = (0.2, 0.2, 0.1)  # MC_*RATE_I [1/rad, normalized]
-    rate_d: Triple = (0.003, 0.003, 0.0)  # MC_*RATE_D [s^2/rad, normalized]
-    rate_int_limit: Triple = (0.3, 0.3, 0.3)  # MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM [normalized]
+    xy_p: float = param(
+        0.95, doc="horizontal position P gain", unit="1/s", min=0, open_min=True, source="PX4 v1.14 MPC_XY_P"
+    )
+    z_p: float = param(
+        1.0, doc="vertical position P gain", unit="1/s", min=0, open_min=True, source="PX4 v1.14 MPC_Z_P"
+    )
+    xy_vel_p: float = param(
+        1.8,
+        doc="horizontal velocity P gain",
+        unit="1/s",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MPC_XY_VEL_P_ACC",
+    )
+    xy_vel_i: float = param(
+        0.4, doc="horizontal velocity I gain", unit="1/s^2", min=0, source="PX4 v1.14 MPC_XY_VEL_I_ACC"
+    )
+    xy_vel_d: float = param(
+        0.2, doc="horizontal velocity D gain", unit="-", min=0, source="PX4 v1.14 MPC_XY_VEL_D_ACC"
+    )
+    z_vel_p: float = param(
+        4.0,
+        doc="vertical velocity P gain",
+        unit="1/s",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MPC_Z_VEL_P_ACC",
+    )
+    z_vel_i: float = param(
+        2.0, doc="vertical velocity I gain", unit="1/s^2", min=0, source="PX4 v1.14 MPC_Z_VEL_I_ACC"
+    )
+    z_vel_d: float = param(
+        0.0, doc="vertical velocity D gain", unit="-", min=0, source="PX4 v1.14 MPC_Z_VEL_D_ACC"
+    )
+    xy_vel_max: float = param(
+        12.0,
+        doc="horizontal velocity limit",
+        unit="m/s",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MPC_XY_VEL_MAX",
+    )
+    z_vel_max_up: float = param(
+        3.0, doc="climb rate limit", unit="m/s", min=0, open_min=True, source="PX4 v1.14 MPC_Z_VEL_MAX_UP"
+    )
+    z_vel_max_dn: float = param(
+        1.5, doc="descent rate limit", unit="m/s", min=0, open_min=True, source="PX4 v1.14 MPC_Z_VEL_MAX_DN"
+    )
+    vel_int_limit: float = param(
+        9.81,
+        doc="PX4 clamps the vertical velocity integral at g",
+        unit="m/s^2",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 (PositionControl.cpp)",
+    )
+    vel_deriv_lp_hz: float = param(
+        5.0,
+        doc="low-pass cutoff of the velocity derivative (D term)",
+        unit="Hz",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MPC_VELD_LP",
+    )
+    att_p: Triple = param(
+        (6.5, 6.5, 2.8),
+        doc="attitude P gains (roll, pitch, yaw)",
+        unit="1/s",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MC_ROLL_P, MC_PITCH_P, MC_YAW_P",
+    )
+    rate_p: Triple = param(
+        (0.15, 0.15, 0.2),
+        doc="rate P gains (normalized torque)",
+        unit="s/rad, normalized",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MC_ROLLRATE_P, MC_PITCHRATE_P, MC_YAWRATE_P",
+    )
+    rate_i: Triple = param(
+        (0.2, 0.2, 0.1),
+        doc="rate I gains (normalized)",
+        unit="1/rad, normalized",
+        min=0,
+        source="PX4 v1.14 MC_*RATE_I",
+    )
+    rate_d: Triple = param(
+        (0.003, 0.003, 0.0),
+        doc="rate D gains (normalized)",
+        unit="s^2/rad, normalized",
+        min=0,
+        source="PX4 v1.14 MC_*RATE_D",
+    )
+    rate_int_limit: Triple = param(
+        (0.3, 0.3, 0.3),
+        doc="rate integrator limits (normalized)",
+        unit="normalized",
+        min=0,
+        open_min=True,
+        source="PX4 v1.14 MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM",
+    )
 
     def __post_init__(self) -> None:
         check_triples(self)
-        check_positive(
-            self, "xy_p", "z_p", "xy_vel_p", "z_vel_p", "xy_vel_max", "z_vel_max_up", "z_vel_max_dn"
-        )
-        check_positive(self, "vel_int_limit", "vel_deriv_lp_hz", "att_p", "rate_p", "rate_int_limit")
-        check_positive(
-            self, "xy_vel_i", "xy_vel_d", "z_vel_i", "z_vel_d", "rate_i", "rate_d", allow_zero=True
-        )
+        check_ranges(self)
 
 
 class Pid(CascadeController):

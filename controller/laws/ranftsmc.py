@@ -15,9 +15,10 @@ import numpy as np
 
 from controller import _kernel as K
 from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo
-from controller.gains import Triple, check_open, check_positive, check_triples
+from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
 from controller.tuning import BANDWIDTH_SPACE, scale3
+from specs import check_ranges, param
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,28 +28,36 @@ class RanftsmcLoopGains:
     v = acc_d - (1/(b p/q)) sign^(2-p/q)(e2)(1 + a g |e1|^(g-1)) - (k_hat + k0) sign(s),
     k_hat' = mu |s| - leak k_hat (sigma-modification), 0 <= k_hat <= k_max."""
 
-    a: Triple  # [unit^(1-g)]
-    b: Triple  # [unit s^(p/q) / unit^(p/q)]
-    gamma: float = 2.0
-    p_over_q: float = 1.4
-    mu: float = 2.0
-    leak: float = 0.1
-    k_max: float = 20.0
-    k0: float = 0.1
+    a: Triple = param(doc="a", unit="unit^(1-g)", min=0, open_min=True, source="[70]; bench base, tuned")
+    b: Triple = param(doc="b", unit="s^(p/q)", min=0, open_min=True, source="[70]; bench base, tuned")
+    gamma: float = param(2.0, doc="g (> p/q)", min=1, open_min=True, source="[70]; bench choice")
+    p_over_q: float = param(
+        1.4, doc="p/q", min=1, max=2, open_min=True, open_max=True, source="[70]; bench choice"
+    )
+    mu: float = param(2.0, doc="adaptation rate mu", min=0, open_min=True, source="[70]; bench base, tuned")
+    leak: float = param(0.1, doc="sigma-modification leak", min=0, source="bench choice")
+    k_max: float = param(20.0, doc="adaptive gain bound", min=0, open_min=True, source="bench base, tuned")
+    k0: float = param(0.1, doc="fixed switching gain", min=0, source="bench base, tuned")
 
     def __post_init__(self) -> None:
         check_triples(self)
-        check_positive(self, "a", "b", "mu", "k_max")
-        check_positive(self, "leak", "k0", allow_zero=True)
-        check_open(self, "p_over_q", 1.0, 2.0)
+        check_ranges(self)
         if not self.gamma > self.p_over_q:
             raise ValueError(f"RanftsmcLoopGains.gamma={self.gamma} must exceed p_over_q={self.p_over_q}")
 
 
 @dataclass(frozen=True, slots=True)
 class RanftsmcGains:
-    position: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.5, 0.5, 0.5), b=(0.8, 0.8, 0.8), k_max=5.0)
-    attitude: RanftsmcLoopGains = RanftsmcLoopGains(a=(0.2, 0.2, 0.3), b=(0.25, 0.25, 0.35), k_max=30.0)
+    position: RanftsmcLoopGains = param(
+        RanftsmcLoopGains(a=(0.5, 0.5, 0.5), b=(0.8, 0.8, 0.8), k_max=5.0),
+        doc="position loop",
+        source="bench base values, then tuned",
+    )
+    attitude: RanftsmcLoopGains = param(
+        RanftsmcLoopGains(a=(0.2, 0.2, 0.3), b=(0.25, 0.25, 0.35), k_max=30.0),
+        doc="attitude loop",
+        source="bench base values, then tuned",
+    )
 
 
 def nftsm_rows(lg: RanftsmcLoopGains) -> FloatArray:
