@@ -30,16 +30,36 @@ Target = Literal["sim", "rig", "flight"]
 @dataclass(frozen=True)
 class Rates:
     physics_hz: float = param(
-        1000.0, doc="plant integration rate (fixed-step RK4)", unit="Hz", min=100, max=20000
+        1000.0,
+        doc="plant integration rate (fixed-step RK4)",
+        unit="Hz",
+        min=100,
+        max=20000,
+        source="bench choice (RK4 at 1 kHz)",
     )
     controller_hz: float = param(
-        500.0, doc="control loop rate (zero-order hold between ticks)", unit="Hz", min=10, max=5000
+        500.0,
+        doc="control loop rate (zero-order hold between ticks)",
+        unit="Hz",
+        min=10,
+        max=5000,
+        source="bench choice (the seed gives no control rate for §4)",
     )
     position_xy_hz: float = param(
-        10.0, doc="GPS x/y sample rate (held between samples)", unit="Hz", min=0.1, max=5000
+        10.0,
+        doc="GPS x/y sample rate (held between samples)",
+        unit="Hz",
+        min=0.1,
+        max=5000,
+        source="bench choice: 10 Hz GPS (u-blox M8N class); not in the seed §4 PIL runs (#15)",
     )
     position_z_hz: float = param(
-        50.0, doc="lidar/baro z sample rate (held between samples)", unit="Hz", min=0.1, max=5000
+        50.0,
+        doc="lidar/baro z sample rate (held between samples)",
+        unit="Hz",
+        min=0.1,
+        max=5000,
+        source="bench choice: 50 Hz lidar / baro",
     )
 
     def __post_init__(self) -> None:
@@ -71,8 +91,16 @@ class Uncertainty:
     """Seed §4.1.2(a): the true plant differs from the nominal model the controller uses."""
 
     enabled: bool = param(False, doc="apply the parametric uncertainty to the true plant")
-    mass_frac: float = param(0.2, doc="m = m_N (1 + mass_frac)", min=-0.5, max=1.0)
-    inertia_frac: Vec3 = param((0.3, -0.3, 0.3), doc="J_ii = J_N,ii (1 + frac_i)", min=-0.6, max=1.0)
+    mass_frac: float = param(
+        0.2, doc="m = m_N (1 + mass_frac)", min=-0.5, max=1.0, source="seed §4.1.2(a): +20 %"
+    )
+    inertia_frac: Vec3 = param(
+        (0.3, -0.3, 0.3),
+        doc="J_ii = J_N,ii (1 + frac_i)",
+        min=-0.6,
+        max=1.0,
+        source="seed §4.1.2(a): +/-30 %",
+    )
 
 
 @dataclass(frozen=True)
@@ -136,12 +164,45 @@ class Sensors:
 
     noise: bool = param(False, doc="add sensor noise and bias")
     gyro_bias_rad_s: Vec3 = param(
-        (0.002, -0.002, 0.001), doc="constant gyro bias zeta_mb", unit="rad/s", min=-1, max=1
+        (0.002, -0.002, 0.001),
+        doc="constant gyro bias zeta_mb",
+        unit="rad/s",
+        min=-1,
+        max=1,
+        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
     )
-    gyro_noise_rad_s: float = param(0.005, doc="gyro noise level N_sd", unit="rad/s", min=0, max=1)
-    position_noise_xy_m: float = param(0.05, doc="GPS deviation xi_e (x, y)", unit="m", min=0, max=10)
-    position_noise_z_m: float = param(0.02, doc="lidar/baro deviation xi_e (z)", unit="m", min=0, max=10)
-    attitude_noise_rad: float = param(0.001, doc="attitude estimate noise std", unit="rad", min=0, max=0.5)
+    gyro_noise_rad_s: float = param(
+        0.005,
+        doc="gyro noise level N_sd",
+        unit="rad/s",
+        min=0,
+        max=1,
+        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
+    )
+    position_noise_xy_m: float = param(
+        0.05,
+        doc="GPS deviation xi_e (x, y)",
+        unit="m",
+        min=0,
+        max=10,
+        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
+    )
+    position_noise_z_m: float = param(
+        0.02,
+        doc="lidar/baro deviation xi_e (z)",
+        unit="m",
+        min=0,
+        max=10,
+        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
+    )
+    attitude_noise_rad: float = param(
+        0.001,
+        doc="attitude estimate noise std",
+        unit="rad",
+        min=0,
+        max=0.5,
+        source="bench choice (the seed lists none)",
+    )
     distribution: Literal["seed_uniform", "gaussian"] = param(
         "seed_uniform", doc="seed: N_sd*rand() with rand() uniform on (0,1); or zero-mean Gaussian"
     )
@@ -153,7 +214,12 @@ class Prefilter:
         "none", doc="position pre-filter before the controller (seed §5.2)"
     )
     process_accel_std_m_s2: float = param(
-        2.0, doc="Kalman white-acceleration process noise", unit="m/s^2", min=1e-4, max=100
+        2.0,
+        doc="Kalman white-acceleration process noise",
+        unit="m/s^2",
+        min=1e-4,
+        max=100,
+        source="bench choice",
     )
     accel_aided: bool = param(
         True, doc="predict with the last command's acceleration (as PX4 EKF2 fuses the accelerometer)"
@@ -166,15 +232,31 @@ class Limits:
 
     ground: bool = param(False, doc="a ground plane at z = 0: touching it while descending is a crash")
     max_distance_m: float = param(
-        1e4, doc="diverged when farther than this from the origin", unit="m", min=1, max=1e6
+        1e4,
+        doc="diverged when farther than this from the origin",
+        unit="m",
+        min=1,
+        max=1e6,
+        source="bench choice",
     )
-    max_body_rate_deg_s: float = param(2000.0, doc="spin too high above this", unit="deg/s", min=10, max=1e5)
+    max_body_rate_deg_s: float = param(
+        2000.0,
+        doc="spin too high above this",
+        unit="deg/s",
+        min=10,
+        max=1e5,
+        source="bench choice (well above PX4 MC_*RATE_MAX)",
+    )
 
 
 @dataclass(frozen=True)
 class Metrics:
     settling_band: float = param(
-        0.02, doc="settling: error stays within band x initial error (2 %)", min=1e-4, max=0.5
+        0.02,
+        doc="settling: error stays within band x initial error (2 %)",
+        min=1e-4,
+        max=0.5,
+        source="2 % band, the usual settling-time definition (seed Tables 2-3)",
     )
     settling_abs: float = param(0.0, doc="absolute floor of the settling band (m or rad)", min=0, max=10)
     start_s: float = param(
