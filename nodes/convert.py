@@ -128,7 +128,8 @@ def command_from_msgs(
 
 def _nan_ok(v: F) -> tuple[float, float, float]:
     """Telemetry vector: NaN allowed, infinities become NaN (the codec refuses them)."""
-    return tuple(float(x) if math.isfinite(x) else math.nan for x in v[:3])  # type: ignore[return-value]
+    a, b, c = (float(x) if math.isfinite(x) else math.nan for x in v[:3])
+    return (a, b, c)
 
 
 def observer_msg(seq: int, tick: int, t_s: float, cmd: Command) -> ObserverMsg:
@@ -187,5 +188,5 @@ def command_limits(
     """
     return CommandLimits(
         max_thrust_n=margin * max_thrust_n,
-        max_torque_nm=tuple(margin * t for t in max_torque_nm),  # type: ignore[arg-type]
+        max_torque_nm=(margin * max_torque_nm[0], margin * max_torque_nm[1], margin * max_torque_nm[2]),
     )

@@ -77,8 +77,9 @@ from nodes.transport import (
 from plant import params as pp
 from scenarios.model import Scenario, load_scenario
 from scenarios.references import sample as sample_reference
-from sides.paced import PacedSimPlantSide, Pacer
-from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
+from sides.paced import PacedSimPlantSide
+from sides.pacing import Pacer
+from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
 from sides.sim import HOVER_THRUST
 from targets.hardware import HardwareConfig, HardwareError
@@ -185,7 +186,7 @@ class RemoteControllerSide:
         scenario: Scenario,
         session: zenoh.Session,
         topics: VehicleTopics,
-        plant: PacedSimPlantSide,
+        plant: HostedPlantSide,
         control: NodeControl,
         cfg: PlantNodeConfig,
         events: EventPublisher,
@@ -279,18 +280,19 @@ class RemoteControllerSide:
         if not self.cfg.truth:
             return None
         x = self.plant.truth()
-        info = self.plant._last_info
+        info = self.plant.last_info
         t3 = _t3
         z3 = (0.0, 0.0, 0.0)
         vals = (x.position[0], x.velocity[0], x.euler[0], x.rates[0], x.rotors[0])
         if not all(np.isfinite(v).all() for v in vals):
             return None
+        r = x.rotors[0]
         return TruthState(
             position_ned_m=t3(x.position[0]),
             velocity_ned_m_s=t3(x.velocity[0]),
             euler_rad=t3(x.euler[0]),
             body_rates_rad_s=t3(x.rates[0]),
-            rotor_speed_rad_s=tuple(float(w) for w in x.rotors[0]),  # type: ignore[arg-type]
+            rotor_speed_rad_s=(float(r[0]), float(r[1]), float(r[2]), float(r[3])),
             rotor_saturated=bool(info.saturated[0]) if info is not None else False,
             wind_ned_m_s=t3(info.wind_ned_m_s[0]) if info is not None else z3,
             disturbance_position_m_s2=t3(info.disturbance_accel_ned_m_s2[0]) if info is not None else z3,
@@ -569,7 +571,7 @@ def main(
     out: Path | None = None,
     start_timeout_s: float = 120.0,
     autostart: bool = False,
-    hardware: Any = None,
+    hardware: HardwareConfig | None = None,
 ) -> RunOutcome | None:
     """Serve one run of ``scenario`` as the plant node; return its outcome (None if never started).
 
@@ -606,7 +608,7 @@ def main(
         if problem is not None:
             raise ValueError(problem)
         try:
-            hw_side = entry.side(scenario, hardware, pacer)
+            hw_side = entry.hardware_side(scenario, hardware, pacer)
         except HardwareError as exc:
             _plant_error(out, "connect", str(exc))
             raise
@@ -625,12 +627,24 @@ def _plant_error(out: Path | None, stage: str, message: str) -> None:
         write_json(Path(out) / "plant_error.json", {"stage": stage, "error": message})
 
 
-def _main(  # type: ignore[no-untyped-def]
-    conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, hw_side
+def _main(
+    conf: zenoh.Config,
+    scenario: Scenario,
+    controller: str | None,
+    vehicle: str,
+    node: str,
+    cfg: PlantNodeConfig,
+    out: Path | None,
+    start_timeout_s: float,
+    autostart: bool,
+    hw_side: HardwarePlantSide | None,
 ) -> RunOutcome | None:
     topics = VehicleTopics(vehicle)
-    pacer = hw_side.pacer if hw_side is not None else (Pacer() if cfg.mode == "realtime" else None)
-    plant = hw_side if hw_side is not None else PacedSimPlantSide(scenario, pacer)
+    plant: HostedPlantSide
+    if hw_side is not None:
+        plant = hw_side
+    else:
+        plant = target_entry("sim").side(scenario, Pacer() if cfg.mode == "realtime" else None)
     name = controller or scenario.controller
     with zenoh.open(conf) as session:
         control = NodeControl(

@@ -1,46 +1,19 @@
 """The simulated plant side as the plant node hosts it: paced by the wall clock, ended by the node.
 
-:class:`Pacer` holds run time ``t`` to the wall clock (sleep, then spin the last 200 us);
-:class:`PacedSimPlantSide` is :class:`~sides.sim.SimPlantSide` plus the pacer and the node's own
-end reasons (watchdog, stopped, killed), which ``check_exit`` reports after the physics' own.
+:class:`PacedSimPlantSide` is :class:`~sides.sim.SimPlantSide` plus the wall-clock
+:class:`~sides.pacing.Pacer` and the node's own end reasons (watchdog, stopped, killed), which
+``check_exit`` reports after the physics' own.
 """
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 
 from bus.exit import ExitReason
 from scenarios.model import Scenario
+from sides.pacing import Pacer
 from sides.protocol import ExitCheck, PlantMeasurement
 from sides.sim import SimPlantSide
-
-
-class Pacer:
-    """Wall-clock pacing of run time ``t`` [s]: sleep, then spin for the last ``spin_s``."""
-
-    def __init__(self, spin_s: float = 200e-6) -> None:
-        self.spin_s = spin_s
-        self.t0: float | None = None
-
-    def target(self, t_s: float) -> float:
-        assert self.t0 is not None
-        return self.t0 + t_s
-
-    def wait(self, t_s: float) -> float:
-        """Block until ``t0 + t_s`` (the first call sets ``t0``); return the lateness [s]."""
-        now = time.perf_counter()
-        if self.t0 is None:
-            self.t0 = now - t_s
-            return 0.0
-        goal = self.t0 + t_s
-        rest = goal - now - self.spin_s
-        if rest > 0:
-            time.sleep(rest)
-        while time.perf_counter() < goal:
-            pass
-        return time.perf_counter() - goal
 
 
 class PacedSimPlantSide(SimPlantSide):

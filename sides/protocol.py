@@ -10,8 +10,9 @@ these Protocols under ``mypy``; nothing else is assumed of them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +22,7 @@ from metrics.runlog import Event
 from plant.params import QuadrotorParams
 from plant.quadrotor import StepInfo
 from scenarios.references import ReferenceSamples
+from sides.pacing import Pacer
 
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
@@ -115,6 +117,10 @@ class HostedPlantSide(PlantSide, Protocol):
     quads: list[QuadrotorParams]
     #: Set by the node to end the run for its own reasons (watchdog, stopped, killed).
     end_reason: str | None
+    #: Paces ``measure`` by the wall clock (None: lockstep).
+    pacer: Pacer | None
+    #: What the last ``actuate`` reported (None before the first tick).
+    last_info: StepInfo | None
 
     def truth(self) -> Truth:
         """The true state (simulation) or the best-known one (hardware telemetry)."""
@@ -122,4 +128,39 @@ class HostedPlantSide(PlantSide, Protocol):
 
     def close(self) -> None:
         """Release the link (hardware: failsafe if still flying, disarm); the simulation holds none."""
+        ...
+
+
+class HardwarePlantSide(HostedPlantSide, Protocol):
+    """A hosted plant side on real (or emulated) hardware: a link, arming, operator steps, a landing."""
+
+    #: Called with (step kind, text) when a scripted operator step is due (None: no operator).
+    prompt: Callable[[str, str], None] | None
+
+    def pre_run_steps(self, timeout_s: float = 600.0) -> None:
+        """Operator steps due before the run (e.g. mount the load), confirmed or timed out."""
+        ...
+
+    def confirm_step(self, kind: str) -> bool:
+        """The operator confirmed step ``kind``; False if none of that kind was pending."""
+        ...
+
+    def arm(self) -> None:
+        """Arm and enter the controlled mode (offboard); raises when the vehicle refuses."""
+        ...
+
+    def finish(self) -> None:
+        """After the run: land / disarm as the target does."""
+        ...
+
+    def link_stats(self, wall_s: float) -> dict[str, Any]:
+        """Command and telemetry rates over the run [Hz] (the outcome's ``loop.hardware``)."""
+        ...
+
+    def on_failsafe(self, t_s: float, why: str) -> None:
+        """The node's watchdog fired: the target's own failsafe now."""
+        ...
+
+    def on_operator_end(self, t_s: float, killed: bool) -> None:
+        """The operator stopped (or killed) the run."""
         ...

@@ -93,13 +93,10 @@ class SimPlantSide:
         quad = true_params(scenario)
         quads = [quad] * n
         if vary == "params":
+            fracs = [(float(var_rng.uniform(-0.2, 0.2)), var_rng.uniform(-0.3, 0.3, 3)) for _ in range(n)]
             quads = [
-                pp.with_uncertainty(
-                    quad,
-                    mass_frac=float(var_rng.uniform(-0.2, 0.2)),
-                    inertia_frac=tuple(float(x) for x in var_rng.uniform(-0.3, 0.3, 3)),  # type: ignore[arg-type]
-                )
-                for _ in range(n)
+                pp.with_uncertainty(quad, mass_frac=m, inertia_frac=(float(f[0]), float(f[1]), float(f[2])))
+                for m, f in fracs
             ]
         self.quads = quads
         d = scenario.disturbances
@@ -167,7 +164,7 @@ class SimPlantSide:
         self._joint = (
             (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
         )
-        self._last_info: StepInfo | None = None
+        self.last_info: StepInfo | None = None
         self._no_exit = ExitCheck(np.zeros(n, dtype=bool), [""] * n)
         self._nan3 = np.full((n, 3), np.nan)
         self._nan3.flags.writeable = False
@@ -204,7 +201,7 @@ class SimPlantSide:
         """Validate ``cmd`` and hold it for one control period (``advance=False``: last tick)."""
         u = self.plant_input(cmd)
         if not advance:
-            return self._last_info if self._last_info is not None else _empty_info(self.n)
+            return self.last_info if self.last_info is not None else _empty_info(self.n)
         info: StepInfo
         if self.autopilot is None:  # torque-commanded: the jitted multi-step path
             info = self.plant.step_many(t_s, self.dt_physics, u, self.steps_per_tick)
@@ -225,7 +222,7 @@ class SimPlantSide:
         if info.saturated[0] and not self._saturating[0]:
             self.events.append(Event(t_s, "saturation", "rotor saturation began (vehicle 0)"))
         self._saturating = info.saturated
-        self._last_info = info
+        self.last_info = info
         return info
 
     def truth(self) -> Truth:

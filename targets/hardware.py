@@ -159,7 +159,7 @@ class _HardwareSide:
         self.rejected_commands = 0
         self.end_reason: str | None = None
         self.plant = _TelemetryState()
-        self._last_info: StepInfo | None = None
+        self.last_info: StepInfo | None = None
         self._info = _empty_info(1)
         self._alive = True
         self._t = 0.0

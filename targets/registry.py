@@ -22,26 +22,30 @@ from flight.mavlink_vehicle import LinkConfig
 from flight.px4_emulator import FlightScenario, Px4Emulator
 from gimbal_rig.emulator import RigEmulator
 from scenarios.model import Scenario
-from sides.paced import PacedSimPlantSide, Pacer
-from sides.protocol import HostedPlantSide
+from sides.paced import PacedSimPlantSide
+from sides.pacing import Pacer
+from sides.protocol import HardwarePlantSide, HostedPlantSide
 from sides.sim import SimPlantSide
 from targets.hardware import FlightPlantSide, HardwareConfig, HardwareError, RigPlantSide
 
-SideFactory = Callable[[Scenario, HardwareConfig | None, Pacer | None], HostedPlantSide]
+SideFactory = Callable[[Scenario, Pacer | None], HostedPlantSide]
+HardwareSideFactory = Callable[[Scenario, HardwareConfig, Pacer | None], HardwarePlantSide]
 EmulatorFactory = Callable[[Scenario, int, Mapping[str, str]], Any]
 
 
 @dataclass(frozen=True)
 class TargetEntry:
-    """One plant the plant node can host."""
+    """One plant the plant node can host: the simulation (any scenario) or one hardware target."""
 
     target: Target
     #: The simulation clock may step it (False: real hardware, real time only).
     lockstep: bool
-    #: Builds its plant side; hardware sides need a :class:`HardwareConfig` (the link).
-    make_side: SideFactory
-    #: Hardware only: its MAVLink emulator, how the adapter reaches it on a loopback UDP port, and
-    #: the faults (``prearm``, ``offboard``) the emulator can be told to inject.
+    #: Simulation: builds the (paced) simulated side of any scenario.
+    make_side: SideFactory | None = None
+    #: Hardware: builds its plant side on a link (:class:`HardwareConfig`), its MAVLink emulator,
+    #: how the adapter reaches the emulator on a loopback UDP port, and the faults (``prearm``,
+    #: ``offboard``) the emulator can be told to inject.
+    make_hardware_side: HardwareSideFactory | None = None
     emulator: EmulatorFactory | None = None
     emulator_url: Callable[[int], str] | None = None
     emulator_faults: frozenset[str] = frozenset()
@@ -56,7 +60,7 @@ class TargetEntry:
 
     @property
     def hardware(self) -> bool:
-        return self.emulator is not None
+        return self.make_hardware_side is not None
 
     def problem(self, scenario: Scenario, *, realtime: bool) -> str | None:
         """Why this target cannot fly ``scenario`` (None: it can)."""
@@ -66,35 +70,31 @@ class TargetEntry:
             return f"target {self.name} runs in real time only (lockstep cannot pause {self.capability.noun})"
         return None
 
-    def side(self, scenario: Scenario, hw: HardwareConfig | None, pacer: Pacer | None) -> HostedPlantSide:
-        """The plant side for ``scenario``; a hardware target flies only scenarios written for it.
+    def side(self, scenario: Scenario, pacer: Pacer | None) -> HostedPlantSide:
+        """The simulated side of ``scenario`` (paced by ``pacer`` in real time)."""
+        if self.make_side is None:
+            raise HardwareError(f"target {self.name} is hardware: it needs a link (hardware_side)")
+        return self.make_side(scenario, pacer)
+
+    def hardware_side(self, scenario: Scenario, hw: HardwareConfig, pacer: Pacer | None) -> HardwarePlantSide:
+        """The hardware side for ``scenario`` on link ``hw``; only scenarios written for this target.
 
         Raises
         ------
         HardwareError
-            A hardware target without a link, or a scenario written for another target.
+            Not a hardware target, a scenario written for another target, lockstep asked for, or
+            the link / preflight failed.
         """
+        if self.make_hardware_side is None:
+            raise HardwareError(f"target {self.name} has no hardware side")
         problem = self.problem(scenario, realtime=pacer is not None)
         if problem is not None:
             raise HardwareError(problem)
-        if self.hardware:
-            if hw is None:
-                raise HardwareError(f"target {self.name} needs a link (--mavlink URL or --emulate)")
-        return self.make_side(scenario, hw, pacer)
+        return self.make_hardware_side(scenario, hw, pacer)
 
 
-def _sim_side(scenario: Scenario, hw: HardwareConfig | None, pacer: Pacer | None) -> HostedPlantSide:
+def _sim_side(scenario: Scenario, pacer: Pacer | None) -> HostedPlantSide:
     return PacedSimPlantSide(scenario, pacer)
-
-
-def _rig_side(scenario: Scenario, hw: HardwareConfig | None, pacer: Pacer | None) -> HostedPlantSide:
-    assert hw is not None
-    return RigPlantSide(scenario, hw, pacer)
-
-
-def _flight_side(scenario: Scenario, hw: HardwareConfig | None, pacer: Pacer | None) -> HostedPlantSide:
-    assert hw is not None
-    return FlightPlantSide(scenario, hw, pacer)
 
 
 def rig_emulator(scenario: Scenario, port: int, faults: Mapping[str, str]) -> RigEmulator:
@@ -137,14 +137,14 @@ REGISTRY: dict[str, TargetEntry] = {
         TargetEntry(
             Target.RIG,
             lockstep=False,
-            make_side=_rig_side,
+            make_hardware_side=RigPlantSide,
             emulator=rig_emulator,
             emulator_url=lambda port: f"udpin:127.0.0.1:{port}",  # pymavlink URL
         ),
         TargetEntry(
             Target.FLIGHT,
             lockstep=False,
-            make_side=_flight_side,
+            make_hardware_side=FlightPlantSide,
             emulator=flight_emulator,
             emulator_url=lambda port: f"udpin://127.0.0.1:{port}",  # MAVSDK URL
             emulator_faults=frozenset({"prearm", "offboard"}),
@@ -161,7 +161,7 @@ def target_entry(name: str) -> TargetEntry:
         raise ValueError(f"unknown target {name!r} (known: {', '.join(REGISTRY)})") from None
 
 
-if TYPE_CHECKING:  # mypy checks that every hosted side satisfies the node's Protocol
+if TYPE_CHECKING:  # mypy checks that every hosted side satisfies the node's Protocols
     _sim: type[HostedPlantSide] = PacedSimPlantSide
-    _rig: type[HostedPlantSide] = RigPlantSide
-    _flight: type[HostedPlantSide] = FlightPlantSide
+    _rig: type[HardwarePlantSide] = RigPlantSide
+    _flight: type[HardwarePlantSide] = FlightPlantSide
