@@ -7,8 +7,8 @@
 * Euler angles: from the true quaternion plus small zero-mean Gaussian noise. The
   attitude estimator (EKF) of the autopilot is *not* modelled.
 
-The seed's ``rand()`` is uniform on (0, 1), i.e. biased (mean 1/2); ``noise="seed_uniform"``
-implements it as stated, ``noise="gaussian"`` uses zero-mean unit-variance normals instead.
+The seed's ``rand()`` is uniform on (0, 1), i.e. biased (mean 1/2); ``distribution="seed_uniform"``
+implements it as stated, ``"gaussian"`` uses zero-mean unit-variance normals instead.
 """
 
 from __future__ import annotations
@@ -25,6 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 from plant import _kernels as K
 from plant._rng import seed_states, vehicle_generators
 from plant.state import STATE_DIM
+from specs import check_ranges, param
+
+Vec3 = tuple[float, float, float]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -33,54 +36,66 @@ _F8 = np.dtype(np.float64)
 
 @dataclass(frozen=True, slots=True)
 class SensorConfig:
-    """Parameters of the measurement models (seed Sec. 4.1.2(b); values are engineering choices).
+    """The measurement models of seed §4.1.2(b). ``[sensors]`` of a scenario is this record.
 
-    Parameters
-    ----------
-    gyro_bias_rad_s : tuple of 3 float
-        zeta_mb, constant gyro bias [rad/s] (MEMS gyro after calibration, ~0.1-0.3 deg/s).
-    gyro_noise_sd_rad_s : float
-        N_sd [rad/s] (MEMS gyro at 1 kHz, ~0.3-0.6 deg/s).
-    euler_noise_sd_rad : float
-        Std of the Gaussian noise on Euler angles [rad] (~0.1 deg, attitude estimator output).
-    position_error_xy_m : float
-        xi_e of the GPS horizontal position [m].
-    position_error_z_m : float
-        xi_e of the barometer/lidar altitude [m].
-    position_xy_rate_hz : float
-        GPS rate [Hz] (sample-and-hold between samples).
-    position_z_rate_hz : float
-        Barometer/lidar rate [Hz].
-    noise : {"seed_uniform", "gaussian"}
-        Distribution of ``rand()`` for gyro and position noise.
+    The seed gives the models (b.1 gyro: bias + N_sd rand(); b.2 GPS / barometer: rand() xi_e) but
+    no values; the defaults are engineering choices for a MEMS gyro and an M8N GPS with a lidar.
+    With ``noise`` off the sensors are ideal (sample-and-hold only) and draw the same variates.
     """
 
-    gyro_bias_rad_s: tuple[float, float, float] = (0.003, -0.002, 0.001)
-    gyro_noise_sd_rad_s: float = 0.005
-    euler_noise_sd_rad: float = 0.002
-    position_error_xy_m: float = 0.10
-    position_error_z_m: float = 0.05
-    position_xy_rate_hz: float = 10.0
-    position_z_rate_hz: float = 50.0
-    noise: Literal["seed_uniform", "gaussian"] = "seed_uniform"
+    noise: bool = param(False, doc="add sensor noise and bias (off: ideal sensors, sample-and-hold only)")
+    gyro_bias_rad_s: Vec3 = param(
+        (0.002, -0.002, 0.001),
+        doc="constant gyro bias zeta_mb",
+        unit="rad/s",
+        min=-1,
+        max=1,
+        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
+    )
+    gyro_noise_rad_s: float = param(
+        0.005,
+        doc="gyro noise level N_sd",
+        unit="rad/s",
+        min=0,
+        max=1,
+        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
+    )
+    position_noise_xy_m: float = param(
+        0.05,
+        doc="GPS deviation xi_e (x, y)",
+        unit="m",
+        min=0,
+        max=100,
+        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
+    )
+    position_noise_z_m: float = param(
+        0.02,
+        doc="lidar/baro deviation xi_e (z)",
+        unit="m",
+        min=0,
+        max=100,
+        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
+    )
+    attitude_noise_rad: float = param(
+        0.001,
+        doc="attitude estimate noise std (zero-mean Gaussian; no estimator modelled)",
+        unit="rad",
+        min=0,
+        max=0.5,
+        source="bench choice (the seed lists none)",
+    )
+    distribution: Literal["seed_uniform", "gaussian"] = param(
+        "seed_uniform", doc="seed: N_sd*rand() with rand() uniform on (0,1); or zero-mean Gaussian"
+    )
 
     def __post_init__(self) -> None:
-        checks: list[tuple[str, float, float, float, str]] = [
-            ("gyro_noise_sd_rad_s", self.gyro_noise_sd_rad_s, 0.0, 1.0, "rad/s"),
-            ("euler_noise_sd_rad", self.euler_noise_sd_rad, 0.0, 0.5, "rad"),
-            ("position_error_xy_m", self.position_error_xy_m, 0.0, 100.0, "m"),
-            ("position_error_z_m", self.position_error_z_m, 0.0, 100.0, "m"),
-            ("position_xy_rate_hz", self.position_xy_rate_hz, 0.1, 10000.0, "Hz"),
-            ("position_z_rate_hz", self.position_z_rate_hz, 0.1, 10000.0, "Hz"),
-        ]
-        checks += [("gyro_bias_rad_s", b, -1.0, 1.0, "rad/s") for b in self.gyro_bias_rad_s]
         if len(self.gyro_bias_rad_s) != 3:
             raise ValueError("SensorConfig.gyro_bias_rad_s must have 3 components")
-        for name, v, lo, hi, unit in checks:
-            if not isinstance(v, int | float) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ValueError(f"SensorConfig.{name}={v!r} outside [{lo:g}, {hi:g}] {unit}")
-        if self.noise not in ("seed_uniform", "gaussian"):
-            raise ValueError(f"SensorConfig.noise={self.noise!r}: expected 'seed_uniform' or 'gaussian'")
+        check_ranges(self)
+        if self.distribution not in ("seed_uniform", "gaussian"):
+            raise ValueError(
+                f"SensorConfig.distribution={self.distribution!r}: expected 'seed_uniform' or 'gaussian'"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,23 +135,40 @@ class Sensors:
     rng : numpy.random.Generator or sequence of Generator
         The run's seeded Generator (split per vehicle with ``spawn``) or one per vehicle.
         Every call draws 9 variates per vehicle, whatever sensor is fresh.
+    position_xy_rate_hz, position_z_rate_hz : float
+        GPS and barometer/lidar rates [Hz] (sample-and-hold between samples): the scenario's
+        ``rates.position_xy_hz`` / ``rates.position_z_hz``.
     """
 
     def __init__(
-        self, cfg: SensorConfig, n: int, rng: np.random.Generator | Sequence[np.random.Generator]
+        self,
+        cfg: SensorConfig,
+        n: int,
+        rng: np.random.Generator | Sequence[np.random.Generator],
+        *,
+        position_xy_rate_hz: float,
+        position_z_rate_hz: float,
     ) -> None:
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         self.cfg = cfg
         self.n = n
         self._rs = seed_states(vehicle_generators(rng, n))
+        for name, rate in (
+            ("position_xy_rate_hz", position_xy_rate_hz),
+            ("position_z_rate_hz", position_z_rate_hz),
+        ):
+            if not (math.isfinite(rate) and 0.0 < rate <= 1e4):
+                raise ValueError(f"Sensors.{name}={rate!r} outside (0, 10000] Hz")
+        self._rate_xy, self._rate_z = position_xy_rate_hz, position_z_rate_hz
+        on = 1.0 if cfg.noise else 0.0  # ideal sensors: the same draws, scaled to zero
         c = np.zeros(K.NSC)
-        c[K.SC_MODE] = 0.0 if cfg.noise == "seed_uniform" else 1.0
-        c[K.SC_BIAS : K.SC_BIAS + 3] = cfg.gyro_bias_rad_s
-        c[K.SC_GSD] = cfg.gyro_noise_sd_rad_s
-        c[K.SC_ESD] = cfg.euler_noise_sd_rad
-        c[K.SC_EXY] = cfg.position_error_xy_m
-        c[K.SC_EZ] = cfg.position_error_z_m
+        c[K.SC_MODE] = 0.0 if cfg.distribution == "seed_uniform" else 1.0
+        c[K.SC_BIAS : K.SC_BIAS + 3] = cfg.gyro_bias_rad_s if cfg.noise else (0.0, 0.0, 0.0)
+        c[K.SC_GSD] = on * cfg.gyro_noise_rad_s
+        c[K.SC_ESD] = on * cfg.attitude_noise_rad
+        c[K.SC_EXY] = on * cfg.position_noise_xy_m
+        c[K.SC_EZ] = on * cfg.position_noise_z_m
         self._c = c
         self._held = np.full((n, 3), np.nan)
         self._next_xy = -math.inf
@@ -177,8 +209,8 @@ class Sensors:
         if te < self._next_xy and te < self._next_z:
             fxy = fz = False  # neither sensor due (most calls)
         else:
-            fxy, self._next_xy = self._due(t_s, self._next_xy, self.cfg.position_xy_rate_hz)
-            fz, self._next_z = self._due(t_s, self._next_z, self.cfg.position_z_rate_hz)
+            fxy, self._next_xy = self._due(t_s, self._next_xy, self._rate_xy)
+            fz, self._next_z = self._due(t_s, self._next_z, self._rate_z)
         out = np.empty((3, self.n, 3))
         flags = np.empty((3, self.n), dtype=np.bool_)
         K.sensor_sample(x, self._rs, self._c, fxy, fz, self._held, out, flags)

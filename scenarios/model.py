@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 from bus.targets import target_capability
 from plant.disturbances import DrydenConfig, FanConfig, LoadConfig
+from plant.sensors import SensorConfig
 from scenarios.schema import SchemaError, apply_override, describe, load, parse_override
 from specs import param
 
@@ -159,56 +160,6 @@ class Disturbances:
 
 
 @dataclass(frozen=True)
-class Sensors:
-    """Seed §4.1.2(b) measurement models."""
-
-    noise: bool = param(False, doc="add sensor noise and bias")
-    gyro_bias_rad_s: Vec3 = param(
-        (0.002, -0.002, 0.001),
-        doc="constant gyro bias zeta_mb",
-        unit="rad/s",
-        min=-1,
-        max=1,
-        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
-    )
-    gyro_noise_rad_s: float = param(
-        0.005,
-        doc="gyro noise level N_sd",
-        unit="rad/s",
-        min=0,
-        max=1,
-        source="seed §4.1.2(b.1) model; value a bench choice (the text gives none)",
-    )
-    position_noise_xy_m: float = param(
-        0.05,
-        doc="GPS deviation xi_e (x, y)",
-        unit="m",
-        min=0,
-        max=10,
-        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
-    )
-    position_noise_z_m: float = param(
-        0.02,
-        doc="lidar/baro deviation xi_e (z)",
-        unit="m",
-        min=0,
-        max=10,
-        source="seed §4.1.2(b.2) model; value a bench choice (the text gives none)",
-    )
-    attitude_noise_rad: float = param(
-        0.001,
-        doc="attitude estimate noise std",
-        unit="rad",
-        min=0,
-        max=0.5,
-        source="bench choice (the seed lists none)",
-    )
-    distribution: Literal["seed_uniform", "gaussian"] = param(
-        "seed_uniform", doc="seed: N_sd*rand() with rand() uniform on (0,1); or zero-mean Gaussian"
-    )
-
-
-@dataclass(frozen=True)
 class Prefilter:
     kind: Literal["none", "kalman"] = param(
         "none", doc="position pre-filter before the controller (seed §5.2)"
@@ -284,7 +235,7 @@ class Scenario:
     initial: Initial = field(default_factory=Initial)
     reference: Reference = field(default_factory=Reference)
     disturbances: Disturbances = field(default_factory=Disturbances)
-    sensors: Sensors = field(default_factory=Sensors)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
     prefilter: Prefilter = field(default_factory=Prefilter)
     limits: Limits = field(default_factory=Limits)
     metrics: Metrics = field(default_factory=Metrics)

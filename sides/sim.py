@@ -28,7 +28,7 @@ from plant.exit import check_exit
 from plant.exit_screen import sanitize_inputs, screen
 from plant.quadrotor import Quadrotor, StepInfo
 from plant.rig import GimbalRig
-from plant.sensors import MeasuredState, SensorConfig, Sensors
+from plant.sensors import MeasuredState, Sensors
 from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, make_state
 from scenarios.model import Scenario
 from scenarios.references import ReferenceSamples
@@ -116,18 +116,13 @@ class SimPlantSide:
             self.plant = GimbalRig(self.rig_params, n, disturbances=dist)
         else:
             self.plant = Quadrotor(quads, n, disturbances=dist)
-        s = scenario.sensors
-        cfg = SensorConfig(
-            gyro_bias_rad_s=s.gyro_bias_rad_s if s.noise else (0.0, 0.0, 0.0),
-            gyro_noise_sd_rad_s=s.gyro_noise_rad_s if s.noise else 0.0,
-            euler_noise_sd_rad=s.attitude_noise_rad if s.noise else 0.0,
-            position_error_xy_m=s.position_noise_xy_m if s.noise else 0.0,
-            position_error_z_m=s.position_noise_z_m if s.noise else 0.0,
+        self.sensors = Sensors(
+            scenario.sensors,
+            n,
+            noise_rngs,
             position_xy_rate_hz=scenario.rates.position_xy_hz,
             position_z_rate_hz=scenario.rates.position_z_hz,
-            noise=s.distribution,
         )
-        self.sensors = Sensors(cfg, n, noise_rngs)
         ic = scenario.initial
         pos = np.tile(np.asarray(ic.position_ned_m, dtype=np.float64), (n, 1))
         euler = np.tile(np.radians(ic.euler_deg), (n, 1))

@@ -148,8 +148,9 @@ def test_sensor_samples_are_fresh_and_independent_of_the_input_layout() -> None:
     quad = Quadrotor(nominal(), 2)
     x = quad.state.copy()
     x[:, 0] = (1.0, 2.0)
-    a = Sensors(SensorConfig(), 2, np.random.default_rng(4))
-    b = Sensors(SensorConfig(), 2, np.random.default_rng(4))
+    rates = {"position_xy_rate_hz": 10.0, "position_z_rate_hz": 50.0}
+    a = Sensors(SensorConfig(noise=True), 2, np.random.default_rng(4), **rates)
+    b = Sensors(SensorConfig(noise=True), 2, np.random.default_rng(4), **rates)
     wide = np.zeros((2, 34))
     wide[:, ::2] = x
     first = a.sample(0.0, x)

@@ -11,7 +11,7 @@ from plant import ExitReason, SensorConfig, Sensors, check_exit, make_state
 
 
 def _run(cfg: SensorConfig, steps: int, seed: int = 3, n: int = 2) -> list:
-    s = Sensors(cfg, n, np.random.default_rng(seed))
+    s = Sensors(cfg, n, np.random.default_rng(seed), position_xy_rate_hz=10.0, position_z_rate_hz=50.0)
     x = make_state(
         n, position_ned_m=(1.0, 2.0, -8.0), euler_rad=(0.1, -0.2, 3.1), body_rates_rad_s=(0.5, 0, 0)
     )
@@ -19,7 +19,7 @@ def _run(cfg: SensorConfig, steps: int, seed: int = 3, n: int = 2) -> list:
 
 
 def test_position_is_sampled_at_its_rates_and_held() -> None:
-    samples = _run(SensorConfig(), 1000)
+    samples = _run(SensorConfig(noise=True), 1000)
     assert sum(bool(m.fresh_xy[0]) for m in samples) == 10
     assert sum(bool(m.fresh_z[0]) for m in samples) == 50
     assert np.array_equal(samples[1].position_ned_m, samples[0].position_ned_m)
@@ -28,8 +28,8 @@ def test_position_is_sampled_at_its_rates_and_held() -> None:
 
 def test_seed_uniform_noise_is_biased_as_stated_and_gaussian_is_not() -> None:
     bias = (0.003, -0.002, 0.001)
-    cfg_u = SensorConfig(gyro_bias_rad_s=bias, gyro_noise_sd_rad_s=0.01, noise="seed_uniform")
-    cfg_g = SensorConfig(gyro_bias_rad_s=bias, gyro_noise_sd_rad_s=0.01, noise="gaussian")
+    cfg_u = SensorConfig(noise=True, gyro_bias_rad_s=bias, gyro_noise_rad_s=0.01, distribution="seed_uniform")
+    cfg_g = SensorConfig(noise=True, gyro_bias_rad_s=bias, gyro_noise_rad_s=0.01, distribution="gaussian")
     err_u = np.array([m.body_rates_rad_s[:, 0] for m in _run(cfg_u, 4000)]) - 0.5
     err_g = np.array([m.body_rates_rad_s[:, 0] for m in _run(cfg_g, 4000)]) - 0.5
     assert np.mean(err_u) == pytest.approx(bias[0] + 0.005, abs=3e-4)  # rand() in (0, 1): mean 1/2
@@ -39,24 +39,24 @@ def test_seed_uniform_noise_is_biased_as_stated_and_gaussian_is_not() -> None:
 
 
 def test_euler_measured_from_true_quaternion_with_small_noise() -> None:
-    m = _run(SensorConfig(euler_noise_sd_rad=0.001), 200)
+    m = _run(SensorConfig(noise=True, attitude_noise_rad=0.001), 200)
     e = np.array([s.euler_rad[0] for s in m])
     np.testing.assert_allclose(np.mean(e, axis=0), (0.1, -0.2, 3.1), atol=5e-4)
     assert np.all(np.abs(e[:, 2]) <= math.pi)
 
 
 def test_sensors_are_reproducible_per_seed() -> None:
-    a = _run(SensorConfig(), 50, seed=1)[-1].body_rates_rad_s
-    b = _run(SensorConfig(), 50, seed=1)[-1].body_rates_rad_s
-    c = _run(SensorConfig(), 50, seed=2)[-1].body_rates_rad_s
+    a = _run(SensorConfig(noise=True), 50, seed=1)[-1].body_rates_rad_s
+    b = _run(SensorConfig(noise=True), 50, seed=1)[-1].body_rates_rad_s
+    c = _run(SensorConfig(noise=True), 50, seed=2)[-1].body_rates_rad_s
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
 def test_sensor_config_rejects_bad_values() -> None:
-    with pytest.raises(ValueError, match="gyro_noise_sd_rad_s"):
-        SensorConfig(gyro_noise_sd_rad_s=-1.0)
-    with pytest.raises(ValueError, match="noise"):
-        SensorConfig(noise="laplace")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="gyro_noise_rad_s"):
+        SensorConfig(gyro_noise_rad_s=-1.0)
+    with pytest.raises(ValueError, match="distribution"):
+        SensorConfig(distribution="laplace")  # type: ignore[arg-type]
 
 
 def test_check_exit_reports_each_reason_per_vehicle() -> None:
