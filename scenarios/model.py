@@ -18,9 +18,10 @@ from typing import Any, Literal
 
 from bus.targets import target_capability
 from plant.disturbances import DrydenConfig, FanConfig, LoadConfig
+from plant.params import QuadrotorParams
 from plant.sensors import SensorConfig
 from scenarios.schema import SchemaError, apply_override, describe, load, parse_override
-from specs import param
+from specs import override_of, param
 
 SCENARIO_DIR = Path(__file__).parent / "shipped"
 
@@ -78,13 +79,9 @@ class Rates:
 class Vehicle:
     """Overrides of the true vehicle's parameters (plant.params.QuadrotorParams field names)."""
 
-    mass_kg: float | None = param(None, doc="true mass override", unit="kg", min=0.2, max=20)
-    inertia_kg_m2: Vec3 | None = param(
-        None, doc="true Jxx, Jyy, Jzz override", unit="kg m^2", min=1e-4, max=5
-    )
-    motor_time_constant_s: float | None = param(
-        None, doc="rotor speed first-order lag", unit="s", min=0.0, max=0.5
-    )
+    mass_kg: float | None = override_of(QuadrotorParams, "mass_kg")
+    inertia_kg_m2: Vec3 | None = override_of(QuadrotorParams, "inertia_kg_m2")
+    motor_time_constant_s: float | None = override_of(QuadrotorParams, "motor_time_constant_s")
 
 
 @dataclass(frozen=True)

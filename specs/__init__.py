@@ -101,3 +101,32 @@ def range_text(md: Any) -> str:
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
     return f"{left}{lo_s}, {hi_s}{right}"
+
+
+def override_of(cls: Any, name: str) -> Any:
+    """An optional field overriding ``cls.name``: default None, and the unit, range, source and doc
+    of the original declaration (so an override is not a second declaration of the parameter).
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class P:
+    ...     mass_kg: float = param(1.8, doc="total mass", unit="kg", min=0.05, max=100)
+    >>> @dataclass(frozen=True)
+    ... class Overrides:
+    ...     mass_kg: float | None = override_of(P, "mass_kg")
+    >>> Overrides().mass_kg is None
+    True
+    """
+    md = next(f.metadata for f in dataclasses.fields(cls) if f.name == name)
+    return param(
+        None,
+        doc=f"override of {cls.__name__}.{name}: {md['doc']} (none: keep)",
+        unit=md.get("unit", ""),
+        min=md.get("min"),
+        max=md.get("max"),
+        source=md.get("source", ""),
+        open_min=bool(md.get("open_min")),
+        open_max=bool(md.get("open_max")),
+    )
