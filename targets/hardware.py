@@ -2,11 +2,10 @@
 
 ``bench up --target rig|flight`` runs the plant node's usual real-time loop (``fly`` with a
 ``RemoteControllerSide``); only the plant side changes. :class:`RigPlantSide` and
-:class:`FlightPlantSide` have the interface of :class:`sides.protocol.PlantSide` that ``fly`` and
-the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, ``freeze``,
-``events``, ``rejected_commands``, ``exit_message``, ``plant.state``, ``quads``, ``pacer``,
-``end_reason``) plus the hardware life cycle (``arm``, ``finish``, ``close``, ``on_failsafe``,
-``on_operator_end``, ``confirm_step``).
+:class:`FlightPlantSide` satisfy :class:`sides.protocol.HardwarePlantSide` (mypy checks it in
+``targets/registry.py``): the runner's ``PlantSide``, what the node hosts (``quads``, ``pacer``,
+``end_reason``, ``last_info``, ``truth``, ``close``) and the hardware life cycle (``arm``,
+``finish``, ``on_failsafe``, ``on_operator_end``, ``pre_run_steps``, ``confirm_step``).
 
 * The state row ``plant.state`` (1, 17) is built from telemetry: position/velocity (flight; zero
   on the rig), the quaternion of the reported Euler angles, the body rates; rotor speeds are not
@@ -23,9 +22,9 @@ the plant node use (``n``, ``measure``, ``actuate``, ``truth``, ``check_exit``, 
   disturbances itself on the run clock (``RigAdapter.mark_run_start``) and the side records the
   step at its scheduled time.
 
-``python -m targets.hardware emulate --target rig|flight --scenario S --port P`` runs the
-emulator that ``bench up --emulate`` starts (the scenario's plant, disturbances and initial
-attitude behind MAVLink).
+``python -m targets.emulate --scenario S --port P`` runs the emulator that ``bench up
+--emulate`` starts (the scenario's plant, disturbances and initial attitude behind MAVLink;
+``targets/registry.py`` names the emulator of each target).
 """
 
 from __future__ import annotations
