@@ -1,8 +1,8 @@
 """Build the two sides of a run from a scenario: the plant side (truth) and the controller side.
 
-:class:`PlantSide` owns the true plant, its disturbances, sensors and (for rates+thrust targets)
-the emulated autopilot's rate loop; :class:`ControllerSide` owns the reference, the optional
-position pre-filter and the control law. They exchange only a measurement and a command, so the
+:class:`SimPlantSide` owns the true plant, its disturbances, sensors and (for rates+thrust
+targets) the emulated autopilot's rate loop; :class:`LawControllerSide` owns the reference, the
+optional position pre-filter and the control law (the Protocols: ``sides/protocol.py``). They exchange only a measurement and a command, so the
 Zenoh nodes carry exactly these objects (sides/runner.py states the lockstep semantics).
 """
 
