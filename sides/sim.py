@@ -2,8 +2,9 @@
 
 :class:`SimPlantSide` owns the true plant, its disturbances, sensors and (for rates+thrust
 targets) the emulated autopilot's rate loop; :class:`LawControllerSide` owns the reference, the
-optional position pre-filter and the control law (the Protocols: ``sides/protocol.py``). They exchange only a measurement and a command, so the
-Zenoh nodes carry exactly these objects (sides/runner.py states the lockstep semantics).
+optional position pre-filter and the control law (the Protocols: ``sides/protocol.py``). They
+exchange only a measurement and a command, so the Zenoh nodes carry exactly these objects
+(sides/runner.py states the lockstep semantics).
 """
 
 from __future__ import annotations
