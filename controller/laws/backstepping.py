@@ -9,6 +9,7 @@ here, then the one tuning procedure. Kernel: ``LAW_IBSMC`` / ``LAW_RBSSMC``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -41,24 +42,26 @@ class BacksteppingLaw(CascadeController):
         return cls.gains_type(scale_backstepping(b.position, cp, r), scale_backstepping(b.attitude, ca, r))
 
 
+#: Base values of the family (then tuned): RBSSMC is the same loops without the integral term.
+POSITION_BASE = BacksteppingLoopGains(
+    c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.5, 0.5, 0.5), k_sw=(0.5, 0.5, 0.5)
+)
+ATTITUDE_BASE = BacksteppingLoopGains(
+    c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(2.0, 2.0, 1.0), k_sw=(3.0, 3.0, 1.0)
+)
+
+
+def without_integral(lg: BacksteppingLoopGains) -> BacksteppingLoopGains:
+    """The same loop with lam = 0 (RBSSMC's surface)."""
+    return dataclasses.replace(lg, lam=(0.0, 0.0, 0.0))
+
+
 @dataclass(frozen=True, slots=True)
 class IbsmcGains:
-    """FCS 2 (ref. [21]): IBSMC on position and attitude. Base values, then tuned (tuning.py)."""
+    """FCS 2 (ref. [21]): IBSMC on position and attitude. Base values, then tuned."""
 
-    position: BacksteppingLoopGains = param(
-        BacksteppingLoopGains(
-            c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.5, 0.5, 0.5), k_sw=(0.5, 0.5, 0.5)
-        ),
-        doc="position loop",
-        source="bench base values, then tuned",
-    )
-    attitude: BacksteppingLoopGains = param(
-        BacksteppingLoopGains(
-            c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(2.0, 2.0, 1.0), k_sw=(3.0, 3.0, 1.0)
-        ),
-        doc="attitude loop",
-        source="bench base values, then tuned",
-    )
+    position: BacksteppingLoopGains = param(POSITION_BASE, doc="position loop", source="bench base, tuned")
+    attitude: BacksteppingLoopGains = param(ATTITUDE_BASE, doc="attitude loop", source="bench base, tuned")
 
 
 class Ibsmc(BacksteppingLaw):
@@ -77,21 +80,13 @@ class Ibsmc(BacksteppingLaw):
 
 @dataclass(frozen=True, slots=True)
 class RbssmcGains:
-    """Robust backstepping SMC (ref. [21]), attitude comparisons of §5.1.3 (no integral)."""
+    """Robust backstepping SMC (ref. [21]), attitude comparisons of §5.1.3: the IBSMC base, lam = 0."""
 
     position: BacksteppingLoopGains = param(
-        BacksteppingLoopGains(
-            c1=(1.5, 1.5, 1.5), c2=(1.5, 1.5, 1.5), lam=(0.0, 0.0, 0.0), k_sw=(0.5, 0.5, 0.5)
-        ),
-        doc="position loop",
-        source="bench base values, then tuned",
+        without_integral(POSITION_BASE), doc="position loop (no integral)", source="IBSMC base, tuned"
     )
     attitude: BacksteppingLoopGains = param(
-        BacksteppingLoopGains(
-            c1=(6.0, 6.0, 4.0), c2=(6.0, 6.0, 4.0), lam=(0.0, 0.0, 0.0), k_sw=(3.0, 3.0, 1.0)
-        ),
-        doc="attitude loop",
-        source="bench base values, then tuned",
+        without_integral(ATTITUDE_BASE), doc="attitude loop (no integral)", source="IBSMC base, tuned"
     )
 
 
