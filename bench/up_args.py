@@ -59,7 +59,10 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
         "--view", nargs="?", const="web", choices=("web", "native"), help="stream to a live Rerun viewer"
     )
     p.add_argument(
-        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
+        "--watchdog-s",
+        type=float,
+        help="[s] command timeout (default: realtime 0.1 sim, the adapter's own on hardware "
+        "(rig 0.2, flight 0.3); lockstep 1.0)",
     )
     p.add_argument("--vehicle", default="uav1")
     p.add_argument(

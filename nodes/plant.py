@@ -99,7 +99,8 @@ class PlantNodeConfig:
     watchdog_s : float or None
         [s, wall] Longest wait for a valid command before the failsafe. None: 0.1 s in
         realtime (5-10 control periods), 1.0 s in lockstep (where a stall of the machine must not
-        end a simulated run; engineering choice).
+        end a simulated run; engineering choice); the command line gives a hardware target its
+        adapter's own command timeout (``targets.registry.TargetEntry.realtime_watchdog_s``).
     first_command_s : float
         [s, wall] Lockstep only: timeout for the very first command (the controller may still
         be loading its JIT cache). Engineering choice 10 s.
@@ -734,7 +735,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     add_common_args(p, default_node="plant")
     p.add_argument("--controller", help="controller name (label of the outcome; default: the scenario's)")
     p.add_argument(
-        "--watchdog-s", type=float, help="[s] command timeout (default 0.1 realtime, 1.0 lockstep)"
+        "--watchdog-s",
+        type=float,
+        help="[s] command timeout (default: realtime 0.1 sim, the adapter's own on hardware "
+        "(rig 0.2, flight 0.3); lockstep 1.0)",
     )
     p.add_argument("--failsafe-grace-s", type=float, default=0.5)
     p.add_argument(
@@ -774,9 +778,12 @@ def cli(argv: list[str] | None = None) -> int:
             failsafe_land=args.failsafe_land,
         )
         _install_sigterm()
+    watchdog_s = args.watchdog_s
+    if watchdog_s is None and args.mode == "realtime":
+        watchdog_s = entry.realtime_watchdog_s
     cfg = PlantNodeConfig(
         mode=args.mode,
-        watchdog_s=args.watchdog_s,
+        watchdog_s=watchdog_s,
         failsafe_grace_s=args.failsafe_grace_s,
         peers=tuple(p for p in args.peers.split(",") if p),
         truth=not args.no_truth and hardware is None,

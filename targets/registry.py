@@ -18,8 +18,10 @@ import numpy as np
 
 from bus.targets import Target, TargetCapability, target_capability
 from flight.actuators import actuator_scale_from_params
+from flight.adapter import SafetyLimits
 from flight.mavlink_vehicle import LinkConfig
 from flight.px4_emulator import FlightScenario, Px4Emulator
+from gimbal_rig.adapter import RigLimits
 from gimbal_rig.emulator import RigEmulator
 from scenarios.model import Scenario
 from sides.paced import PacedSimPlantSide
@@ -46,6 +48,10 @@ class TargetEntry:
     #: how the adapter reaches the emulator on a loopback UDP port, and the faults (``prearm``,
     #: ``offboard``) the emulator can be told to inject.
     make_hardware_side: HardwareSideFactory | None = None
+    #: [s, wall] The plant node's default real-time command watchdog on this target. Hardware:
+    #: the target adapter's own command timeout; a tighter node watchdog would end runs that the
+    #: adapter still flies safely (and trip on a ~0.1 s scheduling stall of a loaded machine).
+    realtime_watchdog_s: float = 0.1
     emulator: EmulatorFactory | None = None
     emulator_url: Callable[[int], str] | None = None
     emulator_faults: frozenset[str] = frozenset()
@@ -138,6 +144,7 @@ REGISTRY: dict[str, TargetEntry] = {
             Target.RIG,
             lockstep=False,
             make_hardware_side=RigPlantSide,
+            realtime_watchdog_s=RigLimits().watchdog_s,
             emulator=rig_emulator,
             emulator_url=lambda port: f"udpin:127.0.0.1:{port}",  # pymavlink URL
         ),
@@ -145,6 +152,7 @@ REGISTRY: dict[str, TargetEntry] = {
             Target.FLIGHT,
             lockstep=False,
             make_hardware_side=FlightPlantSide,
+            realtime_watchdog_s=SafetyLimits().command_timeout_s,
             emulator=flight_emulator,
             emulator_url=lambda port: f"udpin://127.0.0.1:{port}",  # MAVSDK URL
             emulator_faults=frozenset({"prearm", "offboard"}),
