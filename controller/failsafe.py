@@ -11,17 +11,13 @@ import math
 
 import numpy as np
 
+from controller.angles import wrap_angle
 from controller.interface import Capability, Command, Measurement, NominalModel
 
 #: Natural frequency [rad/s] and damping [-] of the PD hold. Bench choice: well inside the seed's
 #: attitude bandwidth, so the hold never excites what the law under test left behind.
 HOLD_NATURAL_FREQ_RAD_S = 8.0
 HOLD_DAMPING = 0.9
-
-
-def _wrap(a: float) -> float:
-    """Wrap to (-pi, pi] (same expression as the runner's ``wrap_angle``)."""
-    return float(-((-a + np.pi) % (2 * np.pi) - np.pi))
 
 
 def failsafe_command(
@@ -45,7 +41,7 @@ def failsafe_command(
     """
     eul = np.nan_to_num(m.euler_rad[0])
     rates = np.nan_to_num(m.body_rates_rad_s[0])
-    err = np.array([eul[0], eul[1], _wrap(float(eul[2] - yaw_hold))])
+    err = np.array([eul[0], eul[1], float(wrap_angle(np.array([eul[2] - yaw_hold]))[0])])
     wn, zeta = HOLD_NATURAL_FREQ_RAD_S, HOLD_DAMPING
     j = np.asarray(model.inertia_kg_m2, dtype=np.float64)
     torque = -j * (wn**2 * err + 2 * zeta * wn * rates)

@@ -81,7 +81,7 @@ from sides.paced import PacedSimPlantSide
 from sides.pacing import Pacer
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
-from sides.sim import HOVER_THRUST
+from specs.px4 import MPC_THR_HOVER
 from targets.hardware import HardwareConfig, HardwareError
 from targets.registry import target_entry
 
@@ -211,7 +211,7 @@ class RemoteControllerSide:
             mass_kg=quad.mass_kg,
             inertia_kg_m2=(quad.inertia_kg_m2[0], quad.inertia_kg_m2[1], quad.inertia_kg_m2[2]),
             gravity_m_s2=quad.gravity_m_s2,
-            hover_thrust_normalized=HOVER_THRUST,
+            hover_thrust_normalized=MPC_THR_HOVER,
         )
         self.max_thrust = pp.max_thrust_n(quad)
         self.limits = command_limits(self.max_thrust, pp.max_torque_nm(quad))
@@ -486,7 +486,7 @@ class RemoteControllerSide:
                 state_seq=hover.state_seq,
                 armed=True,
                 rates_sp_rad_s=(0.0, 0.0, 0.0),
-                thrust_normalized=HOVER_THRUST,  # the rate loop's hover calibration (MPC_THR_HOVER)
+                thrust_normalized=MPC_THR_HOVER,  # the rate loop's hover calibration
             ), None
         return hover, None
 

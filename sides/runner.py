@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from bus.exit import ExitReason
+from controller.angles import wrap_angle
 from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
 from metrics.runlog import Event, RunLog
@@ -34,11 +35,6 @@ from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
 from sides.sim import build_sides
 
 F = NDArray[np.float64]
-
-
-def wrap_angle(a: F) -> F:
-    """Wrap to (-pi, pi]."""
-    return np.asarray(-((-a + np.pi) % (2 * np.pi) - np.pi), dtype=np.float64)
 
 
 @dataclass

@@ -41,8 +41,6 @@ F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 VARY = ("ic", "params", "wind", "seed")
-#: PX4 MPC_THR_HOVER of the emulated autopilot (= NominalModel.hover_thrust_normalized default).
-HOVER_THRUST = MPC_THR_HOVER
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:
@@ -149,7 +147,7 @@ class SimPlantSide:
         self._last_u = np.tile([quads[0].mass_kg * quads[0].gravity_m_s2, 0.0, 0.0, 0.0], (n, 1))
         self._saturating = np.zeros(n, dtype=bool)
         self.autopilot = (
-            RateLoop(quads, n, hover_thrust=HOVER_THRUST)
+            RateLoop(quads, n, hover_thrust=MPC_THR_HOVER)
             if self.capability is Capability.RATES_THRUST
             else None
         )
