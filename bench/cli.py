@@ -15,6 +15,7 @@ from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
 from bench.up_args import add_node_parser, add_up_parser
 from scenarios.model import Scenario, keys_markdown, list_scenarios
 from scenarios.schema import SchemaError, describe
+from specs.argtypes import positive_seconds
 
 
 def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="auto: native viewer with a display, else the web viewer served on 127.0.0.1",
     )  # fmt: skip
     p.add_argument("--port", type=int, help="web viewer port (default: a free one)")
-    p.add_argument("--timeout", type=float, help="stop the viewer after this many seconds")
+    p.add_argument("--timeout", type=positive_seconds, help="stop the viewer after this many seconds")
 
     p = sub.add_parser("tune", help="re-tune the laws the seed gives no gains for on the tuning scenario")
     p.add_argument("--only", action="append", help="tune only this controller (repeatable)")

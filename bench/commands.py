@@ -14,7 +14,8 @@ from bench.output import (
     EXIT_BAD_RUN,
     EXIT_OK,
     UsageError,
-    controller_name,
+    controller_from_args,
+    controllers_from_args,
     emit_json,
     fmt_value,
     outcome_json,
@@ -35,7 +36,7 @@ def _out_dir(args: argparse.Namespace, scenario: Scenario, label: str) -> Path:
 
 def cmd_run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    name = controller_name(args.controller or scenario.controller)
+    name = controller_from_args(args, scenario)
     outcome = run(scenario, name, record=not args.no_record)
     recording = None
     if outcome.log is not None:
@@ -56,14 +57,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from bench.report import comparison_table, write_figures
 
     scenario = scenario_from_args(args)
-    names = (
-        [c.strip() for c in args.controllers.split(",")] if args.controllers else list(scenario.controllers)
-    )
+    names = controllers_from_args(args, scenario)
     if not names:
         raise UsageError(
             "no controllers: pass --controllers a,b or list them in the scenario's `controllers`"
         )
-    names = [controller_name(n) for n in names]
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
     outcomes = []
     for n in names:
@@ -95,7 +93,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_campaign(args: argparse.Namespace) -> int:
 
     scenario = scenario_from_args(args)
-    name = controller_name(args.controller or scenario.controller)
+    name = controller_from_args(args, scenario)
     if args.samples < 1:
         raise UsageError("--samples must be >= 1")
     o = run(scenario, name, n=args.samples, vary=args.vary, record=False, progress=not args.no_progress)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from metrics.accumulate import AXES
-from scenarios.model import Scenario, load_scenario
+from scenarios.model import Scenario, load_scenario, scenario_path
 
 if TYPE_CHECKING:
     from sides.runner import RunOutcome
@@ -41,14 +41,31 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, overrides)
 
 
-def controller_name(name: str) -> str:
-    """``name`` if it is a known control law, else a :class:`UsageError` listing the known ones."""
+def controller_name(name: str, where: str = "--controller") -> str:
+    """``name`` if it is a known control law, else a :class:`UsageError` that says where the name
+    came from (``where``: the flag, or the scenario file and key) and lists the known ones."""
     # lazy: the registry compiles the law kernels (numba, ~0.5 s); `bench --help` never needs it
     from controller.registry import CONTROLLERS
 
     if name not in CONTROLLERS:
-        raise UsageError(f"unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
+        raise UsageError(f"{where}: unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
     return name
+
+
+def controller_from_args(args: argparse.Namespace, scenario: Scenario) -> str:
+    """``--controller`` if given, else the scenario's ``controller`` key; checked by
+    :func:`controller_name` with the flag or the file and key named in the error."""
+    if args.controller:
+        return controller_name(args.controller)
+    return controller_name(scenario.controller, f"{scenario_path(args.scenario)}: key 'controller'")
+
+
+def controllers_from_args(args: argparse.Namespace, scenario: Scenario) -> list[str]:
+    """``--controllers a,b`` if given, else the scenario's ``controllers`` key (each checked)."""
+    if args.controllers:
+        return [controller_name(c.strip(), "--controllers") for c in args.controllers.split(",")]
+    where = f"{scenario_path(args.scenario)}: key 'controllers'"
+    return [controller_name(c, where) for c in scenario.controllers]
 
 
 def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, Any]:

@@ -38,8 +38,11 @@ from typing import Any
 import zenoh
 
 from bench.output import (
+    EXIT_BAD_INPUT,
+    EXIT_BAD_RUN,
+    EXIT_OK,
     UsageError,
-    controller_name,
+    controller_from_args,
     emit_json,
     outcome_json,
     print_summary,
@@ -55,8 +58,6 @@ from nodes.plant import operator_confirm_key, outcome_from_record
 from nodes.transport import control, request, session_config, subscribe
 from scenarios.schema import SchemaError
 from targets.registry import TargetEntry, target_entry
-
-EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class NodeNeverReady(RuntimeError):
@@ -188,7 +189,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
     try:
         scenario = scenario_from_args(args)
-        name = controller_name(args.controller or scenario.controller)
+        name = controller_from_args(args, scenario)
     except (SchemaError, UsageError) as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

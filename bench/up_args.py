@@ -7,6 +7,8 @@ import argparse
 from typing import Any
 
 from bus.targets import TARGET_NAMES
+from bus.topics import name_arg
+from specs.argtypes import positive_seconds
 
 NODES = ("plant", "controller", "recorder")
 
@@ -60,13 +62,13 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--watchdog-s",
-        type=float,
+        type=positive_seconds,
         help="[s] command timeout (default: realtime 0.1 sim, the adapter's own on hardware "
         "(rig 0.2, flight 0.3); lockstep 1.0)",
     )
-    p.add_argument("--vehicle", default="uav1")
+    p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
     p.add_argument(
-        "--ready-timeout-s", type=float, default=90.0, help="[s] wait for every node's ready reply"
+        "--ready-timeout-s", type=positive_seconds, default=90.0, help="[s] wait for every node's ready reply"
     )
     p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
     return p

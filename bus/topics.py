@@ -17,6 +17,7 @@ address somebody else's keys.
 
 from __future__ import annotations
 
+import argparse
 import re
 from dataclasses import dataclass
 from typing import Literal
@@ -57,6 +58,14 @@ def validate_name(name: str, what: str = "vehicle") -> str:
     if not isinstance(name, str) or _NAME_RE.fullmatch(name) is None:
         raise TopicError(f"invalid {what} name {name!r}: must match {NAME_PATTERN}")
     return name
+
+
+def name_arg(text: str) -> str:
+    """``argparse`` type of ``--vehicle`` / ``--node``: a bad name is a usage error (exit 2)."""
+    try:
+        return validate_name(text)
+    except TopicError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def key(vehicle: str, kind: VehicleTopic) -> str:

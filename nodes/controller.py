@@ -44,14 +44,14 @@ from nodes.transport import (
     Heartbeat,
     NodeControl,
     add_common_args,
+    node_scenario,
     request,
-    scenario_overrides,
     session_config,
     setup_logging,
     subscribe,
     undeclare,
 )
-from scenarios.model import Scenario, load_scenario
+from scenarios.model import Scenario
 from sides.protocol import PlantMeasurement
 from sides.sim import LawControllerSide
 
@@ -117,6 +117,7 @@ class ControllerNode:
         self._cached: tuple[bytes, bytes, bytes] | None = None
         self._seq = 0
         self._faulted = False
+        self._closed = False
         self.t_now = 0.0
         self.finished = threading.Event()
         self._pub_cmd = session.declare_publisher(
@@ -144,6 +145,8 @@ class ControllerNode:
         if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
             return
         with self._lock:
+            if self._closed:
+                return
             k = msg.seq
             if k == self._last_seq and self._cached is not None:
                 for pub, data in zip(
@@ -208,6 +211,10 @@ class ControllerNode:
         self.events.publish(t, "controller_fault", f"tick {k}: law produced an invalid command ({exc})")
 
     def close(self) -> None:
+        # under the lock: a state callback still running on a Zenoh thread must not put on a
+        # publisher being undeclared (pyo3 "Already mutably borrowed" after a SIGSTOP / SIGCONT)
+        with self._lock:
+            self._closed = True
         for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
             try:
                 undeclare(d)
@@ -298,7 +305,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
 def cli(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
-    scenario = load_scenario(args.scenario, scenario_overrides(args))
+    scenario = node_scenario(args, "bench node controller")
     return main(
         session_config(args.zenoh),
         scenario,

@@ -67,20 +67,21 @@ from nodes.transport import (
     Heartbeat,
     NodeControl,
     add_common_args,
+    node_scenario,
     request,
-    scenario_overrides,
     session_config,
     setup_logging,
     undeclare,
     write_json,
 )
 from plant import params as pp
-from scenarios.model import Scenario, load_scenario
+from scenarios.model import Scenario
 from scenarios.references import sample as sample_reference
 from sides.paced import PacedSimPlantSide
 from sides.pacing import Pacer
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
+from specs.argtypes import nonnegative_seconds, positive_seconds
 from specs.px4 import MPC_THR_HOVER
 from targets.hardware import HardwareConfig, HardwareError
 from targets.registry import target_entry
@@ -130,6 +131,19 @@ class PlantNodeConfig:
     peers: tuple[str, ...] = ("controller",)
     peer_ready_s: float = 90.0
     truth: bool = True
+
+    def __post_init__(self) -> None:
+        # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
+        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"PlantNodeConfig.{name}={v!r} must be a finite number > 0")
+        if not (math.isfinite(self.failsafe_grace_s) and self.failsafe_grace_s >= 0.0):
+            raise ValueError(f"PlantNodeConfig.failsafe_grace_s={self.failsafe_grace_s!r} must be >= 0")
+        if not 0.0 < self.deadline_frac < 1.0:
+            raise ValueError(f"PlantNodeConfig.deadline_frac={self.deadline_frac!r} must be in (0, 1)")
 
     @property
     def watchdog(self) -> float:
@@ -736,11 +750,11 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="controller name (label of the outcome; default: the scenario's)")
     p.add_argument(
         "--watchdog-s",
-        type=float,
+        type=positive_seconds,
         help="[s] command timeout (default: realtime 0.1 sim, the adapter's own on hardware "
         "(rig 0.2, flight 0.3); lockstep 1.0)",
     )
-    p.add_argument("--failsafe-grace-s", type=float, default=0.5)
+    p.add_argument("--failsafe-grace-s", type=nonnegative_seconds, default=0.5)
     p.add_argument(
         "--peers", default="controller", help="comma-separated nodes to await before the first tick"
     )
@@ -759,7 +773,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
 def cli(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
-    scenario = load_scenario(args.scenario, scenario_overrides(args))
+    scenario = node_scenario(args, "bench node plant")
     hardware = None
     entry = target_entry(args.target)
     if entry.hardware:
@@ -809,7 +823,7 @@ def cli(argv: list[str] | None = None) -> int:
         if o is None:
             return 3
         print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s", flush=True)
-        return 0
+        return _exit_code(o)
     o = main(
         session_config(args.zenoh),
         scenario,
@@ -823,7 +837,13 @@ def cli(argv: list[str] | None = None) -> int:
     if o is None:
         return 1
     print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s simulated", flush=True)
-    return 0
+    return _exit_code(o)
+
+
+def _exit_code(o: RunOutcome) -> int:
+    """0 only for a run that flew to its end (as ``bench run``): a watchdog, ground or envelope exit
+    is 1, so a script driving ``bench node plant`` sees the failure."""
+    return 0 if o.exit_reasons[0] == ExitReason.COMPLETED.value else 1
 
 
 def _install_sigterm() -> None:

@@ -65,14 +65,15 @@ from nodes.transport import (
     Heartbeat,
     NodeControl,
     add_common_args,
-    scenario_overrides,
+    node_scenario,
     session_config,
     setup_logging,
     undeclare,
     write_json,
 )
-from scenarios.model import Scenario, load_scenario
+from scenarios.model import Scenario
 from scenarios.references import sample as sample_reference
+from specs.argtypes import positive_seconds
 
 _LOG = logging.getLogger("nodes.recorder")
 
@@ -586,7 +587,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--view", nargs="?", const="web", choices=("web", "native"), help="stream to a live viewer"
     )
-    p.add_argument("--max-s", type=float, help="[s] stop after this long in any case")
+    p.add_argument("--max-s", type=positive_seconds, help="[s] stop after this long in any case")
     p.add_argument("--no-rrd", action="store_true", help="Parquet only")
     return p
 
@@ -602,7 +603,7 @@ def cli(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     lower_priority(RECORDER_NICE)
-    scenario = load_scenario(args.scenario, scenario_overrides(args))
+    scenario = node_scenario(args, "bench node recorder")
     s = main(
         session_config(args.zenoh),
         scenario,

@@ -49,7 +49,10 @@ from bus.config import TlsFiles, bench_acl, peer_config, router_config, to_json5
 from bus.errors import ControlError, NobodyListening, RejectError, RequestTimeout
 from bus.messages import ControlReplyMsg, ControlRequestMsg, ControlVerb, Message, NodeState
 from bus.rejects import RejectCounter
+from bus.topics import name_arg
 from metrics.runlog import Event
+from scenarios.model import Scenario, load_scenario
+from scenarios.schema import SchemaError
 
 _LOG = logging.getLogger("nodes.transport")
 M = TypeVar("M", bound=Message)
@@ -421,18 +424,26 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
     p.add_argument("--scenario", required=True, help="a shipped scenario's name or a path to a .toml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
-    p.add_argument("--vehicle", default="uav1", help="vehicle name (bench/<vehicle>/...)")
-    p.add_argument("--node", default=default_node, help="this node's name (ctl/ready/health keys)")
+    p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
+    p.add_argument(
+        "--node", default=default_node, type=name_arg, help="this node's name (ctl/ready/health keys)"
+    )
     p.add_argument("--zenoh", default="7447", help="PORT | LISTEN:CONNECT,... | inline JSON5 | JSON5 file")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--log-level", default="WARNING")
 
 
-def scenario_overrides(args: argparse.Namespace) -> list[str]:
+def node_scenario(args: argparse.Namespace, prog: str) -> Scenario:
+    """The node's ``--scenario`` with its ``--set`` / ``--seed`` overrides; a bad file or key prints
+    one line naming them and exits 2 (as ``bench``), never a traceback."""
     ov = list(args.overrides)
     if args.seed is not None:
         ov.append(f"seed={args.seed}")
-    return ov
+    try:
+        return load_scenario(args.scenario, ov)
+    except SchemaError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
 
 
 # ----------------------------------------------------------------------------- life cycle

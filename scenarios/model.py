@@ -256,6 +256,8 @@ def scenario_path(name_or_path: str) -> Path:
     if p.suffix == ".toml" or p.exists():
         if not p.exists():
             raise SchemaError(str(p), "<file>", "no such scenario file")
+        if not p.is_file():
+            raise SchemaError(str(p), "<file>", "not a file (a scenario is one .toml file)")
         return p
     cand = SCENARIO_DIR / f"{name_or_path}.toml"
     if not cand.exists():
@@ -268,7 +270,13 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
     """Read, apply ``--set`` overrides, validate. Raises SchemaError on any problem."""
     path = scenario_path(name_or_path)
     try:
-        data: dict[str, Any] = tomllib.loads(path.read_text())
+        data: dict[str, Any] = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SchemaError(
+            str(path), "<file>", f"not UTF-8 text (byte {exc.start}): not a TOML file"
+        ) from None
+    except OSError as exc:
+        raise SchemaError(str(path), "<file>", f"cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SchemaError(str(path), "<syntax>", str(exc)) from exc
     for ov in overrides:

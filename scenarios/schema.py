@@ -162,9 +162,17 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise SchemaError("--set", text, "empty key")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()
+    except tomllib.TOMLDecodeError as exc:
+        bare = raw.strip()
+        if bare[:1] in _TOML_OPENERS or bare[:1].isdigit():
+            # it starts like an array, table, string or number: a typo there, not a bare word
+            raise SchemaError("--set", key, f"value {raw!r} is not valid TOML ({exc})") from None
+        value = bare
     return key.split("."), value
+
+
+#: First characters of a TOML value that is not a bare word: ``--set 'k=[1,'`` is a typo, not a string.
+_TOML_OPENERS = frozenset("[{\"'+-")
 
 
 def apply_override(data: dict[str, Any], path: list[str], value: Any) -> None:
