@@ -142,8 +142,18 @@ def _samples() -> list[Message]:
     return [
         state,
         dataclasses.replace(state, truth=truth),
-        TorqueCommandMsg(**stamp, tick=1, state_seq=1, armed=True, thrust_n=17.7, torque_nm=v),
-        RateCommandMsg(**stamp, tick=1, state_seq=1, armed=True, rates_sp_rad_s=v, thrust_normalized=0.5),
+        TorqueCommandMsg(
+            **stamp, tick=1, state_seq=1, state_t_mono_ns=1, armed=True, thrust_n=17.7, torque_nm=v
+        ),
+        RateCommandMsg(
+            **stamp,
+            tick=1,
+            state_seq=1,
+            state_t_mono_ns=1,
+            armed=True,
+            rates_sp_rad_s=v,
+            thrust_normalized=0.5,
+        ),
         ReferenceMsg(
             **stamp,
             tick=1,

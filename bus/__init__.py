@@ -23,6 +23,7 @@ from bus.errors import (
     MagicError,
     NobodyListening,
     NonFiniteError,
+    OutOfWindowError,
     RejectError,
     RequestTimeout,
     SizeError,
@@ -52,7 +53,14 @@ from bus.messages import (
 )
 from bus.rejects import RejectCounter
 from bus.topics import VehicleTopics, validate_name
-from bus.validate import CommandLimits, TickGuard, admit, admit_command, validate_command
+from bus.validate import (
+    CommandLimits,
+    SequenceWindow,
+    StateWindow,
+    admit,
+    admit_command,
+    validate_command,
+)
 
 __all__ = [
     "HEADER_SIZE",
@@ -87,9 +95,11 @@ __all__ = [
     "RejectError",
     "RequestTimeout",
     "SizeError",
+    "OutOfWindowError",
     "StaleCommandError",
     "StateMsg",
-    "TickGuard",
+    "SequenceWindow",
+    "StateWindow",
     "TopicError",
     "TorqueCommandMsg",
     "TruthState",

@@ -90,9 +90,18 @@ class CommandRangeError(RejectError):
 
 
 class StaleCommandError(RejectError):
-    """A command whose controller tick is not newer than the last accepted one (stale or replayed)."""
+    """A message that answers (or is) an older one than the receiver already took: a duplicate, a
+    replay, a reordered or a too-old one (:class:`bus.validate.StateWindow`, ``SequenceWindow``)."""
 
     reason: ClassVar[str] = "stale"
+
+
+class OutOfWindowError(RejectError):
+    """A message whose sequence lies outside the window around the expected one: a command that
+    answers no state this plant published, or a state far from the stream's current sequence.
+    Refused without moving the window, so no single forged message can lock the real stream out."""
+
+    reason: ClassVar[str] = "out_of_window"
 
 
 class TopicError(BusError, ValueError):

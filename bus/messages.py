@@ -11,10 +11,13 @@ Common fields (every message; they live in the 32-byte wire header, see ``docs/b
     Sender's ``time.monotonic_ns()`` when the message was stamped [ns], for latency
     measurement between processes of one machine. ``0 <= t_mono_ns < 2**64``.
 
-Commands also carry ``tick``: the controller's own control-tick counter. Receivers accept a
-command only when its tick is strictly greater than the last accepted one
-(:class:`bus.validate.TickGuard`), so a stale, duplicated or replayed command is never taken
-for fresh.
+Commands also carry ``tick`` (the controller's own control-tick counter, informative) and
+the ``state_seq`` / ``state_t_mono_ns`` of the :class:`StateMsg` they answer. A plant admits a
+command only if that pair is one of the states it published recently and newer than the one
+the last admitted command answered (:class:`bus.validate.StateWindow`), and applies it only
+while that state is young enough (one control period by default): a stale, duplicated,
+replayed or forged-ahead command is never taken for fresh, and none can lock the real
+stream out.
 
 Units are in every field name (``docs/frames.md``): NED world, FRD body, ZYX Euler. Vectors
 are tuples of Python floats (``np.asarray(msg.euler_rad)`` gives the array). The meaning of
@@ -121,18 +124,20 @@ class TorqueCommandMsg:
     ``armed=False`` means "disarmed": the receiver cuts the motors (or holds the rig's safe
     state) whatever the numbers say; the numbers must still be finite. NaN is never allowed:
     a disarmed or absent command is expressed with ``armed``, not with NaN.
-    ``state_seq`` is the ``seq`` of the :class:`StateMsg` this command was computed from
-    (for latency and staleness accounting). Range limits: :func:`bus.validate.validate_command`.
+    ``state_seq`` and ``state_t_mono_ns`` are the ``seq`` and ``t_mono_ns`` of the
+    :class:`StateMsg` this command was computed from (the plant's freshness check and latency).
+    Range limits: :func:`bus.validate.validate_command`.
     """
 
     MSG_TYPE: ClassVar[int] = 2
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
 
     seq: int
     t_sim_us: int
     t_mono_ns: int
     tick: int  # controller tick [count]
     state_seq: int  # seq of the StateMsg used
+    state_t_mono_ns: int  # [ns] that StateMsg's t_mono_ns (the plant's clock), echoed
     armed: bool
     thrust_n: float  # u_z [N] along body -z (up), seed eq. 7
     torque_nm: Vec3  # u_phi, u_theta, u_psi [N m] (FRD), seed eqs. 8-9
@@ -142,18 +147,19 @@ class TorqueCommandMsg:
 class RateCommandMsg:
     """Body-rate set-points + normalized thrust (controller -> flight adapter, PX4 offboard).
 
-    Topic ``bench/<vehicle>/cmd``. ``armed``, ``tick`` and ``state_seq`` as in
-    :class:`TorqueCommandMsg`; no NaN allowed.
+    Topic ``bench/<vehicle>/cmd``. ``armed``, ``tick``, ``state_seq`` and ``state_t_mono_ns`` as
+    in :class:`TorqueCommandMsg`; no NaN allowed.
     """
 
     MSG_TYPE: ClassVar[int] = 3
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
 
     seq: int
     t_sim_us: int
     t_mono_ns: int
     tick: int  # controller tick [count]
     state_seq: int
+    state_t_mono_ns: int  # [ns]
     armed: bool
     rates_sp_rad_s: Vec3  # [rad/s] p, q, r set-point (FRD)
     thrust_normalized: float  # [0, 1] collective thrust, fraction of max

@@ -1,9 +1,11 @@
-"""Receiver-side checks beyond decoding: command ranges and tick monotonicity.
+"""Receiver-side checks beyond decoding: command ranges, command freshness, stream order.
 
 The decoder guarantees a well-formed, finite command. Whether its numbers are *safe* for a
 given actuator is the receiving node's decision, made here with :func:`validate_command`
-against :class:`CommandLimits`; whether it is *fresh* is :class:`TickGuard`'s.
-:func:`admit_command` chains decode, range check and tick check, counting every drop.
+against :class:`CommandLimits`; whether it is *fresh* (answers a recent state this plant
+published, newer than the last one answered) is :class:`StateWindow`'s.
+:func:`admit_command` chains decode, range check and freshness check, counting every drop.
+:class:`SequenceWindow` orders the state stream at the controller the same unpoisonable way.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 from bus.codec import decode, decode_as
-from bus.errors import CommandRangeError, RejectError, StaleCommandError, WrongMessageError
+from bus.errors import CommandRangeError, OutOfWindowError, RejectError, StaleCommandError, WrongMessageError
 from bus.messages import CommandMsg, Message, RateCommandMsg, TorqueCommandMsg, Vec3
 from bus.rejects import RejectCounter
 
@@ -95,45 +97,132 @@ def validate_command(msg: CommandMsg, limits: CommandLimits) -> None:
         raise TypeError(f"validate_command needs a command message, got {type(msg).__name__}")
 
 
-class TickGuard:
-    """Accept commands only with a strictly increasing controller tick.
+class StateWindow:
+    """The states one plant published recently, to judge the commands that answer them.
 
-    One guard per command stream (per vehicle, per receiver). Call :meth:`reset` when the
-    receiver is (re-)armed, so a restarted controller counting from 0 again is accepted;
-    until then an old or duplicated command (same or lower tick) is refused. Not locked:
-    use it from the one callback (or loop) that consumes the command stream.
+    A command is admitted only if its ``(state_seq, state_t_mono_ns)`` pair is one of the last
+    ``size`` states this plant published (the echoed stamp must match to the nanosecond) and
+    that state is newer than the one the last admitted command answered. The window is
+    anchored to the plant's own publications: nothing a received message says moves it, so no
+    forged tick or sequence number (``2**63``, a jump ahead) can lock the real stream out; a
+    forged answer to the current state costs at most that one tick. :meth:`age_s` gives the
+    age of an admitted command's state for the apply-time check (``docs/safety.md``).
+    Not locked: use it under the lock that guards the receiver's command slot.
 
     Examples
     --------
-    >>> g = TickGuard()
-    >>> g.admit(5); g.admit(6)
-    >>> g.last_tick
-    6
+    >>> w = StateWindow()
+    >>> w.published(0, 1_000); w.published(1, 3_000)
+    >>> w.admit(1, 3_000)
+    >>> w.age_s(1, 5_000)
+    2e-06
     """
 
-    __slots__ = ("_last",)
+    __slots__ = ("_last", "_seqs", "_stamps", "size")
 
-    def __init__(self) -> None:
+    def __init__(self, size: int = 64) -> None:
+        if size < 1:
+            raise ValueError(f"StateWindow size={size} must be >= 1")
+        self.size = size
+        self._seqs = [-1] * size
+        self._stamps = [0] * size
         self._last: int | None = None
 
+    def published(self, seq: int, t_mono_ns: int) -> None:
+        """Record that this plant put the state ``seq`` stamped ``t_mono_ns`` (re-sends: same pair)."""
+        self._seqs[seq % self.size] = seq
+        self._stamps[seq % self.size] = t_mono_ns
+
+    def stamp_of(self, seq: int) -> int | None:
+        """The stamp of published state ``seq``, or None if it is not (or no longer) in the window."""
+        slot = seq % self.size
+        return self._stamps[slot] if self._seqs[slot] == seq else None
+
     @property
-    def last_tick(self) -> int | None:
-        """Tick of the last accepted command (None before the first one / after reset)."""
+    def last_state_seq(self) -> int | None:
+        """The state the last admitted command answered (None before the first / after reset)."""
         return self._last
 
-    def check(self, tick: int) -> None:
-        """Raise :class:`StaleCommandError` if ``tick`` is not newer than the last accepted tick."""
-        if self._last is not None and tick <= self._last:
-            raise StaleCommandError(f"tick {tick} is not newer than the last accepted tick {self._last}")
+    def check(self, state_seq: int, state_t_mono_ns: int) -> None:
+        """Raise :class:`OutOfWindowError` if the pair is not a recently published state, or
+        :class:`StaleCommandError` if it is not newer than the last admitted one."""
+        stamp = self.stamp_of(state_seq)
+        if stamp is None or stamp != state_t_mono_ns:
+            raise OutOfWindowError(
+                f"command answers state {state_seq} (stamp {state_t_mono_ns}), "
+                f"which is not one of the last {self.size} states this plant published"
+            )
+        if self._last is not None and state_seq <= self._last:
+            raise StaleCommandError(
+                f"command answers state {state_seq}, not newer than the last admitted ({self._last})"
+            )
 
-    def admit(self, tick: int) -> None:
-        """:meth:`check` ``tick`` and, if fresh, record it as the last accepted tick."""
-        self.check(tick)
-        self._last = tick
+    def admit(self, state_seq: int, state_t_mono_ns: int) -> None:
+        """:meth:`check` the pair and, if fresh, record it as the last admitted state."""
+        self.check(state_seq, state_t_mono_ns)
+        self._last = state_seq
+
+    def age_s(self, state_seq: int, now_ns: int) -> float:
+        """[s] How old published state ``state_seq`` is at ``now_ns`` (inf once out of the window)."""
+        stamp = self.stamp_of(state_seq)
+        return math.inf if stamp is None else (now_ns - stamp) / 1e9
 
     def reset(self) -> None:
-        """Forget the last tick (on arm)."""
+        """Forget the last admitted state (on arm: a restarted controller is welcome again)."""
         self._last = None
+
+
+class SequenceWindow:
+    """Order check of a stream whose sender counts 0, 1, 2, ... (the states at a controller).
+
+    :meth:`admit` returns how many messages were skipped since the last one taken. A message
+    older than the last one taken, or more than ``ahead`` past it, is refused
+    (:class:`StaleCommandError` / :class:`OutOfWindowError`) without moving the window, so one
+    forged jump cannot make the receiver drop the real stream. The window re-synchronises on
+    ``resync`` consecutive refused messages that count up by one from each other: a sender
+    that restarted, or the real stream after a forged in-window jump, is followed again after
+    ``resync`` messages. The same sequence again (a re-sent state) is the caller's to handle:
+    :meth:`is_repeat` tells it, before :meth:`admit`, so it can answer from its cache.
+    """
+
+    __slots__ = ("_cand", "_cand_run", "_last", "ahead", "resync")
+
+    def __init__(self, ahead: int, resync: int = 3) -> None:
+        if ahead < 1 or resync < 1:
+            raise ValueError(f"SequenceWindow ahead={ahead}, resync={resync} must both be >= 1")
+        self.ahead, self.resync = ahead, resync
+        self._last: int | None = None
+        self._cand: int | None = None
+        self._cand_run = 0
+
+    @property
+    def last(self) -> int | None:
+        return self._last
+
+    def is_repeat(self, seq: int) -> bool:
+        return self._last is not None and seq == self._last
+
+    def admit(self, seq: int) -> int:
+        """Take ``seq``; return the number of messages skipped before it (0 if it is the next)."""
+        last = self._last
+        if last is None or last < seq <= last + self.ahead:
+            self._last, self._cand, self._cand_run = seq, None, 0
+            return 0 if last is None else seq - last - 1
+        # refused: does it continue a run of refused messages that count up by one?
+        if self._cand is not None and seq == self._cand + 1:
+            self._cand_run += 1
+        else:
+            self._cand_run = 1
+        self._cand = seq
+        if self._cand_run >= self.resync:
+            self._last, self._cand, self._cand_run = seq, None, 0
+            return 0
+        if seq <= last:
+            raise StaleCommandError(f"sequence {seq} is not newer than the last taken ({last})")
+        raise OutOfWindowError(f"sequence {seq} is more than {self.ahead} past the last taken ({last})")
+
+    def reset(self) -> None:
+        self._last, self._cand, self._cand_run = None, None, 0
 
 
 def admit(data: bytes | bytearray | memoryview, cls: type[M], rejects: RejectCounter) -> M | None:
@@ -158,10 +247,10 @@ def admit(data: bytes | bytearray | memoryview, cls: type[M], rejects: RejectCou
 def admit_command(
     data: bytes | bytearray | memoryview,
     limits: CommandLimits,
-    guard: TickGuard,
+    window: StateWindow,
     rejects: RejectCounter,
 ) -> CommandMsg | None:
-    """Decode, range-check and tick-check one command payload; None (counted) if refused.
+    """Decode, range-check and freshness-check one command payload; None (counted) if refused.
 
     The only path by which a receiving node should turn bytes into actuator inputs.
 
@@ -171,8 +260,9 @@ def admit_command(
         One payload from ``bench/<vehicle>/cmd``.
     limits : CommandLimits
         The actuator's limits (:func:`validate_command`).
-    guard : TickGuard
-        The stream's tick guard; updated only when the command is accepted.
+    window : StateWindow
+        The plant's window of published states; it records the answered state only when the
+        command is accepted.
     rejects : RejectCounter
         Where drops are counted.
     """
@@ -181,7 +271,7 @@ def admit_command(
         if not isinstance(msg, TorqueCommandMsg | RateCommandMsg):
             raise WrongMessageError(f"{type(msg).__name__} is not a command")
         validate_command(msg, limits)
-        guard.admit(msg.tick)
+        window.admit(msg.state_seq, msg.state_t_mono_ns)
     except RejectError as exc:
         rejects.reject(exc)
         return None

@@ -6,9 +6,12 @@ same reference, pre-filter and law. For every admitted ``StateMsg`` (tick ``k = 
 (``TorqueCommandMsg`` or ``RateCommandMsg``, by the plant's declared capability) with its own
 tick ``k`` and ``state_seq = k``, the ``ObserverMsg`` (sliding variables, disturbance and velocity
 estimates, attitude set-point) and the ``ReferenceMsg``. A re-sent state (same ``seq``) is
-answered with the same bytes; older states are dropped (counted). The truth block of the
-state is never read. Before declaring itself READY the node warms its law up (JIT) and checks
-that the plant's capability (its ready reply) is the one the scenario needs.
+answered with the same bytes; states older than the last one taken, or more than 1 s of ticks
+ahead of it, are refused (counted) without moving the window (``bus.SequenceWindow``: no
+forged sequence number locks the real stream out; three consecutive ones re-synchronise).
+The truth block of the state is never read. Before declaring itself READY the node warms its
+law up (JIT) and checks that the plant's capability (its ready reply) is the one the scenario
+needs.
 """
 
 from __future__ import annotations
@@ -29,12 +32,13 @@ from bus import (
     NodeState,
     ReferenceMsg,
     RejectCounter,
+    SequenceWindow,
     StateMsg,
     VehicleTopics,
     decode_as,
     encode,
 )
-from bus.errors import BusError, EncodeError, FieldError
+from bus.errors import BusError, EncodeError, FieldError, RejectError
 from controller.interface import Capability, Measurement
 from nodes.convert import command_msg, observer_msg, plant_measurement
 from nodes.transport import (
@@ -56,6 +60,10 @@ from sides.protocol import PlantMeasurement
 from sides.sim import LawControllerSide
 
 _LOG = logging.getLogger("nodes.controller")
+
+#: [s] How far ahead of the last state taken a state may be (lost states in between) before it is
+#: out of window: the plant's lockstep watchdog, 1 s (engineering choice; see docs/safety.md).
+_STATE_WINDOW_S = 1.0
 
 
 class CapabilityMismatch(RuntimeError):
@@ -113,8 +121,10 @@ class ControllerNode:
         self.counters = Counters()
         self.window = LatencyWindow(1000)
         self._lock = threading.Lock()
-        self._last_seq = -1
+        # states ahead by more than the plant's watchdog are out of window (re-sync after 3 in a row)
+        self._order = SequenceWindow(ahead=max(1, int(scenario.rates.controller_hz * _STATE_WINDOW_S)))
         self._cached: tuple[bytes, bytes, bytes] | None = None
+        self._cached_stamp = -1
         self._seq = 0
         self._faulted = False
         self._closed = False
@@ -148,28 +158,27 @@ class ControllerNode:
             if self._closed:
                 return
             k = msg.seq
-            if k == self._last_seq and self._cached is not None:
+            if self._order.is_repeat(k) and self._cached is not None and msg.t_mono_ns == self._cached_stamp:
                 for pub, data in zip(
                     (self._pub_cmd, self._pub_obs, self._pub_ref), self._cached, strict=True
                 ):
                     pub.put(data)
-                return
-            if k < self._last_seq:
-                self.counters.dropped += 1
                 return
             if k >= self.k_total or abs(msg.t_sim_us - round(float(self.side.t_ticks[k]) * 1e6)) > 1:
                 self.rejects.reject(
                     FieldError(f"state seq {k} / t_sim_us {msg.t_sim_us} is not a tick of this scenario")
                 )
                 return
-            if self._last_seq >= 0 and k > self._last_seq + 1:
-                self.counters.dropped += k - self._last_seq - 1
-            self._last_seq = k
+            try:
+                self.counters.dropped += self._order.admit(k)
+            except RejectError as exc:  # older than the last taken, or far ahead: a window never poisoned
+                self.rejects.reject(exc)
+                return
             t = float(self.side.t_ticks[k])
             self.t_now = t
             cmd = self.side.step(k, plant_measurement(msg))
             try:
-                c = encode(command_msg(self._seq, k, k, t, cmd, self.rates_mode))
+                c = encode(command_msg(self._seq, k, msg, t, cmd, self.rates_mode))
             except EncodeError as exc:
                 self._fault(t, k, exc)
                 return
@@ -199,7 +208,7 @@ class ControllerNode:
                 return
             self._pub_obs.put(o)
             self._pub_ref.put(ref)
-            self._cached = (c, o, ref)
+            self._cached, self._cached_stamp = (c, o, ref), msg.t_mono_ns
             self._seq += 1
             self.counters.ticks += 1
             self.window.add_ns(msg.t_mono_ns, now_ns)

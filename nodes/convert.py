@@ -149,9 +149,10 @@ def observer_msg(seq: int, tick: int, t_s: float, cmd: Command) -> ObserverMsg:
 
 
 def command_msg(
-    seq: int, tick: int, state_seq: int, t_s: float, cmd: Command, rates_mode: bool
+    seq: int, tick: int, state: StateMsg, t_s: float, cmd: Command, rates_mode: bool
 ) -> TorqueCommandMsg | RateCommandMsg:
-    """The bus command of vehicle 0 (raises ``EncodeError`` later if the law produced NaN)."""
+    """The bus command of vehicle 0 answering ``state`` (its seq and stamp echoed for the plant's
+    freshness check); raises ``EncodeError`` later if the law produced NaN."""
     now = time.monotonic_ns()
     t_us = int(round(t_s * 1e6))
     if rates_mode:
@@ -160,7 +161,8 @@ def command_msg(
             t_sim_us=t_us,
             t_mono_ns=now,
             tick=tick,
-            state_seq=state_seq,
+            state_seq=state.seq,
+            state_t_mono_ns=state.t_mono_ns,
             armed=True,
             rates_sp_rad_s=_t(cmd.rates_sp_rad_s[0]),
             thrust_normalized=float(cmd.thrust_normalized[0]),
@@ -170,7 +172,8 @@ def command_msg(
         t_sim_us=t_us,
         t_mono_ns=now,
         tick=tick,
-        state_seq=state_seq,
+        state_seq=state.seq,
+        state_t_mono_ns=state.t_mono_ns,
         armed=True,
         thrust_n=float(cmd.thrust_n[0]),
         torque_nm=_t(cmd.torque_nm[0]),

@@ -43,7 +43,7 @@ from bus import (
     ObserverMsg,
     RateCommandMsg,
     RejectCounter,
-    TickGuard,
+    StateWindow,
     TorqueCommandMsg,
     TruthState,
     VehicleTopics,
@@ -117,6 +117,12 @@ class PlantNodeConfig:
     peers : tuple of str
         Nodes whose ready queryable is queried before the first tick (causal ordering of their
         subscriptions on the peer links).
+    max_state_age_s : float or None
+        [s, wall] Realtime: a command is applied only while the state it answers is at most this
+        old (its age at the moment the plant would apply it); an older one is counted ``stale``
+        and the last fresh command is held, the watchdog counting from that one. None: one
+        control period (a command must answer the current tick's state). Issue #14 item 1:
+        under a 6 Mbit/s cap, commands 100-300 ms old were flown until the vehicle spun up.
     peer_ready_s : float
         [s, wall] How long to wait for them. Engineering choice 90 s, as ``bench up
         --ready-timeout-s``: a peer loading its JIT cache on a loaded machine takes tens of seconds.
@@ -131,12 +137,13 @@ class PlantNodeConfig:
     peers: tuple[str, ...] = ("controller",)
     peer_ready_s: float = 90.0
     truth: bool = True
+    max_state_age_s: float | None = None
 
     def __post_init__(self) -> None:
         # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
-        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s"):
+        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"PlantNodeConfig.{name}={v!r} must be a finite number > 0")
@@ -158,6 +165,7 @@ class LoopStats:
 
     latency_us: list[float] = field(default_factory=list)
     late_commands: int = 0
+    stale_commands: int = 0
     missed_deadlines: int = 0
     resent_states: int = 0
     duplicate_commands: int = 0
@@ -174,6 +182,7 @@ class LoopStats:
             "latency_samples": int(lat.size),
             "missed_deadlines": self.missed_deadlines,
             "late_commands": self.late_commands,
+            "stale_commands": self.stale_commands,
             "dropped_commands": dropped,
             "rejected": rejects.total,
             "rejected_by_reason": dict(rejects.counts),
@@ -230,7 +239,8 @@ class RemoteControllerSide:
         self.max_thrust = pp.max_thrust_n(quad)
         self.limits = command_limits(self.max_thrust, pp.max_torque_nm(quad))
         self.rejects = RejectCounter("plant")
-        self.guard = TickGuard()
+        self.states = StateWindow()
+        self.max_state_age_s = cfg.max_state_age_s if cfg.max_state_age_s is not None else dt
         self.stats = LoopStats()
         self.counters = Counters()
         self.window = LatencyWindow(1000)
@@ -240,6 +250,8 @@ class RemoteControllerSide:
         self._last_cmd_bytes = b""
         self._dropped = 0
         self._last_valid_ns = 0
+        self._last_fresh_ns = 0
+        self._applied: tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None = None
         self._obs: OrderedDict[int, ObserverMsg] = OrderedDict()
         self._last_obs: ObserverMsg | None = None
         self._failsafe_since: float | None = None
@@ -256,7 +268,7 @@ class RemoteControllerSide:
     # -- callbacks (Zenoh threads) ------------------------------------------------------
     def on_arm(self) -> None:
         with self._cond:
-            self.guard.reset()
+            self.states.reset()
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
@@ -264,7 +276,7 @@ class RemoteControllerSide:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
                 self.stats.duplicate_commands += 1
                 return
-            msg = admit_command(data, self.limits, self.guard, self.rejects)
+            msg = admit_command(data, self.limits, self.states, self.rejects)
             if msg is None:
                 return
             if not self._cmd_applied:
@@ -360,6 +372,8 @@ class RemoteControllerSide:
             return self._failsafe(t, pm)
         msg = state_msg(k, t, pm, self._truth())
         data = encode(msg)
+        with self._cond:  # before the put: its answer may arrive before put() returns
+            self.states.published(k, msg.t_mono_ns)
         self._pub_state.put(data)
         if self.cfg.mode == "lockstep":
             got = self._wait_lockstep(k, data)
@@ -398,7 +412,6 @@ class RemoteControllerSide:
             if time.perf_counter() > self.plant.pacer.target(t) + self.dt:
                 self.stats.missed_deadlines += 1
                 self.counters.missed_deadlines += 1
-        self.stats.last_command_tick = cmd.state_seq
         out = command_from_msgs(cmd, obs, max_thrust_n=self.max_thrust)
         if obs is None and self.cfg.mode == "realtime":
             # A held command without its observer record (before the controller's first answer):
@@ -420,6 +433,7 @@ class RemoteControllerSide:
         cmd = self._cmd
         assert cmd is not None
         self._cmd_applied = True
+        self.stats.last_command_tick = cmd.state_seq
         obs = self._obs.get(cmd.tick, self._last_obs)
         return cmd, obs
 
@@ -466,15 +480,21 @@ class RemoteControllerSide:
                     break
                 self._cond.wait(rest)
             c = self._cmd
+            now_ns = time.monotonic_ns()
             if c is None or c.state_seq < k:
                 self.stats.late_commands += 1
                 self.counters.late += 1
-            since_ns = self._last_valid_ns or self._start_ns
-            if (time.monotonic_ns() - since_ns) / 1e9 > self.cfg.watchdog:
+            if c is not None and not self._cmd_applied:
+                if self.states.age_s(c.state_seq, now_ns) <= self.max_state_age_s:
+                    self._applied = self._take()
+                    self._last_fresh_ns = now_ns
+                else:  # computed from a state too old to fly: hold, the watchdog keeps counting
+                    self._cmd_applied = True
+                    self.stats.stale_commands += 1
+            since_ns = self._last_fresh_ns or self._start_ns
+            if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
                 return None
-            if c is None:
-                return self._hold(k)
-            return self._take()
+            return self._applied if self._applied is not None else self._hold(k)
 
     _start_ns = 0
 
@@ -487,6 +507,7 @@ class RemoteControllerSide:
             t_mono_ns=0,
             tick=0,
             state_seq=k - 1 if k else 0,
+            state_t_mono_ns=0,
             armed=True,
             thrust_n=self.quad.mass_kg * self.quad.gravity_m_s2,
             torque_nm=(0.0, 0.0, 0.0),
@@ -498,6 +519,7 @@ class RemoteControllerSide:
                 t_mono_ns=0,
                 tick=0,
                 state_seq=hover.state_seq,
+                state_t_mono_ns=0,
                 armed=True,
                 rates_sp_rad_s=(0.0, 0.0, 0.0),
                 thrust_normalized=MPC_THR_HOVER,  # the rate loop's hover calibration

@@ -79,7 +79,13 @@ def state(**kw: Any) -> StateMsg:
 
 def torque(**kw: Any) -> TorqueCommandMsg:
     base: dict[str, Any] = dict(
-        STAMP, tick=7, state_seq=41, armed=True, thrust_n=17.658, torque_nm=(0.01, -0.02, 0.003)
+        STAMP,
+        tick=7,
+        state_seq=41,
+        state_t_mono_ns=5,
+        armed=True,
+        thrust_n=17.658,
+        torque_nm=(0.01, -0.02, 0.003),
     )
     base.update(kw)
     return TorqueCommandMsg(**base)
@@ -87,7 +93,13 @@ def torque(**kw: Any) -> TorqueCommandMsg:
 
 def rate(**kw: Any) -> RateCommandMsg:
     base: dict[str, Any] = dict(
-        STAMP, tick=8, state_seq=41, armed=True, rates_sp_rad_s=(0.1, -0.1, 0.0), thrust_normalized=0.5
+        STAMP,
+        tick=8,
+        state_seq=41,
+        state_t_mono_ns=5,
+        armed=True,
+        rates_sp_rad_s=(0.1, -0.1, 0.0),
+        thrust_normalized=0.5,
     )
     base.update(kw)
     return RateCommandMsg(**base)
@@ -182,7 +194,7 @@ def test_every_message_type_is_exercised_by_the_round_trip() -> None:
 def test_state_message_sizes_match_the_documented_layout() -> None:
     assert len(encode(state())) == encoded_size(StateMsg) == HEADER_SIZE + 12 * 8 + 2 + TRAILER_SIZE
     assert len(encode(state(truth=truth()))) == encoded_size(StateMsg, with_truth=True)
-    assert len(encode(torque())) == HEADER_SIZE + 8 + 8 + 1 + 8 + 24 + TRAILER_SIZE
+    assert len(encode(torque())) == HEADER_SIZE + 8 + 8 + 8 + 1 + 8 + 24 + TRAILER_SIZE
 
 
 def test_header_carries_type_version_and_stamps_little_endian() -> None:
@@ -190,7 +202,8 @@ def test_header_carries_type_version_and_stamps_little_endian() -> None:
     magic, mtype, version, flags, reserved, body_len, seq, t_sim, t_mono = struct.unpack_from(
         "<2sBBBBHQqQ", data
     )
-    assert (magic, mtype, version, flags, reserved) == (b"MB", TorqueCommandMsg.MSG_TYPE, 1, 0, 0)
+    header = (magic, mtype, version, flags, reserved)
+    assert header == (b"MB", TorqueCommandMsg.MSG_TYPE, TorqueCommandMsg.VERSION, 0, 0)
     assert body_len == len(data) - HEADER_SIZE - TRAILER_SIZE
     assert (seq, t_sim, t_mono) == (STAMP["seq"], STAMP["t_sim_us"], STAMP["t_mono_ns"])
 
@@ -287,7 +300,7 @@ def test_every_single_bit_flip_is_refused(msg: Message) -> None:
 
 def test_wrong_version_is_a_version_error_even_with_a_valid_crc() -> None:
     data = bytearray(encode(torque()))
-    data[3] = 2
+    data[3] = TorqueCommandMsg.VERSION + 1
     with pytest.raises(VersionError):
         decode(reseal(data))
 
@@ -313,7 +326,7 @@ def test_reserved_bits_and_foreign_flags_are_field_errors() -> None:
 @pytest.mark.parametrize("field_index", range(4))  # thrust_n, torque x, y, z
 def test_non_finite_command_fields_are_refused_even_with_a_valid_crc(value: float, field_index: int) -> None:
     data = bytearray(encode(torque()))
-    offset = HEADER_SIZE + 8 + 8 + 1 + 8 * field_index
+    offset = HEADER_SIZE + 8 + 8 + 8 + 1 + 8 * field_index
     struct.pack_into("<d", data, offset, value)
     with pytest.raises(NonFiniteError):
         decode(reseal(data))
@@ -329,7 +342,7 @@ def test_non_finite_attitude_in_state_is_refused_but_unmeasured_velocity_is_not(
 
 def test_boolean_byte_other_than_zero_or_one_is_refused() -> None:
     data = bytearray(encode(torque()))
-    data[HEADER_SIZE + 16] = 2  # armed
+    data[HEADER_SIZE + 24] = 2  # armed
     with pytest.raises(FieldError):
         decode(reseal(data))
 
@@ -466,7 +479,7 @@ def test_fast_path_declines_what_it_cannot_prove_valid_and_the_generic_path_deci
     big = torque(torque_nm=(1e308, 1e308, 0.0), thrust_n=0.0)  # finite, but the sum overflows
     assert fast.encode(big) is None and same(decode(encode(big)), big)
     data = bytearray(encode(torque()))
-    data[HEADER_SIZE + 16] = 2  # armed byte 2, resealed: the fast decoder declines, generic names it
+    data[HEADER_SIZE + 24] = 2  # armed byte 2, resealed: the fast decoder declines, generic names it
     assert codec._FAST_DECODE[bytes(data[:8])](reseal(data)) is None
     with pytest.raises(FieldError):
         decode(reseal(data))

@@ -15,11 +15,13 @@ from bus import (
     EventMsg,
     LatencyWindow,
     NonFiniteError,
+    OutOfWindowError,
     RateCommandMsg,
     RejectCounter,
+    SequenceWindow,
     StaleCommandError,
     StateMsg,
-    TickGuard,
+    StateWindow,
     TorqueCommandMsg,
     admit,
     admit_command,
@@ -37,6 +39,7 @@ def torque(**kw: Any) -> TorqueCommandMsg:
         t_mono_ns=0,
         tick=1,
         state_seq=0,
+        state_t_mono_ns=0,
         armed=True,
         thrust_n=17.7,
         torque_nm=(0.1, 0.0, 0.0),
@@ -47,7 +50,14 @@ def torque(**kw: Any) -> TorqueCommandMsg:
 
 def rate(**kw: Any) -> RateCommandMsg:
     base: dict[str, Any] = dict(
-        seq=1, t_sim_us=0, t_mono_ns=0, tick=1, state_seq=0, armed=True, rates_sp_rad_s=(0.0, 0.0, 0.0)
+        seq=1,
+        t_sim_us=0,
+        t_mono_ns=0,
+        tick=1,
+        state_seq=0,
+        state_t_mono_ns=0,
+        armed=True,
+        rates_sp_rad_s=(0.0, 0.0, 0.0),
     )
     base.update(thrust_normalized=0.5)
     base.update(kw)
@@ -116,28 +126,66 @@ def test_scalar_torque_limit_applies_to_every_axis() -> None:
         validate_command(torque(torque_nm=(0.0, 0.0, 0.25)), limits)
 
 
-def test_tick_guard_accepts_only_strictly_increasing_ticks() -> None:
-    g = TickGuard()
-    g.admit(5)
-    g.admit(9)  # gaps are fine (lost messages)
-    for stale in (9, 8, 0):
+def test_state_window_admits_only_answers_to_recent_published_states_newer_than_the_last() -> None:
+    w = StateWindow(size=8)
+    for k in range(10):
+        w.published(k, 1000 + k)
+    w.admit(5, 1005)
+    w.admit(7, 1007)  # gaps are fine (lost commands)
+    for stale in (7, 6, 5):
         with pytest.raises(StaleCommandError):
-            g.admit(stale)
-    assert g.last_tick == 9
-    g.reset()  # re-arm: a restarted controller counts from 0 again
-    g.admit(0)
-    assert g.last_tick == 0
+            w.admit(stale, 1000 + stale)
+    with pytest.raises(OutOfWindowError):
+        w.admit(1, 1001)  # fell out of the 8-state window
+    with pytest.raises(OutOfWindowError):
+        w.admit(9, 9999)  # right seq, wrong stamp: answers no state this plant sent
+    with pytest.raises(OutOfWindowError):
+        w.admit(10, 1010)  # a state not published yet
+    assert w.last_state_seq == 7
+    w.reset()  # re-arm: a restarted controller is welcome again
+    w.admit(3, 1003)
+    assert w.last_state_seq == 3
+
+
+def test_one_forged_command_cannot_lock_the_real_stream_out() -> None:
+    # issue #14 item 2: on old main a single command with tick 2**63 made every real one "stale"
+    rejects, w = RejectCounter("plant"), StateWindow()
+    forged = encode(torque(tick=2**63, state_seq=2**63, state_t_mono_ns=1))
+    for k in range(50):
+        w.published(k, 10_000 + k)
+        if k == 3:
+            assert admit_command(forged, LIMITS, w, rejects) is None
+        real = encode(torque(seq=k, tick=k, state_seq=k, state_t_mono_ns=10_000 + k))
+        assert admit_command(real, LIMITS, w, rejects) is not None, k
+    assert rejects.counts == {"out_of_window": 1}
+
+
+def test_sequence_window_refuses_jumps_without_moving_and_resyncs_on_a_consistent_run() -> None:
+    w = SequenceWindow(ahead=10, resync=3)
+    assert [w.admit(s) for s in (0, 1, 4)] == [0, 0, 2]  # 2 lost states counted
+    with pytest.raises(OutOfWindowError):
+        w.admit(2**63)  # one forged state far ahead: refused, the window stays
+    assert w.admit(5) == 0 and w.last == 5
+    w.admit(14)  # a forged state inside the window is taken ...
+    for s in (6, 7):  # ... the real stream is refused for two states ...
+        with pytest.raises(StaleCommandError):
+            w.admit(s)
+    assert w.admit(8) == 0 and w.last == 8  # ... and followed again from the third
+    assert w.is_repeat(8) and not w.is_repeat(9)
 
 
 def test_admit_command_drops_replayed_and_out_of_range_commands_and_counts_them() -> None:
     rejects = RejectCounter("plant")
-    guard = TickGuard()
-    good = encode(torque(tick=10))
-    assert admit_command(good, LIMITS, guard, rejects) is not None
-    assert admit_command(good, LIMITS, guard, rejects) is None  # replay
-    assert admit_command(encode(torque(tick=11, thrust_n=99.0)), LIMITS, guard, rejects) is None
-    assert guard.last_tick == 10  # refused commands never advance the guard
-    assert admit_command(b"garbage", LIMITS, guard, rejects) is None
+    w = StateWindow()
+    for k in range(13):
+        w.published(k, k)
+    good = encode(torque(tick=10, state_seq=10, state_t_mono_ns=10))
+    assert admit_command(good, LIMITS, w, rejects) is not None
+    assert admit_command(good, LIMITS, w, rejects) is None  # replay
+    bad = encode(torque(tick=11, state_seq=11, state_t_mono_ns=11, thrust_n=99.0))
+    assert admit_command(bad, LIMITS, w, rejects) is None
+    assert w.last_state_seq == 10  # refused commands never advance the window
+    assert admit_command(b"garbage", LIMITS, w, rejects) is None
     state = StateMsg(
         seq=0,
         t_sim_us=0,
@@ -149,8 +197,11 @@ def test_admit_command_drops_replayed_and_out_of_range_commands_and_counts_them(
         fresh_xy=True,
         fresh_z=True,
     )
-    assert admit_command(encode(state), LIMITS, guard, rejects) is None
-    assert admit_command(encode(torque(tick=12)), LIMITS, guard, rejects) is not None
+    assert admit_command(encode(state), LIMITS, w, rejects) is None
+    assert (
+        admit_command(encode(torque(tick=12, state_seq=12, state_t_mono_ns=12)), LIMITS, w, rejects)
+        is not None
+    )
     assert rejects.counts == {"stale": 1, "range": 1, "size": 1, "wrong_message": 1}
     assert rejects.total == 4
 

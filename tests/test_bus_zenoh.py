@@ -81,6 +81,7 @@ def cmd_msg(tick: int) -> TorqueCommandMsg:
         t_mono_ns=time.monotonic_ns(),
         tick=tick,
         state_seq=tick,
+        state_t_mono_ns=0,
         armed=True,
         thrust_n=17.7,
         torque_nm=(0.0, 0.0, 0.0),

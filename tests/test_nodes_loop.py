@@ -126,7 +126,7 @@ def _garbage(valid: bytes, rng: random.Random) -> bytes:
         return bytes(b[:-4]) + zlib.crc32(bytes(b[:-4])).to_bytes(4, "little")
     if kind == 4:  # NaN thrust, CRC fixed up
         b = bytearray(valid)
-        b[49:57] = np.float64(np.nan).tobytes()
+        b[57:65] = np.float64(np.nan).tobytes()  # thrust_n @57 (docs/bus.md)
         return bytes(b[:-4]) + zlib.crc32(bytes(b[:-4])).to_bytes(4, "little")
     # out of range: 1000 N thrust on a far-future tick (range check refuses it before the tick guard)
     msg = TorqueCommandMsg(
@@ -135,6 +135,7 @@ def _garbage(valid: bytes, rng: random.Random) -> bytes:
         t_mono_ns=1,
         tick=10**9,
         state_seq=0,
+        state_t_mono_ns=0,
         armed=True,
         thrust_n=1000.0,
         torque_nm=(0.0, 0.0, 0.0),
@@ -157,6 +158,7 @@ def test_fuzzed_command_stream_changes_nothing_and_is_counted(free_port) -> None
                 t_mono_ns=1,
                 tick=0,
                 state_seq=0,
+                state_t_mono_ns=0,
                 armed=True,
                 thrust_n=17.0,
                 torque_nm=(0.0, 0.0, 0.0),
@@ -260,6 +262,7 @@ def test_disarmed_command_becomes_zero_thrust_and_torque() -> None:
         t_mono_ns=0,
         tick=1,
         state_seq=0,
+        state_t_mono_ns=0,
         armed=False,
         thrust_n=20.0,
         torque_nm=(0.1, 0.2, 0.3),

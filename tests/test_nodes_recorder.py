@@ -61,6 +61,7 @@ def _cmd(k: int) -> TorqueCommandMsg:
         t_mono_ns=time.monotonic_ns(),
         tick=k,
         state_seq=k,
+        state_t_mono_ns=0,
         armed=True,
         thrust_n=17.6,
         torque_nm=(0.0, 0.01, 0.0),

@@ -1,0 +1,139 @@
+"""No stale or forged message reaches the motors or ends a run (issue #14, items 1 and 2).
+
+On the old main a single in-range command with tick 2**63 made the plant refuse every real one
+(watchdog at 7.7 s), a single state with its sequence jumped ahead made the controller drop every
+real state, and commands computed from states 100-300 ms old were flown until the vehicle spun up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+from test_nodes_loop import _assert_same_metrics, _fly_remote
+
+from bus import StateMsg, TorqueCommandMsg, VehicleTopics, encode
+from bus.codec import decode
+from nodes import plant as plant_node
+from nodes.transport import session_config
+from plant import params as pp
+from scenarios.model import load_scenario
+from sides.runner import run
+
+pytestmark = pytest.mark.sockets
+
+
+def _hover(seq: int, state: StateMsg, *, tick: int | None = None, state_seq: int | None = None) -> bytes:
+    q = pp.nominal()
+    return encode(
+        TorqueCommandMsg(
+            seq=seq,
+            t_sim_us=state.t_sim_us,
+            t_mono_ns=time.monotonic_ns(),
+            tick=state.seq if tick is None else tick,
+            state_seq=state.seq if state_seq is None else state_seq,
+            state_t_mono_ns=state.t_mono_ns,
+            armed=True,
+            thrust_n=q.mass_kg * q.gravity_m_s2,
+            torque_nm=(0.0, 0.0, 0.0),
+        )
+    )
+
+
+def _on_states(free_port: Callable[[], int], plant_port: int, act: Callable[[Any, StateMsg], bool]) -> None:
+    """Join the plant's bus and call ``act(session, state)`` for every state until it returns True."""
+    done = threading.Event()
+    with zenoh.open(session_config(f"{free_port()}:{plant_port}")) as session:
+
+        def on_state(s: zenoh.Sample) -> None:
+            msg = decode(s.payload.to_bytes())
+            if isinstance(msg, StateMsg) and not done.is_set() and act(session, msg):
+                done.set()
+
+        sub = session.declare_subscriber(VehicleTopics("uav1").state, on_state)
+        done.wait(120)
+        del sub
+
+
+@pytest.mark.slow
+def test_a_forged_far_future_command_and_a_forged_jumped_state_change_nothing(
+    free_port: Callable[[], int],
+) -> None:
+    overrides = ["duration_s=3"]
+    s = load_scenario("hover_smoke", overrides)
+    k_last = int(round(s.duration_s * s.rates.controller_hz))
+    topics = VehicleTopics("uav1")
+
+    def forge(plant_port: int, _proc: Any) -> None:
+        def act(session: Any, state: StateMsg) -> bool:
+            if state.seq < 200:
+                return False
+            # an in-range command that claims tick and state 2**63, and one answering the current
+            # state with a stamp the plant never sent
+            session.put(topics.cmd, _hover(0, state, tick=2**63, state_seq=2**63))
+            session.put(topics.cmd, _hover(1, dataclasses.replace(state, t_mono_ns=state.t_mono_ns + 1)))
+            # a state whose sequence jumped to the last tick (its t_sim_us consistent with it)
+            t_last_us = round(k_last * 1e6 / s.rates.controller_hz)
+            jumped = dataclasses.replace(state, seq=k_last, t_sim_us=t_last_us)
+            session.put(topics.state, encode(jumped))
+            return True
+
+        _on_states(free_port, plant_port, act)
+
+    cfg = plant_node.PlantNodeConfig(mode="lockstep", watchdog_s=5.0)
+    remote, loop = _fly_remote("hover_smoke", overrides, free_port, cfg, during=forge)
+    _assert_same_metrics(remote, run(s, record=False))
+    assert loop["watchdog_tick"] is None
+    assert loop["rejected_by_reason"].get("out_of_window", 0) == 2, loop["rejected_by_reason"]
+
+
+@pytest.mark.slow
+def test_commands_from_states_older_than_one_period_are_never_flown(free_port: Callable[[], int]) -> None:
+    """A controller that answers every state 30 ms late (15 periods at 500 Hz, the 6 Mbit/s cap
+    case): each answer is counted stale, none is applied, the watchdog ends the run."""
+    s = load_scenario("hover_smoke", ["duration_s=3"])
+    pp_port = free_port()
+    stop = threading.Event()
+    topics = VehicleTopics("uav1")
+
+    def slow_controller() -> None:
+        pending: list[tuple[float, bytes]] = []
+        lock = threading.Lock()
+
+        def on_state(sample: zenoh.Sample) -> None:
+            state = decode(sample.payload.to_bytes())
+            if isinstance(state, StateMsg):
+                with lock:
+                    pending.append((time.monotonic() + 0.030, _hover(state.seq, state)))
+
+        with zenoh.open(session_config(f"{free_port()}:{pp_port}")) as session:
+            sub = session.declare_subscriber(topics.state, on_state)
+            while not stop.is_set():
+                with lock:
+                    due = [p for p in pending if p[0] <= time.monotonic()]
+                    pending[:] = [p for p in pending if p[0] > time.monotonic()]
+                for _, data in due:
+                    session.put(topics.cmd, data)
+                time.sleep(0.001)
+            del sub
+
+    helper = threading.Thread(target=slow_controller, daemon=True)
+    helper.start()
+    try:
+        cfg = plant_node.PlantNodeConfig(mode="realtime", watchdog_s=0.1, peers=())
+        o = plant_node.main(session_config(str(pp_port)), s, cfg=cfg, autostart=True)
+    finally:
+        stop.set()
+        helper.join(10)
+    assert o is not None
+    loop = plant_node.outcome_loop[id(o)]
+    assert o.exit_reasons == ["watchdog"]
+    assert loop["stale_commands"] > 0
+    assert loop["last_command_tick"] is None  # not one of them was applied
+    assert np.isfinite(o.exit_times_s[0])
