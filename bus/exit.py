@@ -19,6 +19,8 @@ class ExitReason(enum.Enum):
     CRASHED = "crashed"
     JOINT_LIMIT = "joint_limit"
     SPIN_TOO_HIGH = "spin_too_high"
+    TILT_TOO_HIGH = "tilt_too_high"
+    OFF_TRACK = "off_track"
     WATCHDOG = "watchdog"
     STOPPED = "stopped"
     KILLED = "killed"
@@ -46,6 +48,8 @@ _MESSAGES = {
     ExitReason.CRASHED: "the vehicle hit the ground (z_ned beyond ground level, moving down)",
     ExitReason.JOINT_LIMIT: "the rig reached a roll/pitch mechanical stop",
     ExitReason.SPIN_TOO_HIGH: "a body rate exceeded the spin limit",
+    ExitReason.TILT_TOO_HIGH: "the vehicle tilted beyond the envelope (limits.max_tilt_deg)",
+    ExitReason.OFF_TRACK: "the vehicle got farther from its reference than limits.max_error_m",
     ExitReason.WATCHDOG: "no valid command within the watchdog timeout; failsafe applied",
     ExitReason.STOPPED: "the operator stopped the run",
     ExitReason.KILLED: "the operator killed the run (motors cut)",

@@ -97,6 +97,8 @@ class OffboardEnd(enum.Enum):
     TILT_ENVELOPE = "tilt envelope exceeded"
     RATE_ENVELOPE = "body-rate envelope exceeded"
     GEOFENCE = "geofence breached"
+    ENVELOPE = "the bench's scenario envelope was left (tilt, rate, off track)"
+    LINK_LOST = "no attitude telemetry from the vehicle within the link timeout"
     LOW_BATTERY = "battery below the minimum"
     VEHICLE_LEFT_OFFBOARD = "the vehicle left offboard on its own"
     SIGNAL = "interrupted (SIGINT/SIGTERM)"
@@ -106,6 +108,8 @@ class OffboardEnd(enum.Enum):
     @property
     def run_exit(self) -> ExitReason:
         """The run-level exit reason: the bench took the vehicle back (HOLD/LAND) unless completed."""
+        if self is OffboardEnd.LINK_LOST:
+            return ExitReason.LINK_LOST
         return ExitReason.COMPLETED if self is OffboardEnd.COMPLETED else ExitReason.FAILSAFE
 
 
@@ -153,6 +157,23 @@ class SafetyLimits:
         doc="minimum battery state of charge; below it trips (and fails preflight)",
         min=0.0,
         max=0.99,
+        source="bench choice",
+    )
+    link_timeout_s: float = param(
+        0.5,
+        doc="attitude telemetry older than this while offboard is a lost link (MAVSDK streams it "
+        "at 50 Hz here, 25 periods)",
+        unit="s",
+        min=0.05,
+        max=10.0,
+        source="bench choice (PX4 COM_OF_LOSS_T = 1 s is the vehicle's own offboard-loss timeout)",
+    )
+    take_back_timeout_s: float = param(
+        2.0,
+        doc="how long a take-back (HOLD / LAND) may wait for the vehicle's acknowledgement",
+        unit="s",
+        min=0.1,
+        max=30.0,
         source="bench choice",
     )
     failsafe_action: FailsafeAction = param(FailsafeAction.HOLD, doc="what to command on a trip")
@@ -283,6 +304,7 @@ class FlightAdapter:
         self.commands_rejected = 0
         self._failsafe_task: asyncio.Task[None] | None = None
         self._last_offboard_seen_mono = -math.inf
+        self._last_attitude_mono = -math.inf
 
     # ------------------------------------------------------------------ lifecycle
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -382,6 +404,7 @@ class FlightAdapter:
     async def _watch_attitude(self) -> None:
         async for e in self._telemetry.subscribe_attitude_euler():
             self._count("attitude_euler")
+            self._last_attitude_mono = self._clock()
             self.state.euler = np.radians([e.roll_deg, e.pitch_deg, e.yaw_deg])
             self._emit()
 
@@ -650,6 +673,8 @@ class FlightAdapter:
         lim, s = self.limits, self.state
         with self._cmd_lock:
             cmd = self._cmd
+        if now - self._last_attitude_mono > lim.link_timeout_s:
+            return OffboardEnd.LINK_LOST
         if cmd is None or now - cmd[3] > lim.command_timeout_s:
             return OffboardEnd.COMMAND_STALE
         if np.all(np.isfinite(s.euler[:2])):
@@ -684,21 +709,40 @@ class FlightAdapter:
         self.offboard_engaged = False
         self.exit_reason = reason
         self._event("failsafe", f"{reason.name}: {reason.value}")
+        action = self.limits.failsafe_action
         try:
-            await self._take_back(self.limits.failsafe_action)
+            try:
+                acked = await asyncio.wait_for(self._take_back(action), self.limits.take_back_timeout_s)
+            except Exception:  # noqa: BLE001 - a timeout or a dead link: not acknowledged either way
+                acked = False
+            if acked:
+                self._event("take_back_ack", f"{action.name} acknowledged by the vehicle")
+            else:  # a vanished vehicle acknowledges nothing: say so, never pretend
+                self._event(
+                    "vehicle_unreachable",
+                    f"{action.name} not acknowledged within {self.limits.take_back_timeout_s} s: "
+                    "vehicle unreachable, no safe action possible from the bench",
+                )
         finally:
             self.failsafe_done.set()
             self._failsafe_task = None
 
-    async def _take_back(self, action: FailsafeAction) -> None:
+    async def _take_back(self, action: FailsafeAction) -> bool:
+        """Command HOLD (or LAND); True if the vehicle acknowledged it."""
+        acked = True
         try:
             await self._offboard.stop()  # DO_SET_MODE HOLD + stop MAVSDK's set-point re-sending
         except Exception:
-            with contextlib.suppress(Exception):
+            try:
                 await self._action.hold()
+            except Exception:
+                acked = False
         if action is FailsafeAction.LAND:
-            with contextlib.suppress(Exception):
+            try:
                 await self._action.land()
+            except Exception:
+                acked = False
+        return acked
 
     async def stop_offboard(self) -> None:
         """End the session normally: stop offboard, vehicle holds (exit reason COMPLETED)."""

@@ -9,9 +9,27 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from plant.exit import Envelope
+
 
 @njit(cache=True)
-def _screen(x, alive, max_dist, max_speed, max_rate, ground_on, ground_z, joint_on, jr, jp, out):  # type: ignore[no-untyped-def]
+def _screen(  # type: ignore[no-untyped-def]
+    x,
+    alive,
+    max_dist,
+    max_speed,
+    max_rate,
+    ground_on,
+    ground_z,
+    cos_tilt,
+    err_on,
+    ref,
+    max_err,
+    joint_on,
+    jr,
+    jp,
+    out,
+):
     for i in range(x.shape[0]):
         out[i] = False
         if not alive[i]:
@@ -26,40 +44,55 @@ def _screen(x, alive, max_dist, max_speed, max_rate, ground_on, ground_z, joint_
         d = math.sqrt(x[i, 0] ** 2 + x[i, 1] ** 2 + x[i, 2] ** 2)
         v = math.sqrt(x[i, 3] ** 2 + x[i, 4] ** 2 + x[i, 5] ** 2)
         r = max(abs(x[i, 10]), abs(x[i, 11]), abs(x[i, 12]))
-        if d > max_dist or v > max_speed or r > max_rate:
+        w, a, b, c = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
+        n2 = w * w + a * a + b * b + c * c
+        r33 = 1.0 - 2.0 * (a * a + b * b) / (n2 if n2 > 0.0 else 1.0)
+        ex, ey, ez = x[i, 0] - ref[0], x[i, 1] - ref[1], x[i, 2] - ref[2]
+        if d > max_dist or v > max_speed or r > max_rate or r33 < cos_tilt:
             out[i] = True
         elif ground_on and x[i, 2] > ground_z and x[i, 5] > 0.0:
             out[i] = True
-        elif joint_on:
-            w, a, b, c = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
-            nq = math.sqrt(w * w + a * a + b * b + c * c)
-            w, a, b, c = w / nq, a / nq, b / nq, c / nq
-            roll = math.atan2(2.0 * (w * a + b * c), 1.0 - 2.0 * (a * a + b * b))
-            pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * b - c * a))))
-            if abs(roll) >= jr - 1e-6 or abs(pitch) >= jp - 1e-6:
-                out[i] = True
+        elif err_on and math.sqrt(ex * ex + ey * ey + ez * ez) > max_err:
+            out[i] = True
+        elif joint_on and _at_stop(w, a, b, c, n2, jr, jp):
+            out[i] = True
+
+
+@njit(cache=True)
+def _at_stop(w, a, b, c, n2, jr, jp):  # type: ignore[no-untyped-def]
+    nq = math.sqrt(n2)
+    w, a, b, c = w / nq, a / nq, b / nq, c / nq
+    roll = math.atan2(2.0 * (w * a + b * c), 1.0 - 2.0 * (a * a + b * b))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * b - c * a))))
+    return abs(roll) >= jr - 1e-6 or abs(pitch) >= jp - 1e-6
+
+
+_NO_REF = np.zeros(3)
 
 
 def screen(
     x: NDArray[np.float64],
     alive: NDArray[np.bool_],
-    *,
-    max_dist: float,
-    max_speed: float,
-    max_rate: float,
-    ground_z: float | None,
-    joint: tuple[float, float] | None,
+    envelope: Envelope,
+    ref_position_ned_m: NDArray[np.float64] | None = None,
 ) -> NDArray[np.bool_]:
-    """(n,) mask of alive vehicles that may meet an exit condition this tick."""
+    """(n,) mask of alive vehicles that may be outside ``envelope`` this tick."""
     out = np.zeros(x.shape[0], dtype=np.bool_)
+    e = envelope
+    err_on = e.max_error_m is not None and ref_position_ned_m is not None
+    joint = e.joint_limits_rad
     _screen(
         x,
         alive,
-        max_dist,
-        max_speed,
-        max_rate,
-        ground_z is not None,
-        0.0 if ground_z is None else ground_z,
+        e.position_bound_m,
+        e.speed_bound_m_s,
+        e.max_body_rate_rad_s,
+        e.ground_z_ned_m is not None,
+        0.0 if e.ground_z_ned_m is None else e.ground_z_ned_m,
+        math.cos(e.max_tilt_rad),
+        err_on,
+        ref_position_ned_m if ref_position_ned_m is not None else _NO_REF,
+        e.max_error_m if e.max_error_m is not None else 0.0,
         joint is not None,
         *(joint if joint is not None else (0.0, 0.0)),
         out,

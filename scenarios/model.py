@@ -12,11 +12,12 @@ Frames: NED world (docs/frames.md). Angles in scenario files are in degrees (``_
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from bus.targets import target_capability
+from plant import params as pp
 from plant.disturbances import DrydenConfig, FanConfig, LoadConfig
 from plant.params import QuadrotorParams
 from plant.sensors import SensorConfig
@@ -176,24 +177,50 @@ class Prefilter:
 
 @dataclass(frozen=True)
 class Limits:
-    """Why a run ends early (besides completing)."""
+    """The envelope: leaving it ends the run early with a named exit reason and rc 1 (issue #14).
 
-    ground: bool = param(False, doc="a ground plane at z = 0: touching it while descending is a crash")
+    On by default on every target; a scenario widens or switches off a check only with a reason
+    in its file (the seed's §4.1.1-4.1.2 simulations fly to z = 0 in free space: no ground)."""
+
+    ground: bool = param(
+        True,
+        doc="a ground plane at z = 0: touching it while descending is a crash (`crashed`); sim only, "
+        "hardware has its own land detector",
+        source="bench choice (off only for the seed's free-space simulations)",
+    )
     max_distance_m: float = param(
         1e4,
-        doc="diverged when farther than this from the origin",
+        doc="diverged when farther than this from the origin (hardware: the geofence radius, capped)",
         unit="m",
         min=1,
         max=1e6,
         source="bench choice",
     )
+    max_error_m: float = param(
+        100.0,
+        doc="off_track when farther than this from the reference position (position runs only)",
+        unit="m",
+        min=0.01,
+        max=1e6,
+        source="bench choice: above the seed's largest initial error, 78.5 m (§4.1.1 case 2)",
+    )
+    max_tilt_deg: float = param(
+        90.0,
+        doc="tilt_too_high when body z is farther than this from the vertical (hardware: the "
+        "adapter's tilt limit, whichever is tighter)",
+        unit="deg",
+        min=5,
+        max=180,
+        source="bench choice: beyond 90 deg the thrust pulls down; PX4's failure detector "
+        "FD_FAIL_R/P is 60 deg",
+    )
     max_body_rate_deg_s: float = param(
         2000.0,
-        doc="spin too high above this",
+        doc="spin_too_high above this",
         unit="deg/s",
         min=10,
         max=1e5,
-        source="bench choice (well above PX4 MC_*RATE_MAX)",
+        source="bench choice (well above PX4 MC_*RATE_MAX; the usual MEMS gyro range)",
     )
 
 
@@ -285,7 +312,29 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
     source = str(path) + (f" (with --set {' '.join(overrides)})" if overrides else "")
     scenario = load(Scenario, data, source)
     _check_reference_keys(scenario, data.get("reference", {}), source)
+    for key, sc in (("vehicle", replace(scenario, uncertainty=Uncertainty())), ("uncertainty", scenario)):
+        try:
+            true_params(sc)
+        except ValueError as exc:  # each override in range, but the vehicle they make cannot fly
+            raise SchemaError(source, key, str(exc)) from None
     return scenario
+
+
+def true_params(scenario: Scenario) -> pp.QuadrotorParams:
+    """The simulated (true) vehicle: seed Table 1 with the ``[vehicle]`` overrides and, when
+    enabled, the ``[uncertainty]`` of seed §4.1.2(a) (the controller keeps the nominal model)."""
+    p = pp.nominal()
+    v = scenario.vehicle
+    if v.mass_kg is not None:
+        p = replace(p, mass_kg=v.mass_kg)
+    if v.inertia_kg_m2 is not None:
+        p = replace(p, inertia_kg_m2=v.inertia_kg_m2)
+    if v.motor_time_constant_s is not None:
+        p = replace(p, motor_time_constant_s=v.motor_time_constant_s)
+    if scenario.uncertainty.enabled:
+        u = scenario.uncertainty
+        p = pp.with_uncertainty(p, mass_frac=u.mass_frac, inertia_frac=u.inertia_frac)
+    return p
 
 
 _REF_KEYS = {

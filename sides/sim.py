@@ -25,15 +25,15 @@ from flight.rate_loop import RateLoop
 from metrics.runlog import Event
 from plant import params as pp
 from plant.disturbances import Disturbances
-from plant.exit import check_exit
 from plant.exit_screen import sanitize_inputs, screen
 from plant.quadrotor import Quadrotor, StepInfo
 from plant.rig import GimbalRig
 from plant.sensors import MeasuredState, Sensors
 from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, make_state
-from scenarios.model import Scenario
+from scenarios.model import Scenario, true_params
 from scenarios.references import ReferenceSamples
 from scenarios.references import sample as sample_reference
+from sides.envelope import ReferencePath, envelope_of
 from sides.protocol import ControllerSide, ExitCheck, PlantMeasurement, PlantSide, Truth
 from specs.px4 import MPC_THR_HOVER
 
@@ -47,21 +47,6 @@ def nominal_model(scenario: Scenario) -> NominalModel:
     """The controller's belief: seed Table 1, never the perturbed truth."""
     p = pp.nominal()
     return NominalModel(mass_kg=p.mass_kg, inertia_kg_m2=p.inertia_kg_m2, gravity_m_s2=p.gravity_m_s2)
-
-
-def true_params(scenario: Scenario) -> pp.QuadrotorParams:
-    p = pp.nominal()
-    v = scenario.vehicle
-    if v.mass_kg is not None:
-        p = replace(p, mass_kg=v.mass_kg)
-    if v.inertia_kg_m2 is not None:
-        p = replace(p, inertia_kg_m2=v.inertia_kg_m2)
-    if v.motor_time_constant_s is not None:
-        p = replace(p, motor_time_constant_s=v.motor_time_constant_s)
-    if scenario.uncertainty.enabled:
-        u = scenario.uncertainty
-        p = pp.with_uncertainty(p, mass_frac=u.mass_frac, inertia_frac=u.inertia_frac)
-    return p
 
 
 def _vehicle_rngs(seed: int, n: int, same: bool) -> list[np.random.Generator]:
@@ -151,13 +136,9 @@ class SimPlantSide:
             if self.capability is Capability.RATES_THRUST
             else None
         )
-        lim = scenario.limits
-        self._ground = 0.0 if lim.ground else None
-        self._max_dist = lim.max_distance_m
-        self._max_rate = math.radians(lim.max_body_rate_deg_s)
-        self._joint = (
-            (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
-        )
+        joint = (self.rig_params[0].roll_limit_rad, self.rig_params[0].pitch_limit_rad) if self.rig else None
+        self.envelope = envelope_of(scenario, joint_limits_rad=joint)
+        self.reference_path = ReferencePath(scenario)
         self.last_info: StepInfo | None = None
         self._no_exit = ExitCheck(np.zeros(n, dtype=bool), [""] * n)
         self._nan3 = np.full((n, 3), np.nan)
@@ -225,27 +206,14 @@ class SimPlantSide:
 
     def check_exit(self, t_s: float) -> ExitCheck:
         x = self.plant.state
-        sus = screen(
-            x,
-            self._alive,
-            max_dist=self._max_dist,
-            max_speed=100.0,
-            max_rate=self._max_rate,
-            ground_z=self._ground,
-            joint=self._joint,
-        )
+        ref = self.reference_path.at(t_s)
+        sus = screen(x, self._alive, self.envelope, ref)
         if not sus.any():
             return self._no_exit
         reasons = [""] * self.n
         ended = np.zeros(self.n, dtype=bool)
         for i in np.flatnonzero(sus):
-            r = check_exit(
-                x[i : i + 1],
-                ground_z_ned_m=self._ground,
-                position_bound_m=self._max_dist,
-                max_body_rate_rad_s=self._max_rate,
-                joint_limits_rad=self._joint,
-            )[0]
+            r = self.envelope.reasons(x[i : i + 1], ref)[0]
             if r is not None:
                 reasons[i] = r.value
                 ended[i] = True

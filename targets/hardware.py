@@ -51,9 +51,10 @@ from metrics.runlog import Event
 from plant import params as pp
 from plant.quadrotor import StepInfo
 from plant.state import euler_from_quat
-from scenarios.model import Scenario
+from scenarios.model import Scenario, true_params
+from sides.envelope import ReferencePath, envelope_of
 from sides.protocol import ExitCheck, PlantMeasurement, PlantSide, Truth
-from sides.sim import _empty_info, true_params
+from sides.sim import _empty_info
 from specs.px4 import MPC_THR_HOVER
 
 F = NDArray[np.float64]
@@ -167,6 +168,9 @@ class _HardwareSide:
         #: ``prompt(step_kind, text)``: how the node asks the operator (an event on the bus).
         self.prompt: Callable[[str, str], None] | None = None
         self.cut_t_s: float | None = None
+        # the scenario's envelope on the best-known state; the ground is the vehicle's land detector's
+        self.envelope = envelope_of(scenario, ground=False)
+        self.reference_path = ReferencePath(scenario)
         #: Run time [s] of the last command the side passed on to the adapter.
         self.last_command_t_s: float | None = None
 
@@ -246,9 +250,24 @@ class _HardwareSide:
             self.end_reason = reason
 
     def check_exit(self, t_s: float) -> ExitCheck:
+        if self.end_reason is None:
+            x = self.plant.state.copy()
+            x[:, 13:17] = 0.0  # no rotor telemetry: the envelope does not use it
+            if np.isfinite(x).all():  # no telemetry yet is the link watch's business, not a breach
+                r = self.envelope.reasons(x, self.reference_path.at(t_s))[0]
+                if r is not None:
+                    self.take_back(t_s, f"envelope: {r.message}", r)
         if self.end_reason is not None:
             return ExitCheck(np.ones(1, dtype=bool), [self.end_reason])
         return ExitCheck(np.zeros(1, dtype=bool), [""])
+
+    def take_back(self, t_s: float, why: str, reason: ExitReason) -> None:
+        """The bench takes the vehicle back now and ends the run with ``reason`` (per target)."""
+        raise NotImplementedError
+
+    def on_failsafe(self, t_s: float, why: str) -> None:
+        """The node's watchdog fired."""
+        self.take_back(t_s, why, ExitReason.WATCHDOG)
 
     def exit_message(self, reason: str) -> str:
         return ExitReason.message_of(reason)
@@ -265,6 +284,15 @@ class _HardwareSide:
 
 
 # ================================================================================ rig
+def _rig_limits(scenario: Scenario) -> RigLimits:
+    """The rig adapter's envelope, tightened by the scenario's tilt and body-rate limits."""
+    d, lim = RigLimits(), scenario.limits
+    return RigLimits(
+        max_angle_deg=min(lim.max_tilt_deg, d.max_angle_deg),
+        max_rate_deg_s=min(lim.max_body_rate_deg_s, d.max_rate_deg_s),
+    )
+
+
 class RigPlantSide(_HardwareSide):
     """The 3-DoF rig's PX4 (<= 1.13) through :class:`gimbal_rig.adapter.RigAdapter`.
 
@@ -280,7 +308,7 @@ class RigPlantSide(_HardwareSide):
 
         self.rig_params = pp.RigParams(quad=self.quads[0])
         self.scale = actuator_scale_from_params(self.rig_params)
-        self.adapter = RigAdapter(hw.url, self.scale, RigLimits(), baud=hw.baud)
+        self.adapter = RigAdapter(hw.url, self.scale, _rig_limits(scenario), baud=hw.baud)
         try:
             self.firmware = self.adapter.connect(timeout_s=connect_timeout_s)
         except RigAdapterError as exc:
@@ -353,12 +381,12 @@ class RigPlantSide(_HardwareSide):
             "cut_reason": a.cut_reason.name if a.cut_reason is not None else None,
         }
 
-    def on_failsafe(self, t_s: float, why: str) -> None:
-        """The node's watchdog fired: motors to zero and disarm now (the rig sits on its joint)."""
+    def take_back(self, t_s: float, why: str, reason: ExitReason) -> None:
+        """Motors to zero and disarm now (the rig sits on its joint)."""
         self.adapter.kill()
         self.cut_t_s = t_s
         self.event(t_s, "motors_cut", f"{why}: motors zeroed and rig disarmed")
-        self._end(ExitReason.WATCHDOG.value)
+        self._end(reason.value)
 
     def on_operator_end(self, t_s: float, killed: bool) -> None:
         self.adapter.kill()
@@ -409,6 +437,7 @@ class FlightPlantSide(_HardwareSide):
         self.limits = SafetyLimits(
             # the adapter's envelope (SafetyLimits defaults), tightened by the scenario's limits
             max_rate_deg_s=min(max(lim.max_body_rate_deg_s, 10.0), 300.0),
+            max_tilt_deg=min(lim.max_tilt_deg, SafetyLimits().max_tilt_deg),
             geofence_radius_m=min(max(lim.max_distance_m, 1.0), 50.0),
             geofence_max_altitude_m=min(max(lim.max_distance_m, 1.0), 30.0),
             failsafe_action=FailsafeAction.LAND if hw.failsafe_land else FailsafeAction.HOLD,
@@ -498,6 +527,8 @@ class FlightPlantSide(_HardwareSide):
                 if self.end_reason is None:
                     why = self.adapter.exit_reason
                     self._end((why.run_exit if why is not None else ExitReason.FAILSAFE).value)
+            elif kind in ("take_back_ack", "vehicle_unreachable"):  # the safe action's outcome
+                self.event(t_s, kind, f"flight adapter: {msg}")
 
     def measure(self, t_s: float) -> PlantMeasurement:
         self._pace(t_s)
@@ -540,11 +571,13 @@ class FlightPlantSide(_HardwareSide):
             "flight_mode": a.state.flight_mode,
         }
 
-    def on_failsafe(self, t_s: float, why: str) -> None:
-        """The node's watchdog fired: stop offboard, HOLD (or LAND), and wait for the mode."""
-        self.adapter.trip(OffboardEnd.COMMAND_STALE)
+    def take_back(self, t_s: float, why: str, reason: ExitReason) -> None:
+        """Stop offboard, HOLD (or LAND), and wait for the mode."""
+        self.adapter.trip(
+            OffboardEnd.COMMAND_STALE if reason is ExitReason.WATCHDOG else OffboardEnd.ENVELOPE
+        )
         self.cut_t_s = t_s
-        self._end(ExitReason.WATCHDOG.value)
+        self._end(reason.value)
         want = "LAND" if self.hw.failsafe_land else "HOLD"
         t_end = time.monotonic() + 2.0
         while time.monotonic() < t_end and self.adapter.state.flight_mode != want:
@@ -560,7 +593,15 @@ class FlightPlantSide(_HardwareSide):
 
     def finish(self, land_timeout_s: float = 30.0) -> None:
         """End of the run: stop offboard, LAND, wait for the disarm (PX4's land detector)."""
+        if self.adapter.exit_reason is not None:  # a take-back ran: record its acknowledgement (or not)
+            t_end = time.monotonic() + self.limits.take_back_timeout_s + 1.0
+            while not self.adapter.failsafe_done.is_set() and time.monotonic() < t_end:
+                time.sleep(0.02)
+        self._drain_adapter_events(self._t)
         if not self._armed:
+            return
+        if self.adapter.exit_reason is OffboardEnd.LINK_LOST:
+            self.event(self._t, "disarm", "vehicle unreachable: no LAND sent, disarm not confirmed")
             return
         with contextlib.suppress(Exception):
             self._run(self.adapter.land(), 10.0)

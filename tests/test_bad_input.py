@@ -53,6 +53,8 @@ def test_a_binary_file_or_a_directory_as_scenario_exits_2_naming_it(
         ("description=[1,", "description"),
         ("rates.controller_hz={", "rates.controller_hz"),
         ('description="unterminated', "description"),
+        # each override in range, but the vehicle cannot lift itself (max thrust 48 N < its weight)
+        ("vehicle.mass_kg=10", "vehicle"),
     ],
 )
 def test_a_bad_override_exits_2_naming_the_key(

@@ -126,7 +126,9 @@ def test_commands_from_states_older_than_one_period_are_never_flown(free_port: C
     helper = threading.Thread(target=slow_controller, daemon=True)
     helper.start()
     try:
-        cfg = plant_node.PlantNodeConfig(mode="realtime", watchdog_s=0.1, peers=())
+        # a long watchdog: the helper's subscription must be up, and many late answers counted,
+        # before the watchdog ends the run (it counts from the start: none of them is applied)
+        cfg = plant_node.PlantNodeConfig(mode="realtime", watchdog_s=2.0, peers=())
         o = plant_node.main(session_config(str(pp_port)), s, cfg=cfg, autostart=True)
     finally:
         stop.set()

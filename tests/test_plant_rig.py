@@ -17,6 +17,7 @@ from plant import (
     check_exit,
     make_state,
 )
+from plant.exit import Envelope
 from plant.params import max_torque_nm
 from plant.state import QUAT, euler_from_quat
 
@@ -50,7 +51,7 @@ def test_rig_stops_at_its_joint_limit() -> None:
     assert max(rolls) <= r.roll_limit_rad + 1e-12
     assert rolls[-1] == pytest.approx(r.roll_limit_rad, abs=1e-9)
     assert abs(rig.state[0, 10]) < 1e-6  # the outward rate was removed
-    reason = check_exit(rig.state, joint_limits_rad=(r.roll_limit_rad, r.pitch_limit_rad))
+    reason = check_exit(rig.state, envelope=Envelope(joint_limits_rad=(r.roll_limit_rad, r.pitch_limit_rad)))
     assert reason == [ExitReason.JOINT_LIMIT]
 
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from plant import ExitReason, SensorConfig, Sensors, check_exit, make_state
+from plant.exit import Envelope
+from plant.exit_screen import screen
 
 
 def _run(cfg: SensorConfig, steps: int, seed: int = 3, n: int = 2) -> list:
@@ -60,17 +62,41 @@ def test_sensor_config_rejects_bad_values() -> None:
 
 
 def test_check_exit_reports_each_reason_per_vehicle() -> None:
-    x = make_state(5, position_ned_m=(0.0, 0.0, -5.0))
+    x = make_state(7, position_ned_m=(0.0, 0.0, -5.0))
     x[0, 3] = np.nan
     x[1, 2], x[1, 5] = 0.1, 2.0  # below ground level, moving down
     x[2, 10] = 100.0
-    reasons = check_exit(x, t_s=10.0, t_end_s=10.0, ground_z_ned_m=0.0)
-    assert reasons[:4] == [
+    x[3] = make_state(1, position_ned_m=(0.0, 0.0, -5.0), euler_rad=(math.radians(70.0), 0.0, 0.0))[0]
+    x[4, 0] = 30.0  # 30 m from the reference
+    env = Envelope(ground_z_ned_m=0.0, max_tilt_rad=math.radians(60.0), max_error_m=20.0)
+    reasons = check_exit(x, t_s=10.0, t_end_s=10.0, envelope=env, ref_position_ned_m=(0.0, 0.0, -5.0))
+    assert reasons[:6] == [
         ExitReason.DIVERGED,
         ExitReason.CRASHED,
         ExitReason.SPIN_TOO_HIGH,
+        ExitReason.TILT_TOO_HIGH,
+        ExitReason.OFF_TRACK,
         ExitReason.COMPLETED,
     ]
-    assert check_exit(x[3:], t_s=1.0, t_end_s=10.0) == [None, None]
-    assert check_exit(x[1:2]) == [None]  # no ground in this scenario
+    assert check_exit(x[5:], t_s=1.0, t_end_s=10.0, envelope=env) == [None, None]
+    assert check_exit(x[1:2]) == [None]  # free space: no ground
+    assert check_exit(x[3:5]) == [None, None]  # the default envelope: no tilt or error limit
+
+
+def test_the_jitted_screen_flags_every_row_the_exact_check_ends() -> None:
+    rng = np.random.default_rng(3)
+    x = make_state(400, position_ned_m=(0.0, 0.0, -5.0))
+    x[:, 0:3] += rng.normal(0.0, 15.0, (400, 3))
+    x[:, 3:6] = rng.normal(0.0, 3.0, (400, 3))
+    x[:, 6:10] = rng.normal(0.0, 1.0, (400, 4))
+    x[:, 10:13] = rng.normal(0.0, 20.0, (400, 3))
+    env = Envelope(
+        ground_z_ned_m=0.0, max_tilt_rad=math.radians(60.0), max_error_m=20.0, joint_limits_rad=(0.5, 0.5)
+    )
+    ref = np.array([0.0, 0.0, -5.0])
+    flagged = screen(x, np.ones(400, dtype=bool), env, ref)
+    exact = np.array([r is not None for r in env.reasons(x, ref)])
+    assert exact.any() and (~exact).any()
+    assert not (exact & ~flagged).any()  # the screen never misses a row the exact check would end
+
     assert "ground" in ExitReason.CRASHED.message

@@ -124,6 +124,35 @@ def test_killing_the_controller_makes_the_vehicle_hold(tmp_path: Path) -> None:
     assert rec["loop"]["hardware"]["exit_reason"] == "COMMAND_STALE"
 
 
+def test_a_vanished_vehicle_ends_the_run_as_link_lost_and_says_no_safe_action_was_acknowledged(
+    tmp_path: Path,
+) -> None:
+    # issue #14 item 4: on the old main the run flew on frozen telemetry and reported `completed`
+    proc = subprocess.Popen(
+        bench_up(tmp_path, "takeoff_hover_land", "--target", "flight", "--emulate",
+                 "--set", "duration_s=30", "--set", RATE),
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(3.0)  # in the air
+        vehicle = [c for c in children(proc.pid) if "targets.emulate" in cmdline(c)]
+        assert len(vehicle) == 1, [cmdline(c) for c in children(proc.pid)]
+        os.kill(vehicle[0], signal.SIGKILL)
+        rc = proc.wait(90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 1
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["link_lost"]
+    assert rec["loop"]["hardware"]["exit_reason"] == "LINK_LOST"
+    kinds = [e["kind"] for e in rec["events"]]
+    assert "vehicle_unreachable" in kinds, rec["events"]
+    assert "take_back_ack" not in kinds
+
+
 def test_refused_offboard_is_reported_with_the_reason_and_nothing_flies(tmp_path: Path) -> None:
     reason = "Offboard denied: no local position"
     r = subprocess.run(
