@@ -226,6 +226,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     ]
     if args.watchdog_s is not None:
         plant_argv += ["--watchdog-s", str(args.watchdog_s)]
+    if args.max_state_age_s is not None:
+        plant_argv += ["--max-state-age-s", str(args.max_state_age_s)]
     emulator_argv: list[str] | None = None
     if hardware:
         url = args.mavlink
@@ -486,9 +488,15 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
     loop["exit_codes"] = {n: p.proc.returncode for n, p in procs.items()}
     if notes:
         loop["notes"] = notes
+    partial = _recording_partial(procs, loop, summary_path.exists())
+    if partial is not None:
+        print(f"bench up: warning: {partial}", file=sys.stderr, flush=True)
     if args.json:
         obj = outcome_json(outcome, recording)
         obj["loop"] = _clean(loop)
+        obj["recording_partial"] = partial is not None
+        if partial is not None:
+            obj["warnings"] = [partial]
         emit_json(obj)
     else:
         print_summary(outcome, recording)
@@ -505,7 +513,21 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
             print("hardware: " + ", ".join(f"{k} {_fmt(v)}" for k, v in hw.items()))
         for n in notes:
             print(f"note: {n}")
-    return EXIT_OK if outcome.exit_reasons[0] == "completed" else EXIT_BAD_RUN
+    # a run whose recording is partial is not a clean result, even if the vehicle completed
+    return EXIT_OK if outcome.exit_reasons[0] == "completed" and partial is None else EXIT_BAD_RUN
+
+
+def _recording_partial(procs: dict[str, NodeProcess], loop: dict[str, Any], summary: bool) -> str | None:
+    """Why the recording is partial (the recorder died, was lost, or wrote no summary), or None."""
+    if "recorder" not in procs:
+        return None  # --no-recorder: nothing was promised
+    lost_t = loop.get("lost_peers", {}).get("recorder")
+    rc = procs["recorder"].proc.returncode
+    if lost_t is not None:
+        return f"the recorder died at t = {lost_t:.3f} s: the recording is partial (exit code {rc})"
+    if rc != 0 or not summary:
+        return f"the recorder exited with code {rc} (summary written: {summary}): the recording is partial"
+    return None
 
 
 def _fmt(v: Any) -> str:

@@ -66,6 +66,12 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
         help="[s] command timeout (default: realtime 0.1 sim, the adapter's own on hardware "
         "(rig 0.2, flight 0.3); lockstep 1.0)",
     )
+    p.add_argument(
+        "--max-state-age-s",
+        type=positive_seconds,
+        help="[s] realtime: fly a command only while the state it answers is at most this old "
+        "(default: one control period; docs/safety.md)",
+    )
     p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
     p.add_argument(
         "--ready-timeout-s", type=positive_seconds, default=90.0, help="[s] wait for every node's ready reply"

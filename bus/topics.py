@@ -34,9 +34,9 @@ _NAME_RE = re.compile(NAME_PATTERN)
 #: Per-vehicle topics without a node part.
 VehicleTopic = Literal["state", "cmd", "ref", "observer", "event"]
 #: Per-node topics (``bench/<vehicle>/<kind>/<node>``).
-NodeTopic = Literal["health", "ctl", "ready"]
+NodeTopic = Literal["health", "ctl", "ready", "alive"]
 _VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "ref", "observer", "event"})
-_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready"})
+_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive"})
 
 
 def validate_name(name: str, what: str = "vehicle") -> str:
@@ -178,6 +178,10 @@ class VehicleTopics:
         """``bench/<vehicle>/health/<node>``."""
         return node_key(self.vehicle, "health", node)
 
+    def alive(self, node: str) -> str:
+        """``bench/<vehicle>/alive/<node>``: the node's Zenoh liveliness token (gone when it dies)."""
+        return node_key(self.vehicle, "alive", node)
+
     def ctl(self, node: str) -> str:
         """``bench/<vehicle>/ctl/<node>``."""
         return node_key(self.vehicle, "ctl", node)
@@ -185,3 +189,7 @@ class VehicleTopics:
     def ready(self, node: str) -> str:
         """``bench/<vehicle>/ready/<node>``."""
         return node_key(self.vehicle, "ready", node)
+
+    def every_node(self, kind: NodeTopic) -> str:
+        """``bench/<vehicle>/<kind>/*``: that topic of every node of this vehicle."""
+        return node_key(self.vehicle, kind, "x")[:-1] + "*"

@@ -43,6 +43,7 @@ from bus import (
     ObserverMsg,
     RateCommandMsg,
     RejectCounter,
+    StateMsg,
     StateWindow,
     TorqueCommandMsg,
     TruthState,
@@ -66,6 +67,7 @@ from nodes.transport import (
     EventPublisher,
     Heartbeat,
     NodeControl,
+    PeerWatch,
     add_common_args,
     node_scenario,
     request,
@@ -171,6 +173,7 @@ class LoopStats:
     duplicate_commands: int = 0
     watchdog_tick: int | None = None
     last_command_tick: int | None = None
+    lost_peers: dict[str, float] = field(default_factory=dict)  # node -> run time [s] it was gone
 
     def as_dict(self, rejects: RejectCounter, dropped: int) -> dict[str, Any]:
         lat = np.asarray(self.latency_us)
@@ -190,6 +193,7 @@ class LoopStats:
             "duplicate_commands": self.duplicate_commands,
             "watchdog_tick": self.watchdog_tick,
             "last_command_tick": self.last_command_tick,
+            "lost_peers": dict(self.lost_peers),
         }
 
 
@@ -261,6 +265,7 @@ class RemoteControllerSide:
         self._pub_state = session.declare_publisher(
             topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
+        self.peer_watch = PeerWatch(session, topics, cfg.peers)
         self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
         self._sub_obs = session.declare_subscriber(topics.observer, self._on_obs)
         control.on_arm = self.on_arm
@@ -363,18 +368,16 @@ class RemoteControllerSide:
         self._t_now = t
         self.counters.ticks = k + 1
         self._publish_new_events()
+        self._watch_peers(t)
         self._check_operator(t)
-        if self._idle:
-            return failsafe_command(
-                pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=True
-            )
-        if self._failsafe_since is not None:
+        if self._idle or self._failsafe_since is not None:
+            self._publish_state(k, t, pm)  # the failsafe period is recorded too
+            if self._idle:
+                return failsafe_command(
+                    pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=True
+                )
             return self._failsafe(t, pm)
-        msg = state_msg(k, t, pm, self._truth())
-        data = encode(msg)
-        with self._cond:  # before the put: its answer may arrive before put() returns
-            self.states.published(k, msg.t_mono_ns)
-        self._pub_state.put(data)
+        msg, data = self._publish_state(k, t, pm)
         if self.cfg.mode == "lockstep":
             got = self._wait_lockstep(k, data)
         else:
@@ -418,6 +421,22 @@ class RemoteControllerSide:
             # score the tick against the reference attitude rather than a NaN set-point.
             out = replace(out, euler_sp_rad=self.ref.euler_rad[k : k + 1].copy())
         return out
+
+    def _publish_state(self, k: int, t: float, pm: PlantMeasurement) -> tuple[StateMsg, bytes]:
+        msg = state_msg(k, t, pm, self._truth())
+        data = encode(msg)
+        with self._cond:  # before the put: its answer may arrive before put() returns
+            self.states.published(k, msg.t_mono_ns)
+        self._pub_state.put(data)
+        return msg, data
+
+    def _watch_peers(self, t: float) -> None:
+        """A peer whose liveliness token went away: say so now (the recorder's death makes the
+        recording partial; the controller's is the watchdog's to act on)."""
+        for node in self.peer_watch.lost():
+            self.stats.lost_peers.setdefault(node, t)
+            what = "the recording is partial from here" if node == "recorder" else "its messages stop"
+            self._event(t, "peer_lost", f"node '{node}' is gone (liveliness token withdrawn): {what}")
 
     def _failsafe(self, t: float, pm: PlantMeasurement) -> Command:
         assert self._failsafe_since is not None
@@ -530,6 +549,7 @@ class RemoteControllerSide:
         self._start_ns = time.monotonic_ns()
 
     def close(self) -> None:
+        self.peer_watch.close()
         for d in (self._sub_cmd, self._sub_obs, self._pub_state):
             try:
                 undeclare(d)
@@ -723,8 +743,11 @@ def _main(
                     return None
                 print(f"[plant] armed: flying {scenario.name} on {scenario.target}", flush=True)
             events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
+            print(f"[plant] running: {scenario.name} ({cfg.mode})", flush=True)
             ctrl.start_clock()
             outcome = fly(scenario, name, plant, ctrl, record=False)
+            ctrl._watch_peers(float(outcome.exit_times_s[0]))  # a death in the last ticks
+            outcome.events.extend(ev for ev in ctrl.events if ev not in outcome.events)
             if hw_side is not None:
                 hw_side.finish()
                 outcome.events.extend(ev for ev in hw_side.events if ev not in outcome.events)
@@ -778,6 +801,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--failsafe-grace-s", type=nonnegative_seconds, default=0.5)
     p.add_argument(
+        "--max-state-age-s",
+        type=positive_seconds,
+        help="[s] realtime: a command is flown only while the state it answers is at most this old "
+        "(default: one control period)",
+    )
+    p.add_argument(
         "--peers", default="controller", help="comma-separated nodes to await before the first tick"
     )
     p.add_argument("--out", help="directory for plant_outcome.json")
@@ -821,6 +850,7 @@ def cli(argv: list[str] | None = None) -> int:
         mode=args.mode,
         watchdog_s=watchdog_s,
         failsafe_grace_s=args.failsafe_grace_s,
+        max_state_age_s=args.max_state_age_s,
         peers=tuple(p for p in args.peers.split(",") if p),
         truth=not args.no_truth and hardware is None,
     )

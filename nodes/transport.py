@@ -29,6 +29,7 @@ Conversions between bus records and the sides' objects live in ``nodes/convert.p
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import signal
@@ -488,6 +489,8 @@ class NodeControl:
         self.on_kill: Callable[[], None] | None = None
         self._ctl = serve_control(session, topics.ctl(node), self._handle, self.rejects)
         self._ready = session.declare_queryable(topics.ready(node), self._on_ready)
+        # the node's liveliness token: Zenoh withdraws it when this process or its link dies
+        self._alive = session.liveliness().declare_token(topics.alive(node))
 
     @property
     def state(self) -> NodeState:
@@ -566,11 +569,56 @@ class NodeControl:
             query.reply(query.key_expr, encode(self.reply(ControlVerb.START, ok, msg)))
 
     def close(self) -> None:
-        for q in (self._ctl, self._ready):
+        for q in (self._ctl, self._ready, self._alive):
             try:
                 undeclare(q)
             except Exception:  # session already closed
                 pass
+
+
+class PeerWatch:
+    """Which peer nodes are alive, from their liveliness tokens (``bench/<vehicle>/alive/*``).
+
+    Zenoh withdraws a node's token when the node closes its session, its process dies (SIGKILL
+    included) or its link drops, so a loss is seen within the transport's lease, not a
+    heartbeat timeout that a loaded machine could trip. :meth:`lost` returns each watched node
+    whose token went away after it was seen, once.
+    """
+
+    def __init__(self, session: zenoh.Session, topics: VehicleTopics, nodes: Sequence[str]) -> None:
+        self._nodes = set(nodes)
+        self._prefix = topics.every_node("alive")[:-1]
+        self._lock = threading.Lock()
+        self._seen: set[str] = set()
+        self._gone: list[str] = []
+        self._sub = session.liveliness().declare_subscriber(
+            topics.every_node("alive"), self._on, history=True
+        )
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        node = str(sample.key_expr)[len(self._prefix) :]
+        if node not in self._nodes:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._seen.add(node)
+            elif node in self._seen:
+                self._seen.discard(node)
+                self._gone.append(node)
+
+    def alive(self) -> set[str]:
+        with self._lock:
+            return set(self._seen)
+
+    def lost(self) -> list[str]:
+        """The watched nodes whose token went away since the last call."""
+        with self._lock:
+            out, self._gone = self._gone, []
+        return out
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            undeclare(self._sub)
 
 
 # ----------------------------------------------------------------------------- heartbeat

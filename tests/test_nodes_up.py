@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import zenoh
+from test_up_rig import ENV, ROOT, children, cmdline, wait_for_line
 
 from bench import up
 from bus import ControlVerb, NodeState, VehicleTopics
@@ -131,3 +135,63 @@ def test_bench_node_subcommand_runs_the_plant_node_help() -> None:
         [sys.executable, "-m", "bench.up", "node", "plant", "-h"], capture_output=True, text=True, timeout=60
     )
     assert r.returncode == 0 and "--watchdog-s" in r.stdout
+
+
+@pytest.mark.slow
+def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(tmp_path: Path) -> None:
+    # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=6",
+         "--out", str(tmp_path), "--json"],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
+        time.sleep(1.0)
+        rec = [c for c in children(proc.pid) if "nodes.recorder" in cmdline(c)]
+        assert len(rec) == 1
+        os.kill(rec[0], signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    obj = json.loads(out.strip().splitlines()[-1])
+    assert proc.returncode == 1, (obj, err)
+    assert obj["exit_reason"] == "completed"  # the vehicle flew on: only the recording suffered
+    assert obj["recording_partial"] is True and "recorder" in obj["warnings"][0]
+    assert "recorder" in obj["loop"]["lost_peers"]
+    assert "recording is partial" in err
+    events = json.loads((tmp_path / "plant_outcome.json").read_text())["events"]
+    assert any(e["kind"] == "peer_lost" and "recorder" in e["message"] for e in events)
+
+
+@pytest.mark.slow
+def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_path: Path) -> None:
+    # issue #14 item 5: on the old main the recorded states stopped at the watchdog tick
+    import pyarrow.parquet as pq
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=8",
+         "--out", str(tmp_path), "--json"],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
+        time.sleep(1.0)
+        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
+        assert len(ctl) == 1
+        os.kill(ctl[0], signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    obj = json.loads(out.strip().splitlines()[-1])
+    assert obj["exit_reason"] == "watchdog", (obj, err)
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    t_end_us = round(rec["exit_times_s"][0] * 1e6)
+    t_watchdog_us = round(rec["loop"]["watchdog_tick"] * 1e6 / 500.0)
+    t_state = pq.read_table(tmp_path / "recorder" / "state")["t_sim_us"].to_numpy()
+    assert t_end_us - t_watchdog_us >= 400_000  # the 0.5 s failsafe grace ...
+    assert t_state.max() >= t_end_us - 2_000  # ... is recorded to its last tick
