@@ -417,7 +417,7 @@ class _OperatorPrompts:
         self._lock = threading.Lock()
         self._tty = threading.Lock()
         self._sub = subscribe(
-            session, f"bench/{vehicle}/event", EventMsg, self._on_event, RejectCounter("prompt")
+            session, VehicleTopics(vehicle).event("plant"), EventMsg, self._on_event, RejectCounter("prompt")
         )
 
     def _on_event(self, _key: Any, m: Any) -> None:

@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from bus.errors import ConfigError
+from bus.errors import ConfigError, TopicError
 from bus.topics import ROOT, validate_name
 
 #: Host every single-host endpoint uses.
@@ -357,19 +357,25 @@ def bench_acl(
     observers: Sequence[str] = (),
     by: Literal["usernames", "cert_common_names"] = "usernames",
 ) -> dict[str, Any]:
-    """The router's access-control list: who may put/query what (default deny).
+    """The router's access-control list (default deny): who may write, serve and ask what.
 
-    Roles (identities are user names or TLS certificate common names, per ``by``):
+    An identity (user name or TLS certificate common name, per ``by``) is also the name of the
+    node it runs, so the keys a node owns carry its identity:
 
-    - everyone listed: subscribe, declare queryables, reply, put events and heartbeats,
-      query ``ready``;
+    - everyone listed: receive everything; declare subscribers and liveliness subscribers
+      anywhere under ``bench/``; query ``ready``; and on its *own* keys only: put
+      ``health/<id>`` and ``event/<id>``, declare the queryables ``ctl/<id>`` and
+      ``ready/<id>`` and reply on them, hold the liveliness token ``alive/<id>``;
     - ``plants``: also put ``state``;
-    - ``controllers``: also put ``cmd``, ``ref`` and ``observer`` (the only ones allowed on
-      command keys);
-    - ``operators``: also query ``ctl`` (arm, disarm, start, stop, kill).
+    - ``controllers``: also put ``cmd``, ``ref`` and ``observer``;
+    - ``operators``: also query ``ctl/*`` (arm, disarm, start, stop, kill) and put
+      ``operator/confirm``.
 
-    Anything else is denied at the router; a denied query never reaches the node, so the
-    requester sees no reply (``NobodyListening``).
+    So a read-only identity (a recorder, a dashboard) can put nothing but its own heartbeat and
+    events, cannot answer a query for another node (a fake "accepted" to the operator's KILL)
+    and cannot put the plant's ``exit`` event; a controller cannot arm; only the plant's
+    identity answers ``ctl/plant``. Anything else is refused at the router: a denied query
+    never reaches the node, so the requester sees no reply (``NobodyListening``).
 
     Parameters
     ----------
@@ -381,75 +387,66 @@ def bench_acl(
         Which authentication identifies the subjects.
     """
     everyone = sorted({*controllers, *operators, *plants, *observers})
+    for name in everyone:
+        try:
+            validate_name(name, "ACL identity (it names its node's keys)")
+        except TopicError as exc:
+            raise ConfigError(str(exc)) from None
+    b = f"{ROOT}/*"
+
+    def rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
+        return {"id": rid, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
+
+    rules = [
+        rule("deliver", "egress", _ALL_MESSAGES, [f"{ROOT}/**"]),
+        rule(
+            "read",
+            "ingress",
+            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            [f"{ROOT}/**"],
+        ),
+        rule("ready_query", "ingress", ["query"], [f"{b}/ready/*"]),
+        rule("state_put", "ingress", ["put"], [f"{b}/state"]),
+        rule("command_put", "ingress", ["put"], [f"{b}/cmd", f"{b}/ref", f"{b}/observer"]),
+        rule("control_query", "ingress", ["query"], [f"{b}/ctl/*"]),
+        rule("operator_put", "ingress", ["put"], [f"{b}/operator/confirm"]),
+    ]
+    subjects = [
+        _subject("everyone", everyone, by),
+        _subject("plants", plants, by),
+        _subject("controllers", controllers, by),
+        _subject("operators", operators, by),
+    ]
+    policies: list[dict[str, Any]] = [
+        {"rules": ["deliver", "read", "ready_query"], "subjects": ["everyone"]},
+        {"rules": ["state_put"], "subjects": ["plants"]},
+        {"rules": ["command_put"], "subjects": ["controllers"]},
+        {"rules": ["control_query", "operator_put"], "subjects": ["operators"]},
+    ]
+    for name in everyone:  # the keys each identity owns
+        rules += [
+            rule(f"own_put_{name}", "ingress", ["put"], [f"{b}/health/{name}", f"{b}/event/{name}"]),
+            rule(
+                f"own_serve_{name}",
+                "ingress",
+                ["declare_queryable", "reply"],
+                [f"{b}/ctl/{name}", f"{b}/ready/{name}"],
+            ),
+            rule(f"own_alive_{name}", "ingress", ["liveliness_token"], [f"{b}/alive/{name}"]),
+        ]
+        subjects.append(_subject(f"id_{name}", [name], by))
+        policies.append(
+            {
+                "rules": [f"own_put_{name}", f"own_serve_{name}", f"own_alive_{name}"],
+                "subjects": [f"id_{name}"],
+            }
+        )
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": [
-            {
-                "id": "deliver",
-                "permission": "allow",
-                "flows": ["egress"],
-                "messages": _ALL_MESSAGES,
-                "key_exprs": [f"{ROOT}/**"],
-            },
-            {
-                "id": "declare_and_reply",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": [m for m in _ALL_MESSAGES if m not in ("put", "delete", "query")],
-                "key_exprs": [f"{ROOT}/**"],
-            },
-            {
-                "id": "telemetry_put",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["put"],
-                "key_exprs": [f"{ROOT}/*/event", f"{ROOT}/*/health/*"],
-            },
-            {
-                "id": "ready_query",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["query"],
-                "key_exprs": [f"{ROOT}/*/ready/*"],
-            },
-            {
-                "id": "state_put",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["put"],
-                "key_exprs": [f"{ROOT}/*/state"],
-            },
-            {
-                "id": "command_put",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["put"],
-                "key_exprs": [f"{ROOT}/*/cmd", f"{ROOT}/*/ref", f"{ROOT}/*/observer"],
-            },
-            {
-                "id": "control_query",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["query"],
-                "key_exprs": [f"{ROOT}/*/ctl/*"],
-            },
-        ],
-        "subjects": [
-            _subject("everyone", everyone, by),
-            _subject("plants", plants, by),
-            _subject("controllers", controllers, by),
-            _subject("operators", operators, by),
-        ],
-        "policies": [
-            {
-                "rules": ["deliver", "declare_and_reply", "telemetry_put", "ready_query"],
-                "subjects": ["everyone"],
-            },
-            {"rules": ["state_put"], "subjects": ["plants"]},
-            {"rules": ["command_put"], "subjects": ["controllers"]},
-            {"rules": ["control_query"], "subjects": ["operators"]},
-        ],
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
     }
 
 

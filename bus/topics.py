@@ -32,11 +32,11 @@ NAME_PATTERN = r"[a-z][a-z0-9_-]{0,31}"
 _NAME_RE = re.compile(NAME_PATTERN)
 
 #: Per-vehicle topics without a node part.
-VehicleTopic = Literal["state", "cmd", "ref", "observer", "event"]
+VehicleTopic = Literal["state", "cmd", "ref", "observer"]
 #: Per-node topics (``bench/<vehicle>/<kind>/<node>``).
-NodeTopic = Literal["health", "ctl", "ready", "alive"]
-_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "ref", "observer", "event"})
-_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive"})
+NodeTopic = Literal["health", "ctl", "ready", "alive", "event"]
+_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "ref", "observer"})
+_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive", "event"})
 
 
 def validate_name(name: str, what: str = "vehicle") -> str:
@@ -75,7 +75,7 @@ def key(vehicle: str, kind: VehicleTopic) -> str:
     ----------
     vehicle : str
         Vehicle name (:func:`validate_name`).
-    kind : {"state", "cmd", "ref", "observer", "event"}
+    kind : {"state", "cmd", "ref", "observer"}
         Topic kind.
     """
     validate_name(vehicle)
@@ -91,7 +91,7 @@ def node_key(vehicle: str, kind: NodeTopic, node: str) -> str:
     ----------
     vehicle : str
         Vehicle name (:func:`validate_name`).
-    kind : {"health", "ctl", "ready"}
+    kind : {"health", "ctl", "ready", "alive", "event"}
         Topic kind.
     node : str
         Node name (:func:`validate_name`), e.g. ``controller``, ``plant``, ``recorder``.
@@ -169,10 +169,10 @@ class VehicleTopics:
         """``bench/<vehicle>/observer``."""
         return key(self.vehicle, "observer")
 
-    @property
-    def event(self) -> str:
-        """``bench/<vehicle>/event``."""
-        return key(self.vehicle, "event")
+    def event(self, node: str) -> str:
+        """``bench/<vehicle>/event/<node>``: the events one node publishes (its own key, so the
+        ACL can let only that node write it; ``every_node("event")`` reads them all)."""
+        return node_key(self.vehicle, "event", node)
 
     def health(self, node: str) -> str:
         """``bench/<vehicle>/health/<node>``."""

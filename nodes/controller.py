@@ -110,13 +110,19 @@ class ControllerNode:
     """State subscriber -> law -> command/observer/reference publishers (see module docstring)."""
 
     def __init__(
-        self, session: zenoh.Session, topics: VehicleTopics, scenario: Scenario, controller: str, node: str
+        self,
+        session: zenoh.Session,
+        topics: VehicleTopics,
+        scenario: Scenario,
+        controller: str,
+        node: str,
+        plant: str = "plant",
     ) -> None:
         self.side = LawControllerSide(scenario, controller)
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
         self.control = NodeControl(session, topics, node, start_needs_arm=False)
-        self.events = EventPublisher(session, topics)
+        self.events = EventPublisher(session, topics, node)
         self.rejects = RejectCounter(node)
         self.counters = Counters()
         self.window = LatencyWindow(1000)
@@ -143,8 +149,9 @@ class ControllerNode:
             session, topics, node, self.control, self.counters, self.window, self.rejects, lambda: self.t_now
         )
         self._sub_state = subscribe(session, topics.state, StateMsg, self._on_state, self.rejects)
+        # only the plant's events end the run here (the ACL lets only the plant write its key)
         self._sub_event = subscribe(
-            session, topics.event, EventMsg, self._on_event, RejectCounter(node + "-events")
+            session, topics.event(plant), EventMsg, self._on_event, RejectCounter(node + "-events")
         )
 
     def _on_event(self, _key: str, ev: EventMsg) -> None:
@@ -274,7 +281,7 @@ def main(
     warm_up(scenario, name)
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
-        cn = ControllerNode(session, topics, scenario, name, node)
+        cn = ControllerNode(session, topics, scenario, name, node, plant)
         try:
             try:
                 cap = plant_capability(session, topics, plant, ready_timeout_s)

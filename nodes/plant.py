@@ -707,7 +707,7 @@ def _main(
         control = NodeControl(
             session, topics, node, ready_message=lambda: CAPABILITY_PREFIX + scenario.capability
         )
-        events = EventPublisher(session, topics)
+        events = EventPublisher(session, topics, node)
         ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)
         confirm_sub = None
         if hw_side is not None:

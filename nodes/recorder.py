@@ -12,8 +12,8 @@ queues the raw bytes):
 - joins state, command, observer and reference of each tick into one dashboard row and streams
   the rows in blocks to :class:`dashboards.record.RrdStream` (``<out>/run.rrd``, flushed at least
   every second; with ``--view web`` also to a live web viewer on 127.0.0.1);
-- detects gaps in the sequence numbers of each stream (key + message type; events excepted, as
-  several nodes publish on the event key with their own counters) and writes a summary
+- detects gaps in the sequence numbers of each stream (key + message type; each node publishes
+  its events on its own key, ``bench/<vehicle>/event/<node>``) and writes a summary
   (``<out>/recorder_summary.json``) with counts, first gap ranges and rejects when it stops.
 
 It stops on a STOP/KILL control request, or by itself shortly after the run's ``exit`` event.
@@ -343,8 +343,10 @@ class Recorder:
         flush_s: float = 1.0,
         wall_time: bool = False,
         rrd: bool = True,
+        plant: str = "plant",
     ) -> None:
         self.out = Path(out)
+        self._plant_events = f"event/{plant}"  # only the plant's exit event ends the recording
         self.out.mkdir(parents=True, exist_ok=True)
         self.topics = topics
         self.flush_s = flush_s
@@ -414,8 +416,7 @@ class Recorder:
             return
         sub = key[len(self._prefix) :] if key.startswith(self._prefix) else key
         self.counters.ticks += 1
-        if not isinstance(msg, EventMsg):
-            self.streams.setdefault(f"{sub}:{table}", StreamSeq()).see(msg.seq)
+        self.streams.setdefault(f"{sub}:{table}", StreamSeq()).see(msg.seq)
         row = dict(flatten(msg))
         row["key"] = sub
         row["recv_mono_ns"] = recv_ns
@@ -425,7 +426,7 @@ class Recorder:
             wall = time.time() - (time.monotonic_ns() - msg.t_mono_ns) / 1e9
         if isinstance(msg, EventMsg):
             self.events_seen += 1
-            if msg.kind == "exit":
+            if msg.kind == "exit" and sub == self._plant_events:
                 self.exit_seen_mono = time.monotonic()
                 self.exit_reason = msg.exit_reason
         if self.stream is None:

@@ -13,7 +13,7 @@ The one module that imports zenoh for the nodes and ``bench up`` (``bus`` itself
   and its ready queryable (``bench/<vehicle>/ready/<node>``), whose reply can carry extra text
   (the plant's capability).
 - :class:`Heartbeat`: a ~2 Hz ``HealthMsg`` publisher fed by the node's counters;
-  :class:`EventPublisher`: run events on ``bench/<vehicle>/event``.
+  :class:`EventPublisher`: run events on ``bench/<vehicle>/event/<node>``.
 - :func:`subscribe`: a subscriber that decodes, counts rejects and hands over typed messages.
 - A Python-hosted router (there is no zenohd here)::
 
@@ -103,7 +103,7 @@ def open_session(cfg: Mapping[str, Any]) -> zenoh.Session:
     --------
     >>> from bus.config import peer_config
     >>> with open_session(peer_config(17447)) as session:  # doctest: +SKIP
-    ...     session.put("bench/uav1/event", b"...")
+    ...     session.put("bench/uav1/event/plant", b"...")
     """
     return zenoh.open(zenoh_config(cfg))
 
@@ -711,10 +711,12 @@ class Heartbeat:
 
 
 class EventPublisher:
-    """``EventMsg`` on ``bench/<vehicle>/event`` with this node's own sequence numbers."""
+    """``EventMsg`` on ``bench/<vehicle>/event/<node>`` with this node's own sequence numbers."""
 
-    def __init__(self, session: zenoh.Session, topics: VehicleTopics) -> None:
-        self._pub = session.declare_publisher(topics.event, congestion_control=zenoh.CongestionControl.BLOCK)
+    def __init__(self, session: zenoh.Session, topics: VehicleTopics, node: str) -> None:
+        self._pub = session.declare_publisher(
+            topics.event(node), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._seq = 0
         self._lock = threading.Lock()
 

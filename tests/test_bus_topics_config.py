@@ -30,13 +30,15 @@ TLS = TlsFiles(root_ca_certificate="ca.crt", certificate="router.crt", private_k
 
 def test_vehicle_topics_follow_the_documented_layout() -> None:
     t = VehicleTopics("uav1")
-    assert (t.state, t.cmd, t.ref, t.observer, t.event) == (
+    assert (t.state, t.cmd, t.ref, t.observer) == (
         "bench/uav1/state",
         "bench/uav1/cmd",
         "bench/uav1/ref",
         "bench/uav1/observer",
-        "bench/uav1/event",
     )
+    assert t.event("plant") == "bench/uav1/event/plant"  # each node writes its own event key
+    assert t.alive("recorder") == "bench/uav1/alive/recorder"
+    assert t.every_node("event") == "bench/uav1/event/*"
     assert t.health("plant") == "bench/uav1/health/plant"
     assert t.ctl("controller") == "bench/uav1/ctl/controller"
     assert t.ready("recorder") == "bench/uav1/ready/recorder"

@@ -19,6 +19,7 @@ from bus import (
     ControlReplyMsg,
     ControlRequestMsg,
     ControlVerb,
+    EventMsg,
     NobodyListening,
     NodeState,
     RejectCounter,
@@ -189,7 +190,13 @@ def test_malformed_control_request_gets_an_error_reply_and_is_counted(
 
 
 # --------------------------------------------------------------------------- ACL + auth
-USERS = {"controller": "pw-ctrl", "operator": "pw-op", "plant": "pw-plant", "intruder": "pw-intruder"}
+USERS = {
+    "controller": "pw-ctrl",
+    "operator": "pw-op",
+    "plant": "pw-plant",
+    "intruder": "pw-intruder",
+    "recorder": "pw-rec",
+}
 
 
 @pytest.fixture
@@ -199,7 +206,10 @@ def acl_router(free_port: Callable[[], int], tmp_path: Path) -> Iterator[str]:
     users.chmod(0o600)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     acl = bench_acl(
-        controllers=["controller"], operators=["operator"], plants=["plant"], observers=["intruder"]
+        controllers=["controller"],
+        operators=["operator"],
+        plants=["plant"],
+        observers=["intruder", "recorder"],
     )
     with open_session(router_config([endpoint], users_file=str(users), acl=acl)):
         yield endpoint
@@ -252,7 +262,17 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
         pytest.skip("openssl not installed")
     out = tmp_path_factory.mktemp("certs")
     subprocess.run(
-        ["bash", str(ROOT / "tools" / "bench_ca.sh"), str(out), "router", "plant", "controller", "intruder"],
+        [
+            "bash",
+            str(ROOT / "tools" / "bench_ca.sh"),
+            str(out),
+            "router",
+            "plant",
+            "controller",
+            "intruder",
+            "recorder",
+            "operator",
+        ],  # fmt: skip
         check=True,
         capture_output=True,
     )
@@ -288,6 +308,95 @@ def test_mutual_tls_identities_gate_the_command_key(certs: Path, free_port: Call
         wait_for(lambda: len(plant.commands) >= 1, "the controller's command")
         time.sleep(0.3)
         assert [c.tick for c in plant.commands] == [2]
+
+
+# --------------------------------------------------------------------------- forged actions
+@pytest.fixture(params=["usrpwd", "mtls"])
+def secure(
+    request: pytest.FixtureRequest, free_port: Callable[[], int], tmp_path: Path
+) -> Iterator[dict[str, zenoh.Session]]:
+    """Sessions of plant, controller, operator and recorder (read-only) behind an ACL router, on
+    the user/password profile and on the mutual-TLS one."""
+    names = ("plant", "controller", "operator", "recorder")
+    if request.param == "usrpwd":
+        users = tmp_path / "users.txt"
+        users.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+        users.chmod(0o600)
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        acl = bench_acl(
+            controllers=["controller"], operators=["operator"], plants=["plant"], observers=["recorder"]
+        )
+        router_cfg = router_config([endpoint], users_file=str(users), acl=acl)
+
+        def session(name: str) -> zenoh.Session:
+            return as_user(endpoint, name)
+    else:
+        certs = request.getfixturevalue("certs")
+        endpoint = f"tls/localhost:{free_port()}"
+        acl = bench_acl(
+            controllers=["controller"], operators=["operator"], plants=["plant"], observers=["recorder"],
+            by="cert_common_names",
+        )  # fmt: skip
+        router_cfg = router_config([endpoint], tls=tls(certs, "router"), acl=acl)
+
+        def session(name: str) -> zenoh.Session:
+            return open_session(client_config([endpoint], tls=tls(certs, name)))
+
+    with open_session(router_cfg):
+        sessions = {n: session(n) for n in names}
+        try:
+            yield sessions
+        finally:
+            for s in sessions.values():
+                s.close()
+
+
+def test_a_read_only_identity_cannot_forge_the_plants_exit_event(secure: dict[str, zenoh.Session]) -> None:
+    # issue #14 item 3: the recorder identity's forged exit event made the controller leave
+    got: list[tuple[str, str]] = []
+    lock = threading.Lock()
+
+    def on_event(sample: zenoh.Sample) -> None:
+        with lock:
+            got.append((str(sample.key_expr), decode_as(sample.payload.to_bytes(), EventMsg).kind))
+
+    sub = secure["controller"].declare_subscriber(T.every_node("event"), on_event)
+    forged = secure["recorder"].declare_publisher(T.event("plant"))
+    own = secure["recorder"].declare_publisher(T.event("recorder"))
+    real = secure["plant"].declare_publisher(T.event("plant"))
+    wait_for(lambda: matching(real) and matching(own), "matching")
+    ev = EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="exit", message="forged", exit_reason="completed")
+    forged.put(encode(ev))
+    own.put(encode(EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="note", message="mine")))
+    real.put(encode(EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="start", message="")))
+    wait_for(lambda: len(got) >= 2, "the allowed events")
+    time.sleep(0.3)  # every chance for the forged one to (wrongly) arrive
+    del sub
+    assert sorted(got) == [("bench/uav1/event/plant", "start"), ("bench/uav1/event/recorder", "note")]
+
+
+def test_only_the_plant_identity_answers_the_operators_kill(secure: dict[str, zenoh.Session]) -> None:
+    # issue #14 item 3: the recorder identity declared ctl/plant and answered KILL with "accepted"
+    fake = serve_control(
+        secure["recorder"],
+        T.ctl("plant"),
+        lambda req: ready_reply("plant", NodeState.FAULT, req.verb),
+        RejectCounter("fake"),
+    )
+    with pytest.raises(NobodyListening):  # the fake queryable never got through the router
+        control(secure["operator"], T.ctl("plant"), ControlVerb.KILL, requester="operator", timeout_s=1.0)
+    plant = Node(secure["plant"])
+    reply = control(secure["operator"], T.ctl("plant"), ControlVerb.KILL, requester="operator", timeout_s=5.0)
+    assert reply.node == "plant" and [r.verb for r in plant.requests] == [ControlVerb.KILL]
+    fake.undeclare()  # (a session's own queryable answers its own queries without the router)
+    # the recorder may not send control queries, nor put state or commands
+    with pytest.raises(NobodyListening):
+        control(secure["recorder"], T.ctl("plant"), ControlVerb.ARM, requester="recorder", timeout_s=1.0)
+    bad_cmd = secure["recorder"].declare_publisher(T.cmd)
+    wait_for(lambda: matching(bad_cmd), "matching")
+    bad_cmd.put(encode(cmd_msg(5)))
+    time.sleep(0.3)
+    assert plant.commands == [] and [r.verb for r in plant.requests] == [ControlVerb.KILL]
 
 
 # --------------------------------------------------------------------------- router CLI

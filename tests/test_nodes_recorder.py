@@ -117,7 +117,7 @@ def _publish(session: zenoh.Session, ks, period_s: float = 0.0, stop: threading.
 
 def _exit_event(session: zenoh.Session, t_s: float) -> None:
     session.put(
-        TOPICS.event,
+        TOPICS.event("plant"),
         encode(
             EventMsg(
                 seq=0,
