@@ -167,6 +167,8 @@ class RigAdapter:
         self.attitude_t_mono = -math.inf
         self.firmware: tuple[int, int, int] | None = None
         self.armed = False
+        #: When the last HEARTBEAT of the autopilot arrived (``clock``; PX4 sends them at 1 Hz).
+        self.heartbeat_t_mono = -math.inf
         self.mode: FlightMode | None = None
         self.cut_reason: CutReason | None = None
         self.bad_packets = 0
@@ -194,6 +196,7 @@ class RigAdapter:
             self.rates_rad_s = np.array([msg.xgyro, msg.ygyro, msg.zgyro])
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeat_t_mono = self._clock()
             self.mode = flight_mode_from_custom(msg.custom_mode)
         elif kind == "COMMAND_ACK":
             self._acks[int(msg.command)] = int(msg.result)

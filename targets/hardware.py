@@ -158,6 +158,7 @@ class _HardwareSide:
         self.events: list[Event] = []
         self.rejected_commands = 0
         self.end_reason: str | None = None
+        self.end_mono: float | None = None  # when the run's end was decided (time.monotonic)
         self.plant = _TelemetryState()
         self.last_info: StepInfo | None = None
         self._info = _empty_info(1)
@@ -248,6 +249,7 @@ class _HardwareSide:
     def _end(self, reason: str) -> None:
         if self.end_reason is None:
             self.end_reason = reason
+            self.end_mono = time.monotonic()
 
     def check_exit(self, t_s: float) -> ExitCheck:
         if self.end_reason is None:
@@ -348,7 +350,8 @@ class RigPlantSide(_HardwareSide):
             self.event(t_s, "link_lost", f"no ATTITUDE for {time.monotonic() - t_att:.2f} s: motors cut")
             self.adapter.kill()
             self._end(ExitReason.LINK_LOST.value)
-        if not self.adapter.armed and self._armed and self._disarm_seen_t is None and self.end_reason:
+        hb_after_end = self.end_mono is not None and self.adapter.heartbeat_t_mono > self.end_mono
+        if not self.adapter.armed and self._armed and self._disarm_seen_t is None and hb_after_end:
             self._disarm_seen_t = t_s
             self.event(t_s, "disarmed", "the rig reports disarmed (motors zero)")
         self.plant.state = _row17(np.zeros(3), np.zeros(3), euler, rates)
@@ -392,16 +395,29 @@ class RigPlantSide(_HardwareSide):
         self.adapter.kill()
         self.cut_t_s = t_s
 
-    def finish(self) -> None:
-        """End of the run: zero, disarm (and wait for the rig to report it)."""
+    def finish(self, confirm_timeout_s: float = 2.5) -> None:
+        """End of the run: zero, disarm, and wait for a HEARTBEAT sent after it that says disarmed
+        (PX4 sends them at 1 Hz, hence the 2.5 s); a rig that never confirms is reported unreachable."""
         if not self._armed:
             return
+        sent = time.monotonic()
         with contextlib.suppress(Exception):
             self.adapter.disarm()
-        t_end = time.monotonic() + 1.0
-        while self.adapter.armed and time.monotonic() < t_end:
+        a = self.adapter
+        while time.monotonic() < sent + confirm_timeout_s:
+            if a.heartbeat_t_mono > sent and not a.armed:
+                self.event(self._t, "disarm", "rig disarmed (confirmed by its heartbeat)")
+                return
             time.sleep(0.01)
-        self.event(self._t, "disarm", "rig disarmed" if not self.adapter.armed else "rig still armed!")
+        if a.heartbeat_t_mono > sent:
+            self.event(self._t, "disarm", "rig still armed!")
+        else:
+            self.event(
+                self._t,
+                "vehicle_unreachable",
+                f"motors-off and disarm sent, no heartbeat within {confirm_timeout_s} s: rig unreachable, "
+                "no safe action possible from the bench (cut its power)",
+            )
 
     def close(self) -> None:
         """Every exit path: motors zero, disarm, close the link."""

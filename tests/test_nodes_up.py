@@ -195,3 +195,30 @@ def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_pat
     t_state = pq.read_table(tmp_path / "recorder" / "state")["t_sim_us"].to_numpy()
     assert t_end_us - t_watchdog_us >= 400_000  # the 0.5 s failsafe grace ...
     assert t_state.max() >= t_end_us - 2_000  # ... is recorded to its last tick
+
+
+@pytest.mark.slow
+def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_path: Path) -> None:
+    # issue #14 item 7: SIGSTOP/SIGCONT of the controller flooded its log with tracebacks
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=5",
+         "--out", str(tmp_path), "--json", "--no-recorder"],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
+        time.sleep(1.0)
+        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
+        assert len(ctl) == 1
+        os.kill(ctl[0], signal.SIGSTOP)
+        time.sleep(1.5)  # well past the 0.1 s watchdog: the plant fails safe meanwhile
+        os.kill(ctl[0], signal.SIGCONT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    obj = json.loads(out.strip().splitlines()[-1])
+    assert obj["exit_reason"] == "watchdog", (obj, err)
+    log = (tmp_path / "logs" / "controller.log").read_text()
+    assert "Traceback" not in log, log[-3000:]

@@ -95,7 +95,7 @@ def test_rig_stabilisation_flies_to_completion_then_disarms(tmp_path: Path) -> N
     assert rec["exit_reasons"] == ["completed"]
     kinds = [e["kind"] for e in rec["events"]]
     assert kinds[0] == "arm" and "disarm" in kinds
-    assert any(e["kind"] == "disarm" and e["message"] == "rig disarmed" for e in rec["events"])
+    assert any(e["kind"] == "disarm" and e["message"].startswith("rig disarmed") for e in rec["events"])
     ise = rec["metrics"]["ise"][0]
     assert all(v == v for v in ise[3:]), "ISE per attitude axis must be finite"
     # from (8, -8) deg the rig levels: the roll/pitch ISE stays below that of holding the tilt
@@ -148,3 +148,28 @@ def test_killing_the_controller_zeroes_the_rig_motors_within_the_watchdog(tmp_pa
     last_cmd_t = rec["loop"]["last_command_tick"] * dt
     assert ev["motors_cut"]["t_s"] - last_cmd_t <= watchdog + 0.05
     assert "armed=False" in (tmp_path / "logs" / "emulator.log").read_text()
+
+
+def test_a_vanished_rig_ends_the_run_as_link_lost_and_says_the_disarm_was_not_confirmed(
+    tmp_path: Path,
+) -> None:
+    proc = subprocess.Popen(
+        bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=30"),
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(0.5)
+        rig = [c for c in children(proc.pid) if "targets.emulate" in cmdline(c)]
+        assert len(rig) == 1
+        os.kill(rig[0], signal.SIGKILL)
+        rc = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 1
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["link_lost"]
+    kinds = [e["kind"] for e in rec["events"]]
+    assert "link_lost" in kinds and "vehicle_unreachable" in kinds, rec["events"]
