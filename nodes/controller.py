@@ -35,6 +35,7 @@ from bus import (
     SequenceWindow,
     StateMsg,
     VehicleTopics,
+    admit,
     decode_as,
     encode,
 )
@@ -64,6 +65,8 @@ _LOG = logging.getLogger("nodes.controller")
 #: [s] How far ahead of the last state taken a state may be (lost states in between) before it is
 #: out of window: the plant's lockstep watchdog, 1 s (engineering choice; see docs/safety.md).
 _STATE_WINDOW_S = 1.0
+#: States buffered for the loop thread (a burst after a stall; older ones are refused anyway).
+_STATE_FIFO = 256
 
 
 class CapabilityMismatch(RuntimeError):
@@ -148,7 +151,11 @@ class ControllerNode:
         self.heartbeat = Heartbeat(
             session, topics, node, self.control, self.counters, self.window, self.rejects, lambda: self.t_now
         )
-        self._sub_state = subscribe(session, topics.state, StateMsg, self._on_state, self.rejects)
+        # the hot path: this node's own loop thread blocks on a FIFO channel of states (no Python
+        # callback on Zenoh's threads); closing the session ends its recv()
+        self._sub_state = session.declare_subscriber(topics.state, zenoh.handlers.FifoChannel(_STATE_FIFO))
+        self._loop = threading.Thread(target=self._run, name="controller-loop", daemon=True)
+        self._loop.start()
         # only the plant's events end the run here (the ACL lets only the plant write its key)
         self._sub_event = subscribe(
             session, topics.event(plant), EventMsg, self._on_event, RejectCounter(node + "-events")
@@ -157,6 +164,19 @@ class ControllerNode:
     def _on_event(self, _key: str, ev: EventMsg) -> None:
         if ev.kind == "exit":
             self.finished.set()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                sample = self._sub_state.recv()
+            except zenoh.ZError:  # the session closed: the run is over
+                return
+            msg = admit(sample.payload.to_bytes(), StateMsg, self.rejects)
+            if msg is not None:
+                try:
+                    self._on_state("", msg)
+                except zenoh.ZError:  # a put after the session closed, at shutdown
+                    return
 
     def _on_state(self, _key: str, msg: StateMsg) -> None:
         if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
@@ -231,7 +251,8 @@ class ControllerNode:
         # publisher being undeclared (pyo3 "Already mutably borrowed" after a SIGSTOP / SIGCONT)
         with self._lock:
             self._closed = True
-        for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
+        # (the state subscriber is left to the session's close: its recv() may be blocked now)
+        for d in (self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
             try:
                 undeclare(d)
             except Exception:

@@ -13,11 +13,12 @@ and returns the command the controller node sent back for that tick:
   tick ``k`` is awaited until ``deadline_frac`` of the period, then the latest admitted command
   is held (zero-order hold); late and missing commands are counted.
 
-Every command passes ``bus.admit_command`` (decode, range, tick) in the subscriber callback: no
-payload reaches ``actuate`` otherwise. If no valid command arrives for ``watchdog_s`` (wall), the
-node records a ``watchdog`` event and applies the failsafe: level attitude and hover thrust for
-``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
-``watchdog``. See ``docs/nodes.md``.
+The loop thread drains the command and observer channels itself (``try_recv``, no callback
+and no hand-over on the hot path); every command passes ``bus.admit_command`` (decode, range,
+freshness window) there: no payload reaches ``actuate`` otherwise. If no valid command arrives
+for ``watchdog_s`` (wall), the node records a ``watchdog`` event and applies the failsafe: level
+attitude and hover thrust for ``failsafe_grace_s`` of run time, then motors idle, and the run
+ends with exit reason ``watchdog``. See ``docs/nodes.md``.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
 from nodes.transport import (
     CAPABILITY_PREFIX,
+    ChannelPoll,
     Counters,
     EventPublisher,
     Heartbeat,
@@ -125,6 +127,11 @@ class PlantNodeConfig:
         and the last fresh command is held, the watchdog counting from that one. None: one
         control period (a command must answer the current tick's state). Issue #14 item 1:
         under a 6 Mbit/s cap, commands 100-300 ms old were flown until the vehicle spun up.
+    spin_s, poll_s : float
+        [s, wall] How the loop thread waits for a command (``nodes.transport.ChannelPoll``): a
+        tight check for ``spin_s`` (0.5 ms, above a loopback round trip), then a check every
+        ``poll_s`` (50 us). Engineering choice: the p50 wait is the round trip itself, and
+        the CPU spent spinning is bounded by ``spin_s`` per tick.
     peer_ready_s : float
         [s, wall] How long to wait for them. Engineering choice 90 s, as ``bench up
         --ready-timeout-s``: a peer loading its JIT cache on a loaded machine takes tens of seconds.
@@ -140,12 +147,21 @@ class PlantNodeConfig:
     peer_ready_s: float = 90.0
     truth: bool = True
     max_state_age_s: float | None = None
+    spin_s: float = 0.002
+    poll_s: float = 0.00005
 
     def __post_init__(self) -> None:
         # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
-        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s"):
+        for name in (
+            "watchdog_s",
+            "first_command_s",
+            "resend_s",
+            "peer_ready_s",
+            "max_state_age_s",
+            "poll_s",
+        ):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"PlantNodeConfig.{name}={v!r} must be a finite number > 0")
@@ -248,7 +264,7 @@ class RemoteControllerSide:
         self.stats = LoopStats()
         self.counters = Counters()
         self.window = LatencyWindow(1000)
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()  # the state window: the loop thread and on_arm (ctl)
         self._cmd: TorqueCommandMsg | RateCommandMsg | None = None
         self._cmd_applied = True
         self._last_cmd_bytes = b""
@@ -266,47 +282,48 @@ class RemoteControllerSide:
             topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.peer_watch = PeerWatch(session, topics, cfg.peers)
-        self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
-        self._sub_obs = session.declare_subscriber(topics.observer, self._on_obs)
+        # the hot path: the loop thread drains FIFO channels itself (no Python callback on Zenoh's
+        # threads, no hand-over); a burst beyond the ring's size drops its oldest, stale anyway
+        self._sub_cmd = session.declare_subscriber(topics.cmd, zenoh.handlers.RingChannel(_CHANNEL_SIZE))
+        self._sub_obs = session.declare_subscriber(topics.observer, zenoh.handlers.RingChannel(_CHANNEL_SIZE))
+        self.poll = ChannelPoll(cfg.spin_s, cfg.poll_s)
         control.on_arm = self.on_arm
 
-    # -- callbacks (Zenoh threads) ------------------------------------------------------
-    def on_arm(self) -> None:
-        with self._cond:
+    def on_arm(self) -> None:  # a ctl request, on a Zenoh thread
+        with self._lock:
             self.states.reset()
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        data = sample.payload.to_bytes()
-        with self._cond:
-            if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
-                self.stats.duplicate_commands += 1
-                return
-            msg = admit_command(data, self.limits, self.states, self.rejects)
-            if msg is None:
-                return
-            if not self._cmd_applied:
-                self._dropped += 1
-            self._cmd, self._cmd_applied = msg, False
-            self._last_cmd_bytes = data
-            self._last_valid_ns = time.monotonic_ns()
-            self._cond.notify_all()
+    # -- the loop thread's inbox --------------------------------------------------------
+    def _drain(self) -> None:
+        """Admit every command and observer record that arrived since the last call."""
+        while (sample := self._sub_cmd.try_recv()) is not None:
+            self._admit_cmd(sample.payload.to_bytes())
+        while (sample := self._sub_obs.try_recv()) is not None:
+            msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
+            if msg is not None:
+                self._obs[msg.tick] = msg
+                self._last_obs = msg
+                while len(self._obs) > 64:
+                    self._obs.popitem(last=False)
 
-    def _on_obs(self, sample: zenoh.Sample) -> None:
-        msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
+    def _admit_cmd(self, data: bytes) -> None:
+        if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
+            self.stats.duplicate_commands += 1
+            return
+        with self._lock:
+            msg = admit_command(data, self.limits, self.states, self.rejects)
         if msg is None:
             return
-        with self._cond:
-            self._obs[msg.tick] = msg
-            self._last_obs = msg
-            while len(self._obs) > 64:
-                self._obs.popitem(last=False)
-            self._cond.notify_all()
+        if not self._cmd_applied:
+            self._dropped += 1
+        self._cmd, self._cmd_applied = msg, False
+        self._last_cmd_bytes = data
+        self._last_valid_ns = time.monotonic_ns()
 
     # -- tick ---------------------------------------------------------------------------
     @property
     def dropped(self) -> int:
-        with self._cond:
-            return self._dropped
+        return self._dropped
 
     def _truth(self) -> TruthState | None:
         if not self.cfg.truth:
@@ -425,7 +442,7 @@ class RemoteControllerSide:
     def _publish_state(self, k: int, t: float, pm: PlantMeasurement) -> tuple[StateMsg, bytes]:
         msg = state_msg(k, t, pm, self._truth())
         data = encode(msg)
-        with self._cond:  # before the put: its answer may arrive before put() returns
+        with self._lock:  # before the put: its answer may arrive before put() returns
             self.states.published(k, msg.t_mono_ns)
         self._pub_state.put(data)
         return msg, data
@@ -461,59 +478,52 @@ class RemoteControllerSide:
     ) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
         first = self.stats.last_command_tick is None
         timeout = self.cfg.first_command_s if first else self.cfg.watchdog
-        t_end = time.monotonic() + timeout
-        next_resend = time.monotonic() + self.cfg.resend_s
+        t_end = time.perf_counter() + timeout
+        next_resend = time.perf_counter() + self.cfg.resend_s
 
         def ready() -> bool:
+            self._drain()
             c = self._cmd
             return c is not None and c.state_seq == k and c.tick in self._obs
 
-        with self._cond:
-            while not ready():
-                now = time.monotonic()
-                if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
-                    return None
-                if now >= next_resend:
-                    self._cond.release()
-                    try:
-                        self._pub_state.put(data)
-                        self.stats.resent_states += 1
-                    finally:
-                        self._cond.acquire()
-                    next_resend = now + self.cfg.resend_s
-                self._cond.wait(min(t_end, next_resend) - now)
-            return self._take()
+        while not self.poll.wait(ready, min(t_end, next_resend)):
+            now = time.perf_counter()
+            if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
+                return None
+            if now >= next_resend:
+                self._pub_state.put(data)
+                self.stats.resent_states += 1
+                next_resend = now + self.cfg.resend_s
+        return self._take()
 
     def _wait_realtime(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
         pacer = self.plant.pacer
         assert pacer is not None and pacer.t0 is not None
         t = float(self.t_ticks[k])
         apply_at = pacer.target(t) + self.cfg.deadline_frac * self.dt
-        with self._cond:
-            while True:
-                c = self._cmd
-                if c is not None and c.state_seq >= k:
-                    break
-                rest = apply_at - time.perf_counter()
-                if rest <= 0:
-                    break
-                self._cond.wait(rest)
+
+        def answered() -> bool:
+            self._drain()
             c = self._cmd
-            now_ns = time.monotonic_ns()
-            if c is None or c.state_seq < k:
-                self.stats.late_commands += 1
-                self.counters.late += 1
-            if c is not None and not self._cmd_applied:
-                if self.states.age_s(c.state_seq, now_ns) <= self.max_state_age_s:
-                    self._applied = self._take()
-                    self._last_fresh_ns = now_ns
-                else:  # computed from a state too old to fly: hold, the watchdog keeps counting
-                    self._cmd_applied = True
-                    self.stats.stale_commands += 1
-            since_ns = self._last_fresh_ns or self._start_ns
-            if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
-                return None
-            return self._applied if self._applied is not None else self._hold(k)
+            return c is not None and c.state_seq >= k
+
+        self.poll.wait(answered, apply_at)
+        c = self._cmd
+        now_ns = time.monotonic_ns()
+        if c is None or c.state_seq < k:
+            self.stats.late_commands += 1
+            self.counters.late += 1
+        if c is not None and not self._cmd_applied:
+            if self.states.age_s(c.state_seq, now_ns) <= self.max_state_age_s:
+                self._applied = self._take()
+                self._last_fresh_ns = now_ns
+            else:  # computed from a state too old to fly: hold, the watchdog keeps counting
+                self._cmd_applied = True
+                self.stats.stale_commands += 1
+        since_ns = self._last_fresh_ns or self._start_ns
+        if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
+            return None
+        return self._applied if self._applied is not None else self._hold(k)
 
     _start_ns = 0
 
@@ -782,6 +792,9 @@ def operator_confirm_key(vehicle: str) -> str:
     """Key on which ``bench up`` puts the kind of an operator step the operator confirmed."""
     return f"bench/{vehicle}/operator/confirm"
 
+
+#: Commands / observer records buffered for the loop thread between two ticks.
+_CHANNEL_SIZE = 256
 
 #: Loop statistics of outcomes returned by :func:`main` in this process (tests read it).
 outcome_loop: dict[int, dict[str, Any]] = {}

@@ -576,6 +576,32 @@ class NodeControl:
                 pass
 
 
+class ChannelPoll:
+    """How a node's loop thread waits for its channel subscribers (``try_recv``) without a
+    callback or a thread hand-over: it checks ``ready()`` in a tight loop for ``spin_s`` (a round
+    trip on loopback is ~0.1-0.2 ms), then every ``poll_s`` in short sleeps, until ``until``
+    (``time.perf_counter``). A blocking ``recv()`` has no timeout, so it cannot serve a deadline.
+    """
+
+    def __init__(self, spin_s: float, poll_s: float) -> None:
+        if not (spin_s >= 0.0 and poll_s > 0.0):
+            raise ValueError(f"ChannelPoll spin_s={spin_s!r} must be >= 0 and poll_s={poll_s!r} > 0")
+        self.spin_s, self.poll_s = spin_s, poll_s
+
+    def wait(self, ready: Callable[[], bool], until: float) -> bool:
+        """True as soon as ``ready()`` is; False if it is not by ``until``."""
+        clock = time.perf_counter
+        spin_end = clock() + self.spin_s
+        while True:
+            if ready():
+                return True
+            now = clock()
+            if now >= until:
+                return False
+            if now >= spin_end:
+                time.sleep(min(self.poll_s, until - now))
+
+
 class PeerWatch:
     """Which peer nodes are alive, from their liveliness tokens (``bench/<vehicle>/alive/*``).
 

@@ -56,7 +56,7 @@ def hand_packed(draw: st.DrawFn) -> bytes:
     floats = [draw(ANY_FLOAT) for _ in range(4)]
     # often a genuine (seq, stamp) pair of a published state, so the range checks get exercised
     state_seq = draw(st.one_of(U64, st.integers(0, 25)))
-    stamp = draw(st.one_of(U64, st.just(STAMP0 + state_seq)))
+    stamp = draw(st.one_of(U64, st.just(STAMP0 + state_seq))) if state_seq <= 25 else draw(U64)
     body = struct.pack("<QQQB4d", draw(U64), state_seq, stamp, armed, *floats)
     header = struct.pack(
         "<2sBBBBHQqQ", b"MB", mtype, version, 0, 0, len(body), draw(U64),

@@ -223,3 +223,16 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, f
         chunks = [] if stream is None else list(stream.to_chunks())
     assert chunks  # the .rrd written before the kill reads back without a footer
     assert not extent.finished
+
+
+def test_the_generated_row_builder_gives_the_rows_of_flatten() -> None:
+    import dataclasses
+
+    from test_bus_codec import one_of_each, truth
+
+    from nodes.recorder import flatten, row_of
+
+    msgs = list(one_of_each())
+    msgs += [dataclasses.replace(m, truth=truth()) for m in msgs if isinstance(m, StateMsg)]
+    for m in msgs:
+        assert row_of(m) == dict(flatten(m)), type(m).__name__

@@ -141,8 +141,10 @@ def test_bench_node_subcommand_runs_the_plant_node_help() -> None:
 def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(tmp_path: Path) -> None:
     # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning
     proc = subprocess.Popen(
+        # a 0.5 s watchdog: a scheduling stall of the loaded CI machine must not end this run,
+        # whose point is the recorder (the watchdog has its own tests)
         [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=6",
-         "--out", str(tmp_path), "--json"],
+         "--out", str(tmp_path), "--json", "--watchdog-s", "0.5"],
         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -158,7 +160,7 @@ def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(t
             proc.wait()
     obj = json.loads(out.strip().splitlines()[-1])
     assert proc.returncode == 1, (obj, err)
-    assert obj["exit_reason"] == "completed"  # the vehicle flew on: only the recording suffered
+    assert obj["exit_reason"] == "completed", obj  # the vehicle flew on: only the recording suffered
     assert obj["recording_partial"] is True and "recorder" in obj["warnings"][0]
     assert "recorder" in obj["loop"]["lost_peers"]
     assert "recording is partial" in err
