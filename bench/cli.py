@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
-from bench.up_args import add_node_parser, add_up_parser
+from bench.up_args import OPERATOR_VERBS, add_net_parsers, add_node_parser, add_up_parser
 from scenarios.model import Scenario, keys_markdown, list_scenarios
 from scenarios.schema import SchemaError, describe
 from specs.argtypes import positive_seconds
@@ -78,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_up_parser(sub)
     add_node_parser(sub)
+    add_net_parsers(sub)
 
     p = sub.add_parser("view", help="open recordings (.rrd or run directories) in the dashboard layout")
     p.add_argument("paths", nargs="+", help="one .rrd / run directory, or two with --compare")
@@ -135,9 +136,12 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     # lazy: the commands load numba kernels, zenoh and rerun (~1.5 s); --help, scenarios and doctor stay fast
-    from bench import commands, up
+    from bench import commands, net, up
 
     return {
+        "router": net.cmd_router,
+        "secure": net.cmd_secure,
+        **{verb: net.cmd_operator for verb in OPERATOR_VERBS},
         "doctor": _cmd_doctor,
         "scenarios": _cmd_scenarios,
         "controllers": commands.cmd_controllers,

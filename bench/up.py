@@ -21,6 +21,7 @@ The functions the lead's ``bench/cli.py`` registers: :func:`add_up_parser`, :fun
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import ctypes
 import json
@@ -50,12 +51,14 @@ from bench.output import (
 )
 from bench.up_args import add_node_parser, add_up_parser
 from bus import ControlReplyMsg, ControlVerb, EventMsg, HealthMsg, RejectCounter, VehicleTopics, decode_as
-from bus.errors import BusError, NobodyListening
+from bus.config import connect_config
+from bus.errors import BusError, ConfigError, NobodyListening
 from nodes import controller as controller_node
 from nodes import plant as plant_node
 from nodes import recorder as recorder_node
 from nodes.plant import operator_confirm_key, outcome_from_record
-from nodes.transport import control, request, session_config, subscribe
+from nodes.transport import control, ready_fields, request, session_config, subscribe, zenoh_config
+from scenarios.model import scenario_digest
 from scenarios.schema import SchemaError
 from targets.registry import TargetEntry, target_entry
 
@@ -128,6 +131,42 @@ class NodeProcess:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def wait_remote(
+    session: Any, vehicle: str, nodes: list[str], scenario: Any, timeout_s: float, endpoint: str
+) -> None:
+    """Wait for the nodes running on other hosts to answer their ready queryable with this
+    scenario's digest; raise :class:`NodeNeverReady` saying how to start the missing one."""
+    topics, want = VehicleTopics(vehicle), scenario_digest(scenario)
+    t_end = time.monotonic() + timeout_s
+    pending, last = set(nodes), {n: "nobody listening" for n in nodes}
+    while pending:
+        for name in sorted(pending):
+            try:
+                r = request(session, topics.ready(name), b"", 0.5)
+                if r[0].ok is not None:
+                    rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
+                    got = ready_fields(rep.message).get("scenario")
+                    if rep.accepted and got == want:
+                        pending.discard(name)
+                    elif rep.accepted:
+                        last[name] = f"it loaded another scenario (digest {got}, here {want})"
+                    else:
+                        last[name] = f"state {rep.state.name}"
+            except BusError as exc:
+                last[name] = type(exc).__name__ + ": " + str(exc)
+        if pending and time.monotonic() > t_end:
+            raise NodeNeverReady(
+                "; ".join(
+                    f"remote node '{n}' did not announce itself within {timeout_s:g} s ({last[n]}); start it "
+                    f"with `bench node {n} --connect {endpoint} --secure DIR --scenario {scenario.name} ...` "
+                    "(same --set / --seed)"
+                    for n in sorted(pending)
+                )
+            )
+        if pending:
+            time.sleep(0.1)
 
 
 def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeout_s: float) -> dict[str, Any]:
@@ -205,7 +244,26 @@ def cmd_up(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{name}-up"
     out.mkdir(parents=True, exist_ok=True)
     mode = "realtime" if args.realtime else "lockstep"
+    if args.remote and not args.connect:
+        print("bench up: error: --remote needs --connect (the router the remote nodes join)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        # this process is the operator; every node joins the router (--connect) or the local mesh
+        operator_conf = (
+            zenoh_config(connect_config(args.connect, secure_dir=args.secure, identity="operator"))
+            if args.connect
+            else None
+        )
+    except ConfigError as exc:
+        print(f"bench up: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     hub = _free_port()
+
+    def link() -> list[str]:
+        if args.connect:
+            return ["--connect", args.connect] + (["--secure", args.secure] if args.secure else [])
+        return ["--zenoh", f"{_free_port()}:{hub}"]
+
     common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
     for ov in args.overrides:
         common += ["--set", ov]
@@ -215,8 +273,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         "-m",
         "nodes.plant",
         *common,
-        "--zenoh",
-        f"{_free_port()}:{hub}",
+        *link(),
         "--controller",
         name,
         "--out",
@@ -254,8 +311,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             "-m",
             "nodes.controller",
             *common,
-            "--zenoh",
-            f"{_free_port()}:{hub}",
+            *link(),
             "--controller",
             name,
         ],
@@ -265,8 +321,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             "-m",
             "nodes.recorder",
             *common,
-            "--zenoh",
-            f"{_free_port()}:{hub}",
+            *link(),
             "--controller",
             name,
             "--out",
@@ -289,7 +344,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     notes: list[str] = []
 
     try:
-        with zenoh.open(session_config(str(hub))) as session:
+        with zenoh.open(operator_conf if operator_conf is not None else session_config(str(hub))) as session:
             sub = subscribe(
                 session,
                 f"bench/{args.vehicle}/health/*",
@@ -301,9 +356,14 @@ def cmd_up(args: argparse.Namespace) -> int:
             if emulator_argv is not None:
                 emulator = NodeProcess("emulator", emulator_argv, out / "logs" / "emulator.log")
             for node, argv in argvs.items():
-                procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
+                if node not in args.remote:
+                    procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
             try:
                 wait_ready(session, args.vehicle, procs, args.ready_timeout_s)
+                if args.remote:
+                    wait_remote(
+                        session, args.vehicle, args.remote, scenario, args.ready_timeout_s, args.connect
+                    )
             except NodeNeverReady as exc:
                 print(f"bench up: error: {exc}", file=sys.stderr)
                 failed_early = True  # nothing ran: no clean shutdown to wait for
@@ -486,6 +546,11 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
     else:
         loop["recorder_gaps"] = None
     loop["exit_codes"] = {n: p.proc.returncode for n, p in procs.items()}
+    if "scheduling" in loop:  # the plant's own; the controller says its in its log's first line
+        loop["scheduling"] = {
+            "plant": loop["scheduling"],
+            "controller": _scheduling_of(procs.get("controller")),
+        }
     if notes:
         loop["notes"] = notes
     partial = _recording_partial(procs, loop, summary_path.exists())
@@ -515,6 +580,17 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
             print(f"note: {n}")
     # a run whose recording is partial is not a clean result, even if the vehicle completed
     return EXIT_OK if outcome.exit_reasons[0] == "completed" and partial is None else EXIT_BAD_RUN
+
+
+def _scheduling_of(p: NodeProcess | None) -> Any:
+    """The ``[<node>] scheduling: {...}`` line a loop node prints when its loop starts."""
+    if p is None:
+        return None
+    for line in p.tail(200).splitlines():
+        if "] scheduling: " in line:
+            with contextlib.suppress(ValueError, SyntaxError):
+                return ast.literal_eval(line.split("] scheduling: ", 1)[1].strip())
+    return None
 
 
 def _recording_partial(procs: dict[str, NodeProcess], loop: dict[str, Any], summary: bool) -> str | None:

@@ -77,6 +77,16 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
         "--ready-timeout-s", type=positive_seconds, default=90.0, help="[s] wait for every node's ready reply"
     )
     p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
+    p.add_argument(
+        "--connect", metavar="ENDPOINT",
+        help="multi-host: every node is a client of the router at ENDPOINT (`bench router`)",
+    )  # fmt: skip
+    p.add_argument("--secure", metavar="DIR", help="with --connect: identities from `bench secure init DIR`")
+    p.add_argument(
+        "--remote", action="append", default=[], choices=("controller", "recorder"),
+        help="with --connect: this node runs on another host (`bench node KIND --connect ...`); wait for it "
+        "to announce itself with this scenario's digest (repeatable)",
+    )  # fmt: skip
     return p
 
 
@@ -88,3 +98,36 @@ def add_node_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("kind", choices=NODES)
     p.add_argument("node_args", nargs=argparse.REMAINDER, help="the node's own arguments (e.g. --scenario X)")
     return p
+
+
+OPERATOR_VERBS = ("arm", "start", "stop", "kill")
+
+
+def add_net_parsers(sub: Any) -> None:
+    """Register the multi-host commands: ``router``, ``secure init``, ``arm|start|stop|kill``."""
+    p = sub.add_parser("router", help="run the Zenoh router of a multi-host bench (hosted in Python)")
+    p.add_argument(
+        "--listen", action="append", required=True, metavar="ENDPOINT",
+        help="tcp/127.0.0.1:7447 on one host; tls/0.0.0.0:7447 with --secure across hosts (repeatable)",
+    )  # fmt: skip
+    p.add_argument(
+        "--secure", metavar="DIR", help="the router's identity, CA and ACL from `bench secure init DIR`"
+    )
+
+    p = sub.add_parser("secure", help="the secure profile: certificates, users and ACL")
+    ssub = p.add_subparsers(dest="secure_command", required=True)
+    i = ssub.add_parser("init", help="write a CA, per-node certificates, a users file and the ACL into DIR")
+    i.add_argument("dir", help="output directory (mode 700; keep it out of git)")
+    i.add_argument(
+        "--san", action="append", default=[], metavar="IP:ADDR|DNS:NAME",
+        help="extra subjectAltName on every certificate, e.g. the router's address IP:10.0.0.5",
+    )  # fmt: skip
+    i.add_argument("--days", type=int, default=825, help="certificate validity [days]")
+
+    for verb in OPERATOR_VERBS:
+        p = sub.add_parser(verb, help=f"as the operator, ask the plant node to {verb} (multi-host bench)")
+        p.add_argument("--connect", required=True, metavar="ENDPOINT", help="the router's endpoint")
+        p.add_argument("--secure", metavar="DIR", help="the operator's identity from `bench secure init DIR`")
+        p.add_argument("--vehicle", default="uav1", type=name_arg)
+        p.add_argument("--node", default="plant", type=name_arg, help="the node to ask")
+        p.add_argument("--timeout-s", type=positive_seconds, default=5.0, help="[s] wait for the reply")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -137,6 +138,29 @@ class TlsFiles:
             block["connect_certificate"] = self.certificate
             block["connect_private_key"] = self.private_key
         return block
+
+
+def secure_tls(directory: str, name: str) -> TlsFiles:
+    """The mutual-TLS files of identity ``name`` in a ``bench secure init`` directory; a missing
+    file is a :class:`ConfigError` naming it (so a node never starts half-secured)."""
+    files = TlsFiles(f"{directory}/ca.crt", f"{directory}/{name}.crt", f"{directory}/{name}.key")
+    for f in (files.root_ca_certificate, files.certificate, files.private_key):
+        if not os.path.isfile(f):
+            raise ConfigError(f"{f}: no such file (make it with `bench secure init {directory}`)")
+    return files
+
+
+def connect_config(endpoint: str, *, secure_dir: str | None, identity: str) -> dict[str, Any]:
+    """A client of the router at ``endpoint``, as ``identity`` (its certificate in ``secure_dir``).
+
+    Loopback without ``secure_dir`` is the plain single-host profile; anything that leaves the
+    machine needs ``secure_dir`` (mutual TLS on a ``tls/`` endpoint), through the same checks as
+    every other config (:func:`check_endpoints`)."""
+    parsed = parse_endpoint(endpoint)
+    tls = secure_tls(secure_dir, identity) if secure_dir else None
+    if not parsed.is_loopback and tls is None:
+        raise ConfigError(f"--connect {endpoint}: leaves this machine; give --secure DIR (mutual TLS)")
+    return client_config([endpoint], multi_host=not parsed.is_loopback, tls=tls)
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,16 +42,19 @@ from bus import (
 from bus.errors import BusError, EncodeError, FieldError, RejectError
 from controller.interface import Capability, Measurement
 from nodes.convert import command_msg, observer_msg, plant_measurement
+from nodes.realtime import CONTROLLER_PRIORITY, enter_realtime
 from nodes.transport import (
-    CAPABILITY_PREFIX,
     Counters,
     EventPublisher,
     Heartbeat,
     NodeControl,
     add_common_args,
     node_scenario,
+    node_session,
+    ready_fields,
+    ready_message,
     request,
-    session_config,
+    run_node,
     setup_logging,
     subscribe,
     undeclare,
@@ -99,9 +102,10 @@ def plant_capability(session: zenoh.Session, topics: VehicleTopics, plant: str, 
             if r[0].ok is not None:
                 rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
                 if rep.accepted:
-                    if not rep.message.startswith(CAPABILITY_PREFIX):
+                    cap = ready_fields(rep.message).get("capability")
+                    if cap is None:
                         raise CapabilityMismatch(f"plant '{plant}' declares no capability ({rep.message!r})")
-                    return rep.message[len(CAPABILITY_PREFIX) :]
+                    return cap
                 last = f"state {rep.state.name}"
         except BusError as exc:
             last = str(exc)
@@ -120,11 +124,16 @@ class ControllerNode:
         controller: str,
         node: str,
         plant: str = "plant",
+        rt: bool = False,
+        rt_off: str = "--no-rt",
     ) -> None:
+        self._rt, self._rt_off = rt, rt_off
         self.side = LawControllerSide(scenario, controller)
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
-        self.control = NodeControl(session, topics, node, start_needs_arm=False)
+        self.control = NodeControl(
+            session, topics, node, start_needs_arm=False, ready_message=lambda: ready_message(scenario)
+        )
         self.events = EventPublisher(session, topics, node)
         self.rejects = RejectCounter(node)
         self.counters = Counters()
@@ -166,6 +175,17 @@ class ControllerNode:
             self.finished.set()
 
     def _run(self) -> None:
+        """The loop thread: block on the channel of states and answer each as it lands.
+
+        Event-driven (a blocking ``recv()``, woken by Zenoh's receive thread), never polling: a
+        poll's sleep stretches to milliseconds on a loaded 2-core machine. Under SCHED_FIFO the
+        wake-up preempts anything SCHED_OTHER at once. Closing the session ends ``recv()``.
+        """
+        # this thread only: Zenoh's threads stay SCHED_OTHER and unpinned (see nodes/realtime.py)
+        self.scheduling = enter_realtime(
+            CONTROLLER_PRIORITY, cpu=1, enabled=self._rt, off_reason=self._rt_off
+        )
+        print(f"[controller] scheduling: {self.scheduling.as_dict()}", flush=True)
         while True:
             try:
                 sample = self._sub_state.recv()
@@ -273,6 +293,8 @@ def main(
     vehicle: str = "uav1",
     node: str = "controller",
     plant: str = "plant",
+    rt: bool = False,
+    rt_off: str = "--no-rt",
     ready_timeout_s: float = 60.0,
     run_timeout_s: float | None = None,
 ) -> int:
@@ -302,7 +324,7 @@ def main(
     warm_up(scenario, name)
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
-        cn = ControllerNode(session, topics, scenario, name, node, plant)
+        cn = ControllerNode(session, topics, scenario, name, node, plant, rt, rt_off)
         try:
             try:
                 cap = plant_capability(session, topics, plant, ready_timeout_s)
@@ -340,16 +362,23 @@ def build_arg_parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: list[str] | None = None) -> int:
+    """Process entry point; a session that cannot open is one line and exit 1 (``run_node``)."""
+    return run_node("bench node controller", lambda: _cli(argv))
+
+
+def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node controller")
     return main(
-        session_config(args.zenoh),
+        node_session(args),
         scenario,
         args.controller,
         vehicle=args.vehicle,
         node=args.node,
         plant=args.plant,
+        rt=args.rt and args.mode == "realtime",
+        rt_off="--no-rt" if args.mode == "realtime" else "lockstep (no deadline to keep)",
     )
 
 

@@ -13,12 +13,11 @@ and returns the command the controller node sent back for that tick:
   tick ``k`` is awaited until ``deadline_frac`` of the period, then the latest admitted command
   is held (zero-order hold); late and missing commands are counted.
 
-The loop thread drains the command and observer channels itself (``try_recv``, no callback
-and no hand-over on the hot path); every command passes ``bus.admit_command`` (decode, range,
-freshness window) there: no payload reaches ``actuate`` otherwise. If no valid command arrives
-for ``watchdog_s`` (wall), the node records a ``watchdog`` event and applies the failsafe: level
-attitude and hover thrust for ``failsafe_grace_s`` of run time, then motors idle, and the run
-ends with exit reason ``watchdog``. See ``docs/nodes.md``.
+Every command passes ``bus.admit_command`` (decode, range, tick) in the subscriber callback: no
+payload reaches ``actuate`` otherwise. If no valid command arrives for ``watchdog_s`` (wall), the
+node records a ``watchdog`` event and applies the failsafe: level attitude and hover thrust for
+``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
+``watchdog``. See ``docs/nodes.md``.
 """
 
 from __future__ import annotations
@@ -62,9 +61,8 @@ from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
+from nodes.realtime import PLANT_PRIORITY, enter_realtime
 from nodes.transport import (
-    CAPABILITY_PREFIX,
-    ChannelPoll,
     Counters,
     EventPublisher,
     Heartbeat,
@@ -72,8 +70,10 @@ from nodes.transport import (
     PeerWatch,
     add_common_args,
     node_scenario,
+    node_session,
+    ready_message,
     request,
-    session_config,
+    run_node,
     setup_logging,
     undeclare,
     write_json,
@@ -127,11 +127,13 @@ class PlantNodeConfig:
         and the last fresh command is held, the watchdog counting from that one. None: one
         control period (a command must answer the current tick's state). Issue #14 item 1:
         under a 6 Mbit/s cap, commands 100-300 ms old were flown until the vehicle spun up.
-    spin_s, poll_s : float
-        [s, wall] How the loop thread waits for a command (``nodes.transport.ChannelPoll``): a
-        tight check for ``spin_s`` (0.5 ms, above a loopback round trip), then a check every
-        ``poll_s`` (50 us). Engineering choice: the p50 wait is the round trip itself, and
-        the CPU spent spinning is bounded by ``spin_s`` per tick.
+    rt : bool
+        Real time on the simulated plant only: run the loop thread SCHED_FIFO, pinned, with
+        locked memory where permitted (``nodes/realtime.py``; the loop object's
+        ``scheduling`` says what was in force and why not). The command line turns it on
+        (``--rt``, default); the library default is off, so a test process calling
+        :func:`main` keeps its own scheduling. Off on hardware targets: their adapter threads
+        (MAVSDK, pymavlink) must never wait behind the loop.
     peer_ready_s : float
         [s, wall] How long to wait for them. Engineering choice 90 s, as ``bench up
         --ready-timeout-s``: a peer loading its JIT cache on a loaded machine takes tens of seconds.
@@ -147,21 +149,13 @@ class PlantNodeConfig:
     peer_ready_s: float = 90.0
     truth: bool = True
     max_state_age_s: float | None = None
-    spin_s: float = 0.002
-    poll_s: float = 0.00005
+    rt: bool = False
 
     def __post_init__(self) -> None:
         # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
-        for name in (
-            "watchdog_s",
-            "first_command_s",
-            "resend_s",
-            "peer_ready_s",
-            "max_state_age_s",
-            "poll_s",
-        ):
+        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"PlantNodeConfig.{name}={v!r} must be a finite number > 0")
@@ -264,7 +258,7 @@ class RemoteControllerSide:
         self.stats = LoopStats()
         self.counters = Counters()
         self.window = LatencyWindow(1000)
-        self._lock = threading.Lock()  # the state window: the loop thread and on_arm (ctl)
+        self._cond = threading.Condition()
         self._cmd: TorqueCommandMsg | RateCommandMsg | None = None
         self._cmd_applied = True
         self._last_cmd_bytes = b""
@@ -282,48 +276,47 @@ class RemoteControllerSide:
             topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.peer_watch = PeerWatch(session, topics, cfg.peers)
-        # the hot path: the loop thread drains FIFO channels itself (no Python callback on Zenoh's
-        # threads, no hand-over); a burst beyond the ring's size drops its oldest, stale anyway
-        self._sub_cmd = session.declare_subscriber(topics.cmd, zenoh.handlers.RingChannel(_CHANNEL_SIZE))
-        self._sub_obs = session.declare_subscriber(topics.observer, zenoh.handlers.RingChannel(_CHANNEL_SIZE))
-        self.poll = ChannelPoll(cfg.spin_s, cfg.poll_s)
+        self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
+        self._sub_obs = session.declare_subscriber(topics.observer, self._on_obs)
         control.on_arm = self.on_arm
 
-    def on_arm(self) -> None:  # a ctl request, on a Zenoh thread
-        with self._lock:
+    # -- callbacks (Zenoh threads) ------------------------------------------------------
+    def on_arm(self) -> None:
+        with self._cond:
             self.states.reset()
 
-    # -- the loop thread's inbox --------------------------------------------------------
-    def _drain(self) -> None:
-        """Admit every command and observer record that arrived since the last call."""
-        while (sample := self._sub_cmd.try_recv()) is not None:
-            self._admit_cmd(sample.payload.to_bytes())
-        while (sample := self._sub_obs.try_recv()) is not None:
-            msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
-            if msg is not None:
-                self._obs[msg.tick] = msg
-                self._last_obs = msg
-                while len(self._obs) > 64:
-                    self._obs.popitem(last=False)
-
-    def _admit_cmd(self, data: bytes) -> None:
-        if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
-            self.stats.duplicate_commands += 1
-            return
-        with self._lock:
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        with self._cond:
+            if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
+                self.stats.duplicate_commands += 1
+                return
             msg = admit_command(data, self.limits, self.states, self.rejects)
+            if msg is None:
+                return
+            if not self._cmd_applied:
+                self._dropped += 1
+            self._cmd, self._cmd_applied = msg, False
+            self._last_cmd_bytes = data
+            self._last_valid_ns = time.monotonic_ns()
+            self._cond.notify_all()
+
+    def _on_obs(self, sample: zenoh.Sample) -> None:
+        msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
         if msg is None:
             return
-        if not self._cmd_applied:
-            self._dropped += 1
-        self._cmd, self._cmd_applied = msg, False
-        self._last_cmd_bytes = data
-        self._last_valid_ns = time.monotonic_ns()
+        with self._cond:
+            self._obs[msg.tick] = msg
+            self._last_obs = msg
+            while len(self._obs) > 64:
+                self._obs.popitem(last=False)
+            self._cond.notify_all()
 
     # -- tick ---------------------------------------------------------------------------
     @property
     def dropped(self) -> int:
-        return self._dropped
+        with self._cond:
+            return self._dropped
 
     def _truth(self) -> TruthState | None:
         if not self.cfg.truth:
@@ -442,7 +435,7 @@ class RemoteControllerSide:
     def _publish_state(self, k: int, t: float, pm: PlantMeasurement) -> tuple[StateMsg, bytes]:
         msg = state_msg(k, t, pm, self._truth())
         data = encode(msg)
-        with self._lock:  # before the put: its answer may arrive before put() returns
+        with self._cond:  # before the put: its answer may arrive before put() returns
             self.states.published(k, msg.t_mono_ns)
         self._pub_state.put(data)
         return msg, data
@@ -478,52 +471,59 @@ class RemoteControllerSide:
     ) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
         first = self.stats.last_command_tick is None
         timeout = self.cfg.first_command_s if first else self.cfg.watchdog
-        t_end = time.perf_counter() + timeout
-        next_resend = time.perf_counter() + self.cfg.resend_s
+        t_end = time.monotonic() + timeout
+        next_resend = time.monotonic() + self.cfg.resend_s
 
         def ready() -> bool:
-            self._drain()
             c = self._cmd
             return c is not None and c.state_seq == k and c.tick in self._obs
 
-        while not self.poll.wait(ready, min(t_end, next_resend)):
-            now = time.perf_counter()
-            if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
-                return None
-            if now >= next_resend:
-                self._pub_state.put(data)
-                self.stats.resent_states += 1
-                next_resend = now + self.cfg.resend_s
-        return self._take()
+        with self._cond:
+            while not ready():
+                now = time.monotonic()
+                if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
+                    return None
+                if now >= next_resend:
+                    self._cond.release()
+                    try:
+                        self._pub_state.put(data)
+                        self.stats.resent_states += 1
+                    finally:
+                        self._cond.acquire()
+                    next_resend = now + self.cfg.resend_s
+                self._cond.wait(min(t_end, next_resend) - now)
+            return self._take()
 
     def _wait_realtime(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
         pacer = self.plant.pacer
         assert pacer is not None and pacer.t0 is not None
         t = float(self.t_ticks[k])
         apply_at = pacer.target(t) + self.cfg.deadline_frac * self.dt
-
-        def answered() -> bool:
-            self._drain()
+        with self._cond:
+            while True:
+                c = self._cmd
+                if c is not None and c.state_seq >= k:
+                    break
+                rest = apply_at - time.perf_counter()
+                if rest <= 0:
+                    break
+                self._cond.wait(rest)
             c = self._cmd
-            return c is not None and c.state_seq >= k
-
-        self.poll.wait(answered, apply_at)
-        c = self._cmd
-        now_ns = time.monotonic_ns()
-        if c is None or c.state_seq < k:
-            self.stats.late_commands += 1
-            self.counters.late += 1
-        if c is not None and not self._cmd_applied:
-            if self.states.age_s(c.state_seq, now_ns) <= self.max_state_age_s:
-                self._applied = self._take()
-                self._last_fresh_ns = now_ns
-            else:  # computed from a state too old to fly: hold, the watchdog keeps counting
-                self._cmd_applied = True
-                self.stats.stale_commands += 1
-        since_ns = self._last_fresh_ns or self._start_ns
-        if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
-            return None
-        return self._applied if self._applied is not None else self._hold(k)
+            now_ns = time.monotonic_ns()
+            if c is None or c.state_seq < k:
+                self.stats.late_commands += 1
+                self.counters.late += 1
+            if c is not None and not self._cmd_applied:
+                if self.states.age_s(c.state_seq, now_ns) <= self.max_state_age_s:
+                    self._applied = self._take()
+                    self._last_fresh_ns = now_ns
+                else:  # computed from a state too old to fly: hold, the watchdog keeps counting
+                    self._cmd_applied = True
+                    self.stats.stale_commands += 1
+            since_ns = self._last_fresh_ns or self._start_ns
+            if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
+                return None
+            return self._applied if self._applied is not None else self._hold(k)
 
     _start_ns = 0
 
@@ -715,7 +715,10 @@ def _main(
     name = controller or scenario.controller
     with zenoh.open(conf) as session:
         control = NodeControl(
-            session, topics, node, ready_message=lambda: CAPABILITY_PREFIX + scenario.capability
+            session,
+            topics,
+            node,
+            ready_message=lambda: ready_message(scenario, capability=scenario.capability),
         )
         events = EventPublisher(session, topics, node)
         ctrl = RemoteControllerSide(scenario, session, topics, plant, control, cfg, events)
@@ -754,6 +757,14 @@ def _main(
                 print(f"[plant] armed: flying {scenario.name} on {scenario.target}", flush=True)
             events.publish(0.0, "start", f"plant node running ({cfg.mode}, watchdog {cfg.watchdog} s)")
             print(f"[plant] running: {scenario.name} ({cfg.mode})", flush=True)
+            # the loop thread (this one) only: Zenoh's threads stay SCHED_OTHER and unpinned
+            rt = enter_realtime(
+                PLANT_PRIORITY,
+                cpu=0,
+                enabled=cfg.rt and cfg.mode == "realtime" and hw_side is None,
+                off_reason=_rt_off_reason(cfg, hw_side is not None),
+            )
+            print(f"[plant] scheduling: {rt.as_dict()}", flush=True)
             ctrl.start_clock()
             outcome = fly(scenario, name, plant, ctrl, record=False)
             ctrl._watch_peers(float(outcome.exit_times_s[0]))  # a death in the last ticks
@@ -771,6 +782,7 @@ def _main(
             loop["mode"] = cfg.mode
             loop["rate_hz"] = scenario.rates.controller_hz
             loop["watchdog_s"] = cfg.watchdog
+            loop["scheduling"] = rt.as_dict()
             if hw_side is not None:
                 loop["hardware"] = hw_side.link_stats(outcome.wall_s)
             outcome.rejected_commands += ctrl.rejects.total
@@ -788,13 +800,18 @@ def _main(
             control.close()
 
 
+def _rt_off_reason(cfg: PlantNodeConfig, hardware: bool) -> str:
+    if cfg.mode != "realtime":
+        return "lockstep (no deadline to keep)"
+    if hardware:
+        return "hardware target (its adapter threads must not wait behind the loop)"
+    return "--no-rt"
+
+
 def operator_confirm_key(vehicle: str) -> str:
     """Key on which ``bench up`` puts the kind of an operator step the operator confirmed."""
     return f"bench/{vehicle}/operator/confirm"
 
-
-#: Commands / observer records buffered for the loop thread between two ticks.
-_CHANNEL_SIZE = 256
 
 #: Loop statistics of outcomes returned by :func:`main` in this process (tests read it).
 outcome_loop: dict[int, dict[str, Any]] = {}
@@ -835,6 +852,11 @@ def build_arg_parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: list[str] | None = None) -> int:
+    """Process entry point; a session that cannot open is one line and exit 1 (``run_node``)."""
+    return run_node("bench node plant", lambda: _cli(argv))
+
+
+def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node plant")
@@ -866,11 +888,12 @@ def cli(argv: list[str] | None = None) -> int:
         max_state_age_s=args.max_state_age_s,
         peers=tuple(p for p in args.peers.split(",") if p),
         truth=not args.no_truth and hardware is None,
+        rt=args.rt,
     )
     if hardware is not None:
         try:
             o = main(
-                session_config(args.zenoh),
+                node_session(args),
                 scenario,
                 controller=args.controller,
                 vehicle=args.vehicle,
@@ -890,7 +913,7 @@ def cli(argv: list[str] | None = None) -> int:
         print(f"[plant] exit: {o.exit_reasons[0]} after {o.sim_s:.3f} s", flush=True)
         return _exit_code(o)
     o = main(
-        session_config(args.zenoh),
+        node_session(args),
         scenario,
         controller=args.controller,
         vehicle=args.vehicle,

@@ -64,7 +64,9 @@ from nodes.transport import (
     NodeControl,
     add_common_args,
     node_scenario,
-    session_config,
+    node_session,
+    ready_message,
+    run_node,
     setup_logging,
     undeclare,
     write_json,
@@ -409,7 +411,9 @@ class Recorder:
         self._prefix = prefix
         if rrd:
             self.stream = self._open_rrd(scenario, controller or scenario.controller, view)
-        self.control = NodeControl(session, topics, node, start_needs_arm=False)
+        self.control = NodeControl(
+            session, topics, node, start_needs_arm=False, ready_message=lambda: ready_message(scenario)
+        )
         # no Python callback per sample: the loop thread drains a FIFO channel in batches. Full,
         # it makes Zenoh wait (back-pressure) rather than drop: a slow recorder lags, never loses
         self._sub = session.declare_subscriber(f"{prefix}**", zenoh.handlers.FifoChannel(_FIFO_SIZE))
@@ -610,7 +614,7 @@ def main(
 
 #: Niceness added to the recorder process (engineering choice: 10 of the 19 available, so that
 #: the real-time plant and controller get the CPU first under contention).
-RECORDER_NICE = 19
+RECORDER_NICE = 10
 
 
 def lower_priority(increment: int) -> int:
@@ -641,19 +645,25 @@ def build_arg_parser() -> argparse.ArgumentParser:
 
 
 def cli(argv: list[str] | None = None) -> int:
+    """Process entry point; a session that cannot open is one line and exit 1 (``run_node``)."""
+    return run_node("bench node recorder", lambda: _cli(argv))
+
+
+def _cli(argv: list[str] | None) -> int:
     """Process entry point (``python -m nodes.recorder``).
 
     The process lowers its own scheduling priority by :data:`RECORDER_NICE` first: on a
     machine with fewer cores than bench processes, the plant and controller loops must win the
-    CPU; the recorder only has to keep up on average (it queues samples in its Zenoh callback
-    and writes them from its own loop, so a late recorder loses nothing).
+    CPU; the recorder only has to keep up on average (Zenoh queues samples in its FIFO channel
+    and the loop drains them in batches; a full channel makes the senders wait, so a late
+    recorder loses nothing).
     """
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     lower_priority(RECORDER_NICE)
     scenario = node_scenario(args, "bench node recorder")
     s = main(
-        session_config(args.zenoh),
+        node_session(args),
         scenario,
         Path(args.out),
         vehicle=args.vehicle,

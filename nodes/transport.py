@@ -46,13 +46,13 @@ import zenoh
 
 from bus import EventMsg, HealthMsg, LatencyWindow, VehicleTopics
 from bus.codec import decode_as, encode
-from bus.config import TlsFiles, bench_acl, peer_config, router_config, to_json5
-from bus.errors import ControlError, NobodyListening, RejectError, RequestTimeout
+from bus.config import TlsFiles, bench_acl, connect_config, peer_config, router_config, to_json5
+from bus.errors import ConfigError, ControlError, NobodyListening, RejectError, RequestTimeout
 from bus.messages import ControlReplyMsg, ControlRequestMsg, ControlVerb, Message, NodeState
 from bus.rejects import RejectCounter
 from bus.topics import name_arg
 from metrics.runlog import Event
-from scenarios.model import Scenario, load_scenario
+from scenarios.model import Scenario, load_scenario, scenario_digest
 from scenarios.schema import SchemaError
 
 _LOG = logging.getLogger("nodes.transport")
@@ -383,8 +383,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-#: Capability line in the plant's ready reply: ``capability=<Capability value>``.
-CAPABILITY_PREFIX = "capability="
+def ready_message(scenario: Scenario, **fields: str) -> str:
+    """A ready reply's text: ``key=value`` fields separated by ``;``, always with the scenario's
+    digest (``scenario=<scenario_digest>``), which ``bench up`` checks on remote nodes."""
+    return ";".join(f"{k}={v}" for k, v in {**fields, "scenario": scenario_digest(scenario)}.items())
+
+
+def ready_fields(message: str) -> dict[str, str]:
+    """The ``key=value`` fields of a ready reply's text (:func:`ready_message`)."""
+    out: dict[str, str] = {}
+    for part in message.split(";"):
+        k, sep, v = part.partition("=")
+        if sep:
+            out[k.strip()] = v.strip()
+    return out
 
 
 # ----------------------------------------------------------------------------- sessions
@@ -430,8 +442,45 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
         "--node", default=default_node, type=name_arg, help="this node's name (ctl/ready/health keys)"
     )
     p.add_argument("--zenoh", default="7447", help="PORT | LISTEN:CONNECT,... | inline JSON5 | JSON5 file")
+    p.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        help="a client of the router at ENDPOINT (tcp/127.0.0.1:7447, tls/10.0.0.5:7447), not --zenoh",
+    )
+    p.add_argument(
+        "--secure", metavar="DIR", help="with --connect: this node's identity from `bench secure init DIR`"
+    )
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--log-level", default="WARNING")
+    p.add_argument(
+        "--rt",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="real time: SCHED_FIFO, a pinned CPU and locked memory where permitted (nodes/realtime.py)",
+    )
+
+
+def node_session(args: argparse.Namespace) -> zenoh.Config:
+    """The node's session: a client of ``--connect`` (as its ``--node`` identity, with
+    ``--secure``), else ``--zenoh``. A bad combination is a :class:`bus.errors.ConfigError`."""
+    if args.connect:
+        return zenoh_config(connect_config(args.connect, secure_dir=args.secure, identity=args.node))
+    if args.secure:
+        raise ConfigError("--secure needs --connect (the router's endpoint)")
+    return session_config(args.zenoh)
+
+
+def run_node(prog: str, body: Callable[[], int]) -> int:
+    """Run a node's ``body``; a session that cannot open (no router, refused credentials, a bad
+    config) is one line naming the cause and exit 1 (2 for a bad config), never a traceback."""
+    try:
+        return body()
+    except ConfigError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except zenoh.ZError as exc:
+        print(f"{prog}: error: Zenoh session: {exc}", file=sys.stderr, flush=True)
+        return 1
 
 
 def node_scenario(args: argparse.Namespace, prog: str) -> Scenario:
@@ -574,32 +623,6 @@ class NodeControl:
                 undeclare(q)
             except Exception:  # session already closed
                 pass
-
-
-class ChannelPoll:
-    """How a node's loop thread waits for its channel subscribers (``try_recv``) without a
-    callback or a thread hand-over: it checks ``ready()`` in a tight loop for ``spin_s`` (a round
-    trip on loopback is ~0.1-0.2 ms), then every ``poll_s`` in short sleeps, until ``until``
-    (``time.perf_counter``). A blocking ``recv()`` has no timeout, so it cannot serve a deadline.
-    """
-
-    def __init__(self, spin_s: float, poll_s: float) -> None:
-        if not (spin_s >= 0.0 and poll_s > 0.0):
-            raise ValueError(f"ChannelPoll spin_s={spin_s!r} must be >= 0 and poll_s={poll_s!r} > 0")
-        self.spin_s, self.poll_s = spin_s, poll_s
-
-    def wait(self, ready: Callable[[], bool], until: float) -> bool:
-        """True as soon as ``ready()`` is; False if it is not by ``until``."""
-        clock = time.perf_counter
-        spin_end = clock() + self.spin_s
-        while True:
-            if ready():
-                return True
-            now = clock()
-            if now >= until:
-                return False
-            if now >= spin_end:
-                time.sleep(min(self.poll_s, until - now))
 
 
 class PeerWatch:

@@ -11,6 +11,7 @@ Frames: NED world (docs/frames.md). Angles in scenario files are in degrees (``_
 
 from __future__ import annotations
 
+import hashlib
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -318,6 +319,13 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
         except ValueError as exc:  # each override in range, but the vehicle they make cannot fly
             raise SchemaError(source, key, str(exc)) from None
     return scenario
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A short fingerprint of the resolved scenario (file, ``--set`` overrides and seed applied):
+    nodes on different hosts announce it, so ``bench up`` flies only with nodes that loaded the
+    same experiment."""
+    return hashlib.sha256(repr(scenario).encode("utf-8")).hexdigest()[:16]
 
 
 def true_params(scenario: Scenario) -> pp.QuadrotorParams:

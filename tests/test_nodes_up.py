@@ -17,7 +17,7 @@ from test_up_rig import ENV, ROOT, children, cmdline, wait_for_line
 from bench import up
 from bus import ControlVerb, NodeState, VehicleTopics
 from nodes import controller as controller_node
-from nodes.transport import CAPABILITY_PREFIX, NodeControl, session_config
+from nodes.transport import NodeControl, session_config
 from scenarios.model import load_scenario
 
 pytestmark = pytest.mark.sockets
@@ -121,7 +121,7 @@ def test_controller_node_refuses_a_plant_with_another_capability(free_port) -> N
             fake_plant,
             VehicleTopics("uav1"),
             "plant",
-            ready_message=lambda: CAPABILITY_PREFIX + "rates_thrust",
+            ready_message=lambda: "capability=rates_thrust",
         )
         ctl.set_state(NodeState.READY)
         rc = controller_node.main(session_config(f"{pb}:{pa}"), s, ready_timeout_s=20.0, run_timeout_s=5.0)

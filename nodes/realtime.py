@@ -1,0 +1,89 @@
+"""Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory.
+
+:func:`enter_realtime` is called by the plant and controller nodes on their loop thread, after
+their Zenoh session is open: Zenoh's own threads stay SCHED_OTHER and unpinned (made FIFO
+too, at the loop's priority and on its CPU, they stalled the loop in a measured run: a FIFO
+thread is never preempted by one of its own priority). Where the process may not (no root or
+CAP_SYS_NICE, ``RLIMIT_RTPRIO`` 0, a container without the capability) it stays SCHED_OTHER
+and says why: the loop object of the run reports the :class:`RtStatus` either way.
+
+Both loops wait event-driven (the plant on a condition its command callback notifies, the
+controller in a blocking ``recv()`` on its channel of states): a FIFO thread woken that way
+preempts anything SCHED_OTHER at once, and none of them spins (a spinning FIFO thread would
+starve its CPU). The kernel's RT throttling (``sched_rt_runtime_us``, 95 % by default) keeps
+a runaway loop from locking the machine.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from dataclasses import asdict, dataclass
+from typing import Any
+
+#: SCHED_FIFO priorities (1-99): the plant above the controller, both below the kernel's own
+#: threads (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
+PLANT_PRIORITY, CONTROLLER_PRIORITY = 40, 39
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class RtStatus:
+    """Which scheduling the process got, and why not the real-time one when it did not."""
+
+    policy: str  # "SCHED_FIFO" or "SCHED_OTHER"
+    priority: int
+    cpus: tuple[int, ...]
+    memory_locked: bool
+    why_not: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["cpus"] = list(self.cpus)
+        return d
+
+
+def enter_realtime(
+    priority: int, cpu: int | None = None, *, enabled: bool = True, off_reason: str = "--no-rt"
+) -> RtStatus:
+    """Make the calling thread SCHED_FIFO at ``priority``, pinned to ``cpu`` (if given and
+    present), with the process's memory locked; every step that is not permitted is skipped and
+    named in ``why_not``. ``enabled=False`` only reports, with ``off_reason`` as the reason."""
+    reasons: list[str] = []
+    cpus = tuple(sorted(os.sched_getaffinity(0)))
+    if not enabled:
+        return RtStatus("SCHED_OTHER", 0, cpus, False, off_reason)
+    if cpu is not None and cpu in cpus and len(cpus) > 1:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            cpus = (cpu,)
+        except OSError as exc:
+            reasons.append(f"pinning to CPU {cpu}: {exc.strerror}")
+    policy, prio = "SCHED_OTHER", 0
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        policy, prio = "SCHED_FIFO", priority
+    except OSError as exc:  # EPERM without root / CAP_SYS_NICE / RLIMIT_RTPRIO
+        reasons.append(
+            f"SCHED_FIFO: {exc.strerror} (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority})"
+        )
+    locked = _lock_memory(reasons)
+    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons))
+
+
+def _lock_memory(reasons: list[str]) -> bool:
+    name = ctypes.util.find_library("c")
+    if name is None:
+        reasons.append("mlockall: no libc")
+        return False
+    libc = ctypes.CDLL(name, use_errno=True)
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        reasons.append(f"mlockall: {os.strerror(ctypes.get_errno())} (RLIMIT_MEMLOCK)")
+        return False
+    return True
+
+
+def is_realtime() -> bool:
+    """Whether this thread runs SCHED_FIFO (the loops must not spin then)."""
+    return os.sched_getscheduler(0) == os.SCHED_FIFO

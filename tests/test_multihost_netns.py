@@ -1,0 +1,161 @@
+"""Plant and controller on two network namespaces joined by a veth pair, over mutual TLS (#13).
+
+Namespace A holds the router (`bench router --secure`), the plant and the recorder (`bench up
+--connect ... --remote controller`); namespace B holds the controller (`bench node controller
+--connect`). Lockstep metrics must equal the in-process run; with random loss (an ``htb`` class fed
+by a cBPF random classifier into a ``pfifo limit 0``: this kernel has no ``netem``) or a bandwidth
+cap on the veth, the run completes with the degradation in its loop object or ends with a named
+exit reason: never a hang. Needs root (skipped otherwise, with the reason).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from scenarios.model import load_scenario
+from sides.runner import run
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = [sys.executable, "-m", "bench.cli"]
+pytestmark = [
+    pytest.mark.sockets,
+    pytest.mark.slow,
+    pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2"),
+]
+SCENARIO = ["hover_smoke", "--set", "duration_s=2"]
+
+
+@dataclass
+class Pair:
+    a: str
+    b: str
+    dev_a: str
+    dev_b: str
+    ip_a: str
+    ip_b: str
+
+    def run_in(self, ns: str, *cmd: str) -> None:
+        subprocess.run(["ip", "netns", "exec", ns, *cmd], check=True, capture_output=True)
+
+    def shape(self, *, loss: float = 0.0, rate: str = "10gbit") -> None:
+        """Both directions: ``rate`` on the veth, and ``loss`` of the packets dropped at random."""
+        # cBPF: A = random u32; A >= loss * 2^32 -> 0 (no match: class 1:10), else -1 (1:20: dropped)
+        prog = f"4,32 0 0 4294963256,53 0 1 {int(loss * 2**32)},6 0 0 0,6 0 0 4294967295,"
+        for ns, dev in ((self.a, self.dev_a), (self.b, self.dev_b)):
+            rules = [
+                f"qdisc replace dev {dev} root handle 1: htb default 10",
+                f"class replace dev {dev} parent 1: classid 1:10 htb rate {rate}",
+            ]
+            if loss > 0.0:
+                rules += [
+                    f"class replace dev {dev} parent 1: classid 1:20 htb rate 10gbit",
+                    f"qdisc replace dev {dev} parent 1:20 handle 20: pfifo limit 0",
+                ]
+            for rule in rules:
+                self.run_in(ns, "tc", *rule.split())
+            if loss > 0.0:
+                filt = f"filter add dev {dev} parent 1: protocol all prio 1 bpf bytecode"
+                self.run_in(ns, "tc", *filt.split(), prog, "classid", "1:20")
+
+
+@pytest.fixture
+def pair() -> Iterator[Pair]:
+    tag = uuid.uuid4().hex[:6]
+    octet = int(tag[:2], 16) % 250 + 2
+    p = Pair(
+        f"bench-a-{tag}", f"bench-b-{tag}", f"bva{tag}", f"bvb{tag}", f"10.78.{octet}.1", f"10.78.{octet}.2"
+    )
+    ip = ["ip"]
+    try:
+        for ns in (p.a, p.b):
+            subprocess.run([*ip, "netns", "add", ns], check=True, capture_output=True)
+        subprocess.run([*ip, "link", "add", p.dev_a, "type", "veth", "peer", "name", p.dev_b], check=True)
+        subprocess.run([*ip, "link", "set", p.dev_a, "netns", p.a], check=True)
+        subprocess.run([*ip, "link", "set", p.dev_b, "netns", p.b], check=True)
+        for ns, dev, addr in ((p.a, p.dev_a, p.ip_a), (p.b, p.dev_b, p.ip_b)):
+            p.run_in(ns, "ip", "addr", "add", f"{addr}/24", "dev", dev)
+            p.run_in(ns, "ip", "link", "set", dev, "up")
+            p.run_in(ns, "ip", "link", "set", "lo", "up")
+    except (subprocess.CalledProcessError, OSError) as exc:
+        pytest.skip(f"cannot make network namespaces here: {exc}")
+    try:
+        yield p
+    finally:
+        for ns in (p.a, p.b):
+            subprocess.run([*ip, "netns", "del", ns], capture_output=True)
+
+
+def _fly(pair: Pair, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: ignore[type-arg]
+    secure = tmp / "secure"
+    subprocess.run([*BENCH, "secure", "init", str(secure), "--san", f"IP:{pair.ip_a}"], check=True,
+                   capture_output=True, cwd=ROOT)  # fmt: skip
+    ep = f"tls/{pair.ip_a}:7447"
+    ns = ["ip", "netns", "exec"]
+    log = (tmp / "router.log").open("wb")
+    router = subprocess.Popen([*ns, pair.a, *BENCH, "router", "--listen", ep, "--secure", str(secure)],
+                              cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
+    ctl_log = (tmp / "controller.log").open("wb")
+    controller = subprocess.Popen(
+        [*ns, pair.b, *BENCH, "node", "controller", "--connect", ep, "--secure", str(secure),
+         "--scenario", *SCENARIO[:1], *SCENARIO[1:]],
+        cwd=ROOT, stdout=ctl_log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        time.sleep(1.0)
+        r = subprocess.run(
+            [*ns, pair.a, *BENCH, "up", *SCENARIO, "--connect", ep, "--secure", str(secure),
+             "--remote", "controller", "--out", str(tmp / "run"), "--json", *extra],
+            cwd=ROOT, capture_output=True, text=True, timeout=240,
+        )  # fmt: skip
+    finally:
+        for proc in (controller, router):
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    obj = json.loads(r.stdout.strip().splitlines()[-1]) if r.stdout.strip() else {}
+    return r.returncode, obj, r.stderr + (tmp / "controller.log").read_text(errors="replace")[-2000:]
+
+
+def test_lockstep_across_two_namespaces_over_mutual_tls_equals_the_in_process_run(
+    pair: Pair, tmp_path: Path
+) -> None:
+    rc, obj, err = _fly(pair, tmp_path)
+    assert rc == 0, (obj, err)
+    local = run(load_scenario(SCENARIO[0], [SCENARIO[2]]), record=False)
+    for ax, m in obj["metrics"].items():
+        k = ("x", "y", "z", "phi", "theta", "psi").index(ax)
+        for name, v in m.items():
+            want = float(local.metrics[name][0, k])
+            assert (v is None and want != want) or v == want, (ax, name, v, want)
+
+
+@pytest.mark.parametrize(
+    ("loss", "rate"), [(0.01, "10gbit"), (0.05, "10gbit"), (0.2, "10gbit"), (0.0, "2mbit")]
+)
+def test_a_lossy_or_narrow_link_degrades_visibly_or_ends_with_a_reason_never_hangs(
+    pair: Pair, tmp_path: Path, loss: float, rate: str
+) -> None:
+    pair.shape(loss=loss, rate=rate)
+    rc, obj, err = _fly(pair, tmp_path)  # the subprocess timeout is the "never a hang" bound
+    assert obj, err
+    if obj["exit_reason"] == "completed":
+        assert rc in (0, 1)
+        loop = obj["loop"]  # the degradation is in the loop object: latency tail, re-sent states
+        assert loop["latency_max_us"] > 2 * loop["latency_p50_us"]
+        if loss > 0.0:
+            assert loop["resent_states"] > 0
+    else:
+        assert rc == 1 and obj["exit_reason"] in ("watchdog", "link_lost"), obj["exit_reason"]
