@@ -70,7 +70,10 @@ def cmd_operator(args: argparse.Namespace) -> int:
     """``bench arm|start|stop|kill --connect ENDPOINT``: one control request as the operator."""
     verb = ControlVerb[args.command.upper()]
     try:
-        cfg = connect_config(args.connect, secure_dir=args.secure, identity="operator")
+        # one request, often urgent (a kill): a router absent for 2 s is an error, not a wait
+        cfg = connect_config(
+            args.connect, secure_dir=args.secure, identity="operator", connect_timeout_ms=2000
+        )
     except ConfigError as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

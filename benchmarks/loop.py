@@ -121,14 +121,48 @@ def run_rate(rate: int, duration: float, view: bool, out: Path) -> dict[str, Any
     return {"exit_reason": obj["exit_reason"], "loop": loop, "cpu_percent_median": cpu_med}
 
 
+def lockstep_session() -> dict[str, Any]:
+    """The default session (``bench up seed_4_2_trajectory``, lockstep) with and without the
+    recorder: the run's wall time and loop latency (the aim: 80 s at 500 Hz in under 10 s)."""
+    out: dict[str, Any] = {"lockstep_session": "seed_4_2_trajectory"}
+    for label, extra in (("with_recorder", []), ("no_recorder", ["--no-recorder"])):
+        with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as tmp:
+            argv = [
+                sys.executable,
+                "-m",
+                "bench.cli",
+                "up",
+                "seed_4_2_trajectory",
+                "--json",
+                "--out",
+                tmp,
+                *extra,
+            ]
+            r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=900)
+        obj = json.loads(r.stdout.strip().splitlines()[-1])
+        out[label] = {
+            "wall_s": obj["wall_s"],
+            "latency_p50_us": obj["loop"]["latency_p50_us"],
+            "latency_p99_us": obj["loop"]["latency_p99_us"],
+            "exit_reason": obj["exit_reason"],
+        }
+        print(f"lockstep session {label}: run wall {obj['wall_s']:.1f} s, {out[label]}", file=sys.stderr)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="500,1000", help="comma-separated control rates [Hz]")
     ap.add_argument("--duration", type=float, default=20.0, help="[s] run length per rate")
     ap.add_argument("--pingpong-n", type=int, default=3000)
     ap.add_argument("--view", action="store_true", help="also stream to the live web viewer")
+    ap.add_argument(
+        "--lockstep", action="store_true", help="also time the default lockstep session (80 s at 500 Hz)"
+    )
     args = ap.parse_args()
     lines = []
+    if args.lockstep:
+        lines.append(lockstep_session())
     for rate in (int(r) for r in args.rates.split(",")):
         raw = pingpong_p50(args.pingpong_n)
         with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:

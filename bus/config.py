@@ -150,7 +150,9 @@ def secure_tls(directory: str, name: str) -> TlsFiles:
     return files
 
 
-def connect_config(endpoint: str, *, secure_dir: str | None, identity: str) -> dict[str, Any]:
+def connect_config(
+    endpoint: str, *, secure_dir: str | None, identity: str, connect_timeout_ms: int | None = None
+) -> dict[str, Any]:
     """A client of the router at ``endpoint``, as ``identity`` (its certificate in ``secure_dir``).
 
     Loopback without ``secure_dir`` is the plain single-host profile; anything that leaves the
@@ -160,7 +162,9 @@ def connect_config(endpoint: str, *, secure_dir: str | None, identity: str) -> d
     tls = secure_tls(secure_dir, identity) if secure_dir else None
     if not parsed.is_loopback and tls is None:
         raise ConfigError(f"--connect {endpoint}: leaves this machine; give --secure DIR (mutual TLS)")
-    return client_config([endpoint], multi_host=not parsed.is_loopback, tls=tls)
+    return client_config(
+        [endpoint], multi_host=not parsed.is_loopback, tls=tls, connect_timeout_ms=connect_timeout_ms
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -296,6 +300,7 @@ def client_config(
     multi_host: bool = False,
     tls: TlsFiles | None = None,
     auth: UserPassword | None = None,
+    connect_timeout_ms: int | None = None,
 ) -> dict[str, Any]:
     """A client of one (or more, for fail-over) router(s).
 
@@ -309,13 +314,26 @@ def client_config(
         Mutual-TLS identity; non-loopback endpoints must then be ``tls/``.
     auth : UserPassword, optional
         User/password identity.
+    connect_timeout_ms : int, optional
+        [ms] Keep trying to reach the router this long (default
+        :data:`CLIENT_CONNECT_TIMEOUT_MS`; an operator's one-off request uses less).
     """
     eps = check_endpoints(connect, multi_host=multi_host, tls=tls is not None)
     if not eps:
         raise ConfigError("a client needs at least one router endpoint")
     cfg = _base("client", [], eps, gossip=False)
+    # nodes may start before their router: keep trying for CLIENT_CONNECT_TIMEOUT_MS, then fail
+    cfg["connect"]["timeout_ms"] = (
+        CLIENT_CONNECT_TIMEOUT_MS if connect_timeout_ms is None else connect_timeout_ms
+    )
+    cfg["connect"]["retry"] = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
     _security(cfg, multi_host=multi_host, tls=tls, auth=auth, users_file=None, listen=False, connect=True)
     return cfg
+
+
+#: [ms] How long a client keeps trying to reach its router before its session fails (a clear
+#: one-line error then). Engineering choice: the router may come up a few seconds after a node.
+CLIENT_CONNECT_TIMEOUT_MS = 15000
 
 
 def router_config(

@@ -42,7 +42,7 @@ from bus import (
 from bus.errors import BusError, EncodeError, FieldError, RejectError
 from controller.interface import Capability, Measurement
 from nodes.convert import command_msg, observer_msg, plant_measurement
-from nodes.realtime import CONTROLLER_PRIORITY, enter_realtime
+from nodes.realtime import RtStatus, enter_realtime
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -68,8 +68,6 @@ _LOG = logging.getLogger("nodes.controller")
 #: [s] How far ahead of the last state taken a state may be (lost states in between) before it is
 #: out of window: the plant's lockstep watchdog, 1 s (engineering choice; see docs/safety.md).
 _STATE_WINDOW_S = 1.0
-#: States buffered for the loop thread (a burst after a stall; older ones are refused anyway).
-_STATE_FIFO = 256
 
 
 class CapabilityMismatch(RuntimeError):
@@ -160,11 +158,10 @@ class ControllerNode:
         self.heartbeat = Heartbeat(
             session, topics, node, self.control, self.counters, self.window, self.rejects, lambda: self.t_now
         )
-        # the hot path: this node's own loop thread blocks on a FIFO channel of states (no Python
-        # callback on Zenoh's threads); closing the session ends its recv()
-        self._sub_state = session.declare_subscriber(topics.state, zenoh.handlers.FifoChannel(_STATE_FIFO))
-        self._loop = threading.Thread(target=self._run, name="controller-loop", daemon=True)
-        self._loop.start()
+        # the hot path runs on Zenoh's receive thread (a callback): one wake-up per tick fewer than
+        # a loop thread behind a channel, measured faster here in lockstep and in real time
+        self.scheduling: RtStatus | None = None
+        self._sub_state = session.declare_subscriber(topics.state, self._on_sample)
         # only the plant's events end the run here (the ACL lets only the plant write its key)
         self._sub_event = subscribe(
             session, topics.event(plant), EventMsg, self._on_event, RejectCounter(node + "-events")
@@ -174,29 +171,19 @@ class ControllerNode:
         if ev.kind == "exit":
             self.finished.set()
 
-    def _run(self) -> None:
-        """The loop thread: block on the channel of states and answer each as it lands.
-
-        Event-driven (a blocking ``recv()``, woken by Zenoh's receive thread), never polling: a
-        poll's sleep stretches to milliseconds on a loaded 2-core machine. Under SCHED_FIFO the
-        wake-up preempts anything SCHED_OTHER at once. Closing the session ends ``recv()``.
-        """
-        # this thread only: Zenoh's threads stay SCHED_OTHER and unpinned (see nodes/realtime.py)
-        self.scheduling = enter_realtime(
-            CONTROLLER_PRIORITY, cpu=1, enabled=self._rt, off_reason=self._rt_off
-        )
-        print(f"[controller] scheduling: {self.scheduling.as_dict()}", flush=True)
-        while True:
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if self.scheduling is None:  # the first state: report how the law's thread is scheduled
+            # a Zenoh thread is never made FIFO: one that busy-waits would starve its CPU (a FIFO
+            # receive thread here failed every real-time test of the suite under load)
+            why = self._rt_off if not self._rt else "the law runs on a Zenoh thread (kept SCHED_OTHER)"
+            self.scheduling = enter_realtime(0, enabled=False, off_reason=why)
+            print(f"[controller] scheduling: {self.scheduling.as_dict()}", flush=True)
+        msg = admit(sample.payload.to_bytes(), StateMsg, self.rejects)
+        if msg is not None:
             try:
-                sample = self._sub_state.recv()
-            except zenoh.ZError:  # the session closed: the run is over
+                self._on_state("", msg)
+            except zenoh.ZError:  # a put after the session closed, at shutdown
                 return
-            msg = admit(sample.payload.to_bytes(), StateMsg, self.rejects)
-            if msg is not None:
-                try:
-                    self._on_state("", msg)
-                except zenoh.ZError:  # a put after the session closed, at shutdown
-                    return
 
     def _on_state(self, _key: str, msg: StateMsg) -> None:
         if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
@@ -271,8 +258,7 @@ class ControllerNode:
         # publisher being undeclared (pyo3 "Already mutably borrowed" after a SIGSTOP / SIGCONT)
         with self._lock:
             self._closed = True
-        # (the state subscriber is left to the session's close: its recv() may be blocked now)
-        for d in (self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
+        for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
             try:
                 undeclare(d)
             except Exception:

@@ -1,17 +1,20 @@
 """Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory.
 
-:func:`enter_realtime` is called by the plant and controller nodes on their loop thread, after
-their Zenoh session is open: Zenoh's own threads stay SCHED_OTHER and unpinned (made FIFO
-too, at the loop's priority and on its CPU, they stalled the loop in a measured run: a FIFO
-thread is never preempted by one of its own priority). Where the process may not (no root or
-CAP_SYS_NICE, ``RLIMIT_RTPRIO`` 0, a container without the capability) it stays SCHED_OTHER
-and says why: the loop object of the run reports the :class:`RtStatus` either way.
+:func:`enter_realtime` is called by the plant and controller nodes on the thread that runs
+their loop, after their Zenoh session is open: Zenoh's other threads stay SCHED_OTHER and
+unpinned (made FIFO too, at the loop's priority and on its CPU, they stalled the loop in a
+measured run: a FIFO thread is never preempted by one of its own priority). Where the process
+may not (no root or CAP_SYS_NICE, ``RLIMIT_RTPRIO`` 0, a container without the capability) it
+stays SCHED_OTHER and says why: the loop object of the run reports the :class:`RtStatus`.
 
-Both loops wait event-driven (the plant on a condition its command callback notifies, the
-controller in a blocking ``recv()`` on its channel of states): a FIFO thread woken that way
-preempts anything SCHED_OTHER at once, and none of them spins (a spinning FIFO thread would
-starve its CPU). The kernel's RT throttling (``sched_rt_runtime_us``, 95 % by default) keeps
-a runaway loop from locking the machine.
+Both hot paths are event-driven, and neither spins (a spinning FIFO thread would starve its
+CPU): the plant's loop thread waits on the condition its command callback notifies. The
+controller's law runs in the Zenoh callback that delivers the state, and that Zenoh thread is
+*not* made FIFO: made FIFO, it failed every real-time test of the suite under load (Zenoh's
+threads may busy-wait). Measured on this 2-core machine, this design beat a plant loop thread
+polling channels (its sleeps stretch under load, so commands arrived late) and a controller
+loop thread blocked on a channel (one more wake-up per tick). The kernel's RT throttling
+(``sched_rt_runtime_us``, 95 % by default) keeps a runaway loop from locking the machine.
 """
 
 from __future__ import annotations
@@ -22,9 +25,9 @@ import os
 from dataclasses import asdict, dataclass
 from typing import Any
 
-#: SCHED_FIFO priorities (1-99): the plant above the controller, both below the kernel's own
-#: threads (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
-PLANT_PRIORITY, CONTROLLER_PRIORITY = 40, 39
+#: SCHED_FIFO priority (1-99) of the plant's loop thread: below the kernel's own threads
+#: (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
+PLANT_PRIORITY = 40
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 

@@ -36,7 +36,10 @@ def children(pid: int) -> list[int]:
     """Direct children of ``pid`` (from /proc), to find one node process by its own pid."""
     out: list[int] = []
     for task in Path(f"/proc/{pid}/task").iterdir():
-        txt = (task / "children").read_text().split()
+        try:
+            txt = (task / "children").read_text().split()
+        except FileNotFoundError:  # the thread exited between the listing and the read
+            continue
         out += [int(c) for c in txt]
     return out
 
