@@ -137,29 +137,40 @@ def test_bench_node_subcommand_runs_the_plant_node_help() -> None:
     assert r.returncode == 0 and "--watchdog-s" in r.stdout
 
 
-@pytest.mark.slow
-def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(tmp_path: Path) -> None:
-    # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning
+def _up_and_signal(
+    tmp_path: Path, up_args: list[str], node: str, signals: list[tuple[int, float]]
+) -> tuple[int, dict, str]:  # type: ignore[type-arg]
+    """`bench up hover_smoke --realtime UP_ARGS`; one second into the run, send ``node``'s process
+    each ``(signal, then sleep seconds)`` in turn; return (rc, the run's JSON, stderr)."""
     proc = subprocess.Popen(
-        # a 0.5 s watchdog: a scheduling stall of the loaded CI machine must not end this run,
-        # whose point is the recorder (the watchdog has its own tests)
-        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=6",
-         "--out", str(tmp_path), "--json", "--watchdog-s", "0.5"],
+        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--out", str(tmp_path),
+         "--json", *up_args],
         cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
         time.sleep(1.0)
-        rec = [c for c in children(proc.pid) if "nodes.recorder" in cmdline(c)]
-        assert len(rec) == 1
-        os.kill(rec[0], signal.SIGKILL)
+        pids = [c for c in children(proc.pid) if f"nodes.{node}" in cmdline(c)]
+        assert len(pids) == 1
+        for sig, pause in signals:
+            os.kill(pids[0], sig)
+            time.sleep(pause)
         out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    obj = json.loads(out.strip().splitlines()[-1])
-    assert proc.returncode == 1, (obj, err)
+    return proc.returncode, json.loads(out.strip().splitlines()[-1]), err
+
+
+@pytest.mark.slow
+def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(tmp_path: Path) -> None:
+    # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning.
+    # A 0.5 s watchdog: a scheduling stall of the loaded CI machine must not end this run, whose
+    # point is the recorder (the watchdog has its own tests).
+    up = ["--set", "duration_s=6", "--watchdog-s", "0.5"]
+    rc, obj, err = _up_and_signal(tmp_path, up, "recorder", [(signal.SIGKILL, 0.0)])
+    assert rc == 1, (obj, err)
     assert obj["exit_reason"] == "completed", obj  # the vehicle flew on: only the recording suffered
     assert obj["recording_partial"] is True and "recorder" in obj["warnings"][0]
     assert "recorder" in obj["loop"]["lost_peers"]
@@ -173,23 +184,7 @@ def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_pat
     # issue #14 item 5: on the old main the recorded states stopped at the watchdog tick
     import pyarrow.parquet as pq
 
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=8",
-         "--out", str(tmp_path), "--json"],
-        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
-        time.sleep(1.0)
-        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
-        assert len(ctl) == 1
-        os.kill(ctl[0], signal.SIGKILL)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    obj = json.loads(out.strip().splitlines()[-1])
+    _, obj, err = _up_and_signal(tmp_path, ["--set", "duration_s=8"], "controller", [(signal.SIGKILL, 0.0)])
     assert obj["exit_reason"] == "watchdog", (obj, err)
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
     t_end_us = round(rec["exit_times_s"][0] * 1e6)
@@ -201,26 +196,11 @@ def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_pat
 
 @pytest.mark.slow
 def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_path: Path) -> None:
-    # issue #14 item 7: SIGSTOP/SIGCONT of the controller flooded its log with tracebacks
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bench.up", "up", "hover_smoke", "--realtime", "--set", "duration_s=5",
-         "--out", str(tmp_path), "--json", "--no-recorder"],
-        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] running", proc)  # type: ignore[arg-type]
-        time.sleep(1.0)
-        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
-        assert len(ctl) == 1
-        os.kill(ctl[0], signal.SIGSTOP)
-        time.sleep(1.5)  # well past the 0.1 s watchdog: the plant fails safe meanwhile
-        os.kill(ctl[0], signal.SIGCONT)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    obj = json.loads(out.strip().splitlines()[-1])
+    # issue #14 item 7: SIGSTOP/SIGCONT of the controller flooded its log with tracebacks; the
+    # 1.5 s stop is well past the 0.1 s watchdog: the plant fails safe meanwhile
+    up = ["--set", "duration_s=5", "--no-recorder"]
+    stop_cont = [(signal.SIGSTOP, 1.5), (signal.SIGCONT, 0.0)]
+    _, obj, err = _up_and_signal(tmp_path, up, "controller", stop_cont)
     assert obj["exit_reason"] == "watchdog", (obj, err)
     log = (tmp_path / "logs" / "controller.log").read_text()
     assert "Traceback" not in log, log[-3000:]

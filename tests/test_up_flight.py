@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_up_rig import ENV, ROOT, bench_up, children, cmdline, run_report, wait_for_line
+from test_up_rig import ENV, ROOT, bench_up, children, cmdline, kill_when_armed, run_report, wait_for_line
 
 pytestmark = [pytest.mark.sockets, pytest.mark.slow]
 #: 100 Hz as on the seed's companion computer (§5.2); MAVSDK telemetry arrives at 50 Hz.
@@ -128,22 +128,9 @@ def test_a_vanished_vehicle_ends_the_run_as_link_lost_and_says_no_safe_action_wa
     tmp_path: Path,
 ) -> None:
     # issue #14 item 4: on the old main the run flew on frozen telemetry and reported `completed`
-    proc = subprocess.Popen(
-        bench_up(tmp_path, "takeoff_hover_land", "--target", "flight", "--emulate",
-                 "--set", "duration_s=30", "--set", RATE),
-        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
-    try:
-        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
-        time.sleep(3.0)  # in the air
-        vehicle = [c for c in children(proc.pid) if "targets.emulate" in cmdline(c)]
-        assert len(vehicle) == 1, [cmdline(c) for c in children(proc.pid)]
-        os.kill(vehicle[0], signal.SIGKILL)
-        rc = proc.wait(90)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    args = ["--target", "flight", "--emulate", "--set", "duration_s=30", "--set", RATE]
+    argv = bench_up(tmp_path, "takeoff_hover_land", *args)
+    rc = kill_when_armed(tmp_path, argv, "targets.emulate", after_s=3.0)  # 3 s: in the air
     assert rc == 1
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
     assert rec["exit_reasons"] == ["link_lost"]

@@ -58,6 +58,23 @@ def wait_for_line(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_
     raise AssertionError(f"{text!r} never appeared in {path}")
 
 
+def kill_when_armed(tmp_path: Path, argv: list[str], child: str, after_s: float, wait_s: float = 90) -> int:
+    """Run ``argv`` (a `bench up`); ``after_s`` after the plant armed, SIGKILL the one child process
+    whose command line contains ``child``; return the run's exit code."""
+    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(after_s)
+        pids = [c for c in children(proc.pid) if child in cmdline(c)]
+        assert len(pids) == 1, [cmdline(c) for c in children(proc.pid)]
+        os.kill(pids[0], signal.SIGKILL)
+        return proc.wait(wait_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def test_real_rig_without_arm_flag_is_refused_before_anything_starts(tmp_path: Path) -> None:
     r = subprocess.run(
         bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--mavlink", "udpin:127.0.0.1:1"),
@@ -156,21 +173,10 @@ def test_killing_the_controller_zeroes_the_rig_motors_within_the_watchdog(tmp_pa
 def test_a_vanished_rig_ends_the_run_as_link_lost_and_says_the_disarm_was_not_confirmed(
     tmp_path: Path,
 ) -> None:
-    proc = subprocess.Popen(
-        bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=30"),
-        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
-    try:
-        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
-        time.sleep(0.5)
-        rig = [c for c in children(proc.pid) if "targets.emulate" in cmdline(c)]
-        assert len(rig) == 1
-        os.kill(rig[0], signal.SIGKILL)
-        rc = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    argv = bench_up(
+        tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=30"
+    )
+    rc = kill_when_armed(tmp_path, argv, "targets.emulate", after_s=0.5, wait_s=60)
     assert rc == 1
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
     assert rec["exit_reasons"] == ["link_lost"]
