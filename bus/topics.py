@@ -192,4 +192,6 @@ class VehicleTopics:
 
     def every_node(self, kind: NodeTopic) -> str:
         """``bench/<vehicle>/<kind>/*``: that topic of every node of this vehicle."""
-        return node_key(self.vehicle, kind, "x")[:-1] + "*"
+        if kind not in _NODE_TOPICS:
+            raise TopicError(f"unknown node topic {kind!r}; expected one of {sorted(_NODE_TOPICS)}")
+        return f"{ROOT}/{self.vehicle}/{kind}/*"

@@ -29,7 +29,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -104,27 +104,6 @@ _SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
 _FIELD_NAMES: dict[type[Any], tuple[str, ...]] = {}
 
 
-def flatten(msg: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
-    """(column, scalar) pairs of a message: vectors split per component, truth always present."""
-    cls = type(msg)
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(msg))
-    for fname in names:
-        v = getattr(msg, fname)
-        name = prefix + fname
-        if fname == "truth":
-            yield "has_truth", v is not None
-            yield from flatten(v if v is not None else _TRUTH_TEMPLATE, "truth_")
-        elif isinstance(v, tuple):
-            for s, x in zip(_SUFFIX.get(len(v), tuple(str(i) for i in range(len(v)))), v, strict=True):
-                yield f"{name}_{s}", float(x)
-        elif isinstance(v, enum.IntEnum):
-            yield name, int(v)
-        else:
-            yield name, v
-
-
 #: Samples the channel holds for the loop thread (a few seconds at 1 kHz; then back-pressure).
 _FIFO_SIZE = 65536
 
@@ -132,9 +111,11 @@ _ROW_BUILDERS: dict[type[Any], Callable[[Any], dict[str, Any]]] = {}
 
 
 def row_of(msg: Any) -> dict[str, Any]:
-    """``dict(flatten(msg))``, through one generated function per message class (a single dict
-    display: about 10x cheaper than walking the fields at every message, which was the
-    recorder's largest cost)."""
+    """The Parquet row of a message: vectors split per component (``position_ned_m_x`` ...,
+    ``rotor_speed_rad_s_1`` ...), the truth block as ``truth_*`` columns plus ``has_truth``
+    (NaN columns when absent), enums as ints. One generated function per message class (a
+    single dict display: about 10x cheaper than walking the fields at every message, which was
+    the recorder's largest cost)."""
     build = _ROW_BUILDERS.get(type(msg))
     if build is None:
         build = _ROW_BUILDERS[type(msg)] = _compile_row_builder(msg)

@@ -225,14 +225,22 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, f
     assert not extent.finished
 
 
-def test_the_generated_row_builder_gives_the_rows_of_flatten() -> None:
+def test_a_row_splits_vectors_and_always_has_the_truth_columns() -> None:
     import dataclasses
+    import math
 
-    from test_bus_codec import one_of_each, truth
+    from test_bus_codec import state, torque, truth
 
-    from nodes.recorder import flatten, row_of
+    from nodes.recorder import row_of
 
-    msgs = list(one_of_each())
-    msgs += [dataclasses.replace(m, truth=truth()) for m in msgs if isinstance(m, StateMsg)]
-    for m in msgs:
-        assert row_of(m) == dict(flatten(m)), type(m).__name__
+    plain, with_truth = state(), dataclasses.replace(state(), truth=truth())
+    a, b = row_of(plain), row_of(with_truth)
+    assert a.keys() == b.keys()  # one schema, truth or not
+    assert a["has_truth"] is False and b["has_truth"] is True
+    assert (a["position_ned_m_x"], a["position_ned_m_y"], a["position_ned_m_z"]) == plain.position_ned_m
+    assert math.isnan(a["truth_rotor_speed_rad_s_4"])
+    assert b["truth_rotor_speed_rad_s_4"] == with_truth.truth.rotor_speed_rad_s[3]  # type: ignore[union-attr]
+    c = torque()
+    r = row_of(c)
+    assert r["state_t_mono_ns"] == c.state_t_mono_ns and r["torque_nm_z"] == c.torque_nm[2]
+    assert r["armed"] is True and "torque_nm" not in r
