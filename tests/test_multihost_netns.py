@@ -153,9 +153,10 @@ def test_a_lossy_or_narrow_link_degrades_visibly_or_ends_with_a_reason_never_han
     assert obj, err
     if obj["exit_reason"] == "completed":
         assert rc in (0, 1)
-        loop = obj["loop"]  # the degradation is in the loop object: latency tail, re-sent states
-        assert loop["latency_max_us"] > 2 * loop["latency_p50_us"]
-        if loss > 0.0:
-            assert loop["resent_states"] > 0
+        loop = obj["loop"]  # the degradation is in the loop object
+        if loss > 0.0:  # lost segments: TCP retransmits, the plant re-sends states, a latency tail
+            assert loop["resent_states"] > 0 and loop["latency_max_us"] > 2 * loop["latency_p50_us"]
+        else:  # 2 Mbit/s: a 334-byte state and its answer take >= 1.5 ms on the wire alone
+            assert loop["latency_p50_us"] > 1500.0
     else:
         assert rc == 1 and obj["exit_reason"] in ("watchdog", "link_lost"), obj["exit_reason"]
