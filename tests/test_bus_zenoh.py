@@ -386,6 +386,8 @@ def test_only_the_plant_identity_answers_the_operators_kill(secure: dict[str, ze
     with pytest.raises(NobodyListening):  # the fake queryable never got through the router
         control(secure["operator"], T.ctl("plant"), ControlVerb.KILL, requester="operator", timeout_s=1.0)
     plant = Node(secure["plant"])
+    querier = secure["operator"].declare_querier(T.ctl("plant"))  # the real queryable has propagated
+    wait_for(lambda: matching(querier), "the plant's ctl queryable to reach the operator")
     reply = control(secure["operator"], T.ctl("plant"), ControlVerb.KILL, requester="operator", timeout_s=5.0)
     assert reply.node == "plant" and [r.verb for r in plant.requests] == [ControlVerb.KILL]
     fake.undeclare()  # (a session's own queryable answers its own queries without the router)
