@@ -133,58 +133,36 @@ class NodeProcess:
         self._fh.close()
 
 
-def wait_remote(
-    session: Any, vehicle: str, nodes: list[str], scenario: Any, timeout_s: float, endpoint: str
-) -> None:
-    """Wait for the nodes running on other hosts to answer their ready queryable with this
-    scenario's digest; raise :class:`NodeNeverReady` saying how to start the missing one."""
-    topics, want = VehicleTopics(vehicle), scenario_digest(scenario)
-    t_end = time.monotonic() + timeout_s
-    pending, last = set(nodes), {n: "nobody listening" for n in nodes}
-    while pending:
-        for name in sorted(pending):
-            try:
-                r = request(session, topics.ready(name), b"", 0.5)
-                if r[0].ok is not None:
-                    rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
-                    got = ready_fields(rep.message).get("scenario")
-                    if rep.accepted and got == want:
-                        pending.discard(name)
-                    elif rep.accepted:
-                        last[name] = f"it loaded another scenario (digest {got}, here {want})"
-                    else:
-                        last[name] = f"state {rep.state.name}"
-            except BusError as exc:
-                last[name] = type(exc).__name__ + ": " + str(exc)
-        if pending and time.monotonic() > t_end:
-            raise NodeNeverReady(
-                "; ".join(
-                    f"remote node '{n}' did not announce itself within {timeout_s:g} s ({last[n]}); start it "
-                    f"with `bench node {n} --connect {endpoint} --secure DIR --scenario {scenario.name} ...` "
-                    "(same --set / --seed)"
-                    for n in sorted(pending)
-                )
-            )
-        if pending:
-            time.sleep(0.1)
-
-
-def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeout_s: float) -> dict[str, Any]:
+def wait_ready(
+    session: Any,
+    vehicle: str,
+    procs: dict[str, NodeProcess],
+    timeout_s: float,
+    *,
+    remote: Sequence[str] = (),
+    digest: str | None = None,
+    start_hint: str = "",
+) -> dict[str, Any]:
     """Poll every node's ready queryable until accepted; raise :class:`NodeNeverReady` naming the node.
 
-    Uses control queries (``nodes.transport.request``), never sleeps as a handshake: a short
-    pause between polls only spaces the queries.
+    ``procs`` are the nodes this process started (a dead one is reported at once, with its log);
+    ``remote`` the nodes running on other hosts, which must also announce ``digest`` (the
+    scenario they loaded); ``start_hint`` tells how to start a missing one. Uses control
+    queries (``nodes.transport.request``), never sleeps as a handshake: a short pause between
+    polls only spaces the queries.
     """
 
     topics = VehicleTopics(vehicle)
+    names = [*procs, *remote]
     replies: dict[str, Any] = {}
     t_end = time.monotonic() + timeout_s
-    last: dict[str, str] = {n: "nobody listening" for n in procs}
-    while len(replies) < len(procs):
-        for name, p in procs.items():
+    last: dict[str, str] = {n: "nobody listening" for n in names}
+    while len(replies) < len(names):
+        for name in names:
             if name in replies:
                 continue
-            if not p.alive():
+            p = procs.get(name)
+            if p is not None and not p.alive():
                 raise NodeNeverReady(
                     f"node '{name}' exited (code {p.proc.returncode}) before it was ready; "
                     f"log {p.log}:\n{p.tail()}"
@@ -193,21 +171,27 @@ def wait_ready(session: Any, vehicle: str, procs: dict[str, NodeProcess], timeou
                 r = request(session, topics.ready(name), b"", 0.5)
                 if r[0].ok is not None:
                     rep = decode_as(r[0].ok.payload.to_bytes(), ControlReplyMsg)
-                    if rep.accepted:
-                        replies[name] = rep
-                    else:
+                    got = ready_fields(rep.message).get("scenario")
+                    if not rep.accepted:
                         last[name] = f"state {rep.state.name}"
+                    elif p is None and got != digest:
+                        last[name] = f"it loaded another scenario (digest {got}, here {digest})"
+                    else:
+                        replies[name] = rep
             except BusError as exc:
                 last[name] = type(exc).__name__ + ": " + str(exc)
         if time.monotonic() > t_end:
-            missing = [n for n in procs if n not in replies]
             raise NodeNeverReady(
                 "; ".join(
                     f"node '{n}' never came up within {timeout_s:g} s ({last[n]}); log {procs[n].log}"
-                    for n in missing
+                    if n in procs
+                    else f"remote node '{n}' did not announce itself within {timeout_s:g} s ({last[n]}); "
+                    + start_hint.format(node=n)
+                    for n in names
+                    if n not in replies
                 )
             )
-        if len(replies) < len(procs):
+        if len(replies) < len(names):
             time.sleep(0.05)
     return replies
 
@@ -359,11 +343,19 @@ def cmd_up(args: argparse.Namespace) -> int:
                 if node not in args.remote:
                     procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
             try:
-                wait_ready(session, args.vehicle, procs, args.ready_timeout_s)
-                if args.remote:
-                    wait_remote(
-                        session, args.vehicle, args.remote, scenario, args.ready_timeout_s, args.connect
-                    )
+                hint = (
+                    f"start it with `bench node {{node}} --connect {args.connect} --secure DIR "
+                    f"--scenario {scenario.name} ...` (same --set / --seed)"
+                )
+                wait_ready(
+                    session,
+                    args.vehicle,
+                    procs,
+                    args.ready_timeout_s,
+                    remote=args.remote,
+                    digest=scenario_digest(scenario),
+                    start_hint=hint,
+                )
             except NodeNeverReady as exc:
                 print(f"bench up: error: {exc}", file=sys.stderr)
                 failed_early = True  # nothing ran: no clean shutdown to wait for

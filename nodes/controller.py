@@ -35,14 +35,13 @@ from bus import (
     SequenceWindow,
     StateMsg,
     VehicleTopics,
-    admit,
     decode_as,
     encode,
 )
 from bus.errors import BusError, EncodeError, FieldError, RejectError
 from controller.interface import Capability, Measurement
 from nodes.convert import command_msg, observer_msg, plant_measurement
-from nodes.realtime import RtStatus, enter_realtime
+from nodes.realtime import enter_realtime
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -122,10 +121,7 @@ class ControllerNode:
         controller: str,
         node: str,
         plant: str = "plant",
-        rt: bool = False,
-        rt_off: str = "--no-rt",
     ) -> None:
-        self._rt, self._rt_off = rt, rt_off
         self.side = LawControllerSide(scenario, controller)
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
@@ -160,8 +156,7 @@ class ControllerNode:
         )
         # the hot path runs on Zenoh's receive thread (a callback): one wake-up per tick fewer than
         # a loop thread behind a channel, measured faster here in lockstep and in real time
-        self.scheduling: RtStatus | None = None
-        self._sub_state = session.declare_subscriber(topics.state, self._on_sample)
+        self._sub_state = subscribe(session, topics.state, StateMsg, self._on_state, self.rejects)
         # only the plant's events end the run here (the ACL lets only the plant write its key)
         self._sub_event = subscribe(
             session, topics.event(plant), EventMsg, self._on_event, RejectCounter(node + "-events")
@@ -170,20 +165,6 @@ class ControllerNode:
     def _on_event(self, _key: str, ev: EventMsg) -> None:
         if ev.kind == "exit":
             self.finished.set()
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        if self.scheduling is None:  # the first state: report how the law's thread is scheduled
-            # a Zenoh thread is never made FIFO: one that busy-waits would starve its CPU (a FIFO
-            # receive thread here failed every real-time test of the suite under load)
-            why = self._rt_off if not self._rt else "the law runs on a Zenoh thread (kept SCHED_OTHER)"
-            self.scheduling = enter_realtime(0, enabled=False, off_reason=why)
-            print(f"[controller] scheduling: {self.scheduling.as_dict()}", flush=True)
-        msg = admit(sample.payload.to_bytes(), StateMsg, self.rejects)
-        if msg is not None:
-            try:
-                self._on_state("", msg)
-            except zenoh.ZError:  # a put after the session closed, at shutdown
-                return
 
     def _on_state(self, _key: str, msg: StateMsg) -> None:
         if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
@@ -279,8 +260,6 @@ def main(
     vehicle: str = "uav1",
     node: str = "controller",
     plant: str = "plant",
-    rt: bool = False,
-    rt_off: str = "--no-rt",
     ready_timeout_s: float = 60.0,
     run_timeout_s: float | None = None,
 ) -> int:
@@ -310,7 +289,7 @@ def main(
     warm_up(scenario, name)
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
-        cn = ControllerNode(session, topics, scenario, name, node, plant, rt, rt_off)
+        cn = ControllerNode(session, topics, scenario, name, node, plant)
         try:
             try:
                 cap = plant_capability(session, topics, plant, ready_timeout_s)
@@ -356,6 +335,14 @@ def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node controller")
+    # the law runs on a Zenoh thread, never made FIFO: one that busy-waits would starve its CPU
+    # (a FIFO receive thread here failed every real-time test of the suite under load)
+    why = "lockstep (no deadline to keep)" if args.mode != "realtime" else "--no-rt"
+    if args.rt and args.mode == "realtime":
+        why = "the law runs on a Zenoh thread (kept SCHED_OTHER)"
+    print(
+        f"[controller] scheduling: {enter_realtime(0, enabled=False, off_reason=why).as_dict()}", flush=True
+    )
     return main(
         node_session(args),
         scenario,
@@ -363,8 +350,6 @@ def _cli(argv: list[str] | None) -> int:
         vehicle=args.vehicle,
         node=args.node,
         plant=args.plant,
-        rt=args.rt and args.mode == "realtime",
-        rt_off="--no-rt" if args.mode == "realtime" else "lockstep (no deadline to keep)",
     )
 
 

@@ -665,9 +665,7 @@ def main(
         (real time only). Connects before READY, arms after START, disarms / lands at the end and
         on every exit path. A refusal writes ``<out>/plant_error.json`` and returns None.
     """
-    cfg = cfg or PlantNodeConfig()
-    if cfg.mode not in ("lockstep", "realtime"):
-        raise ValueError(f"mode {cfg.mode!r}")
+    cfg = cfg or PlantNodeConfig()  # (its __post_init__ checked the mode)
     pacer = Pacer() if cfg.mode == "realtime" else None
     if hardware is not None:
         entry = target_entry(scenario.target)
