@@ -50,14 +50,33 @@ from bench.output import (
     scenario_from_args,
 )
 from bench.up_args import add_node_parser, add_up_parser
-from bus import ControlReplyMsg, ControlVerb, EventMsg, HealthMsg, RejectCounter, VehicleTopics, decode_as
+from bus import (
+    ControlReplyMsg,
+    ControlVerb,
+    EventMsg,
+    HealthMsg,
+    OutcomeMsg,
+    RejectCounter,
+    VehicleTopics,
+    decode_as,
+)
 from bus.config import connect_config
 from bus.errors import BusError, ConfigError, NobodyListening
 from nodes import controller as controller_node
 from nodes import plant as plant_node
 from nodes import recorder as recorder_node
 from nodes.plant import operator_confirm_key, outcome_from_record
-from nodes.transport import control, ready_fields, request, session_config, subscribe, zenoh_config
+from nodes.transport import (
+    PeerWatch,
+    control,
+    ready_fields,
+    request,
+    session_config,
+    subscribe,
+    undeclare,
+    write_json,
+    zenoh_config,
+)
 from scenarios.model import scenario_digest
 from scenarios.schema import SchemaError
 from targets.registry import TargetEntry, target_entry
@@ -231,6 +250,13 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.remote and not args.connect:
         print("bench up: error: --remote needs --connect (the router the remote nodes join)", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if "plant" in args.remote and args.emulate:
+        print(
+            "bench up: error: --emulate with --remote plant: the emulator runs next to the plant "
+            "(start `python -m targets.emulate` on the plant's host and give its URL to the plant's --mavlink)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
     try:
         # this process is the operator; every node joins the router (--connect) or the local mesh
         operator_conf = (
@@ -337,6 +363,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 RejectCounter("bench-up"),
             )
             prompts = _OperatorPrompts(session, args.vehicle) if hardware and not args.emulate else None
+            remote_plant = _RemotePlant(session, args.vehicle, out) if "plant" in args.remote else None
             if emulator_argv is not None:
                 emulator = NodeProcess("emulator", emulator_argv, out / "logs" / "emulator.log")
             for node, argv in argvs.items():
@@ -368,11 +395,18 @@ def cmd_up(args: argparse.Namespace) -> int:
                     print(f"bench up: error: plant refused {verb.name}: {why}", file=sys.stderr)
                     return EXIT_BAD_RUN
             limit = scenario.duration_s * (3.0 if args.realtime else 50.0) + 120.0
-            try:
-                procs["plant"].proc.wait(limit)
-            except subprocess.TimeoutExpired:
-                notes.append(f"plant did not finish within {limit:.0f} s; stopped")
-                _control(session, args.vehicle, "plant", ControlVerb.STOP)
+            if remote_plant is not None:
+                why_not = remote_plant.wait(limit)
+                if why_not is not None:
+                    notes.append(why_not)
+                    _control(session, args.vehicle, "plant", ControlVerb.STOP)
+                remote_plant.close()
+            else:
+                try:
+                    procs["plant"].proc.wait(limit)
+                except subprocess.TimeoutExpired:
+                    notes.append(f"plant did not finish within {limit:.0f} s; stopped")
+                    _control(session, args.vehicle, "plant", ControlVerb.STOP)
             for node in ("controller", "recorder"):
                 if node in procs and procs[node].alive():
                     ok, why = _control(session, args.vehicle, node, ControlVerb.STOP)
@@ -498,6 +532,44 @@ class _OperatorPrompts:
             self._sub.undeclare()
 
 
+class _RemotePlant:
+    """The outcome of a plant on another host (``--remote plant``), from its ``outcome/plant``
+    message: written to ``out`` as the file a local plant writes (``plant_outcome.json`` or
+    ``plant_error.json``), so the report is the same. Its liveliness token tells if it died."""
+
+    _FILES = {"outcome": "plant_outcome.json", "error": "plant_error.json"}
+
+    def __init__(self, session: Any, vehicle: str, out: Path) -> None:
+        self.out = out
+        self.done = threading.Event()
+        self.rejects = RejectCounter("bench-up-outcome")
+        topics = VehicleTopics(vehicle)
+        self.watch = PeerWatch(session, topics, ("plant",))
+        self._sub = subscribe(session, topics.outcome("plant"), OutcomeMsg, self._on, self.rejects)
+
+    def _on(self, _key: Any, msg: OutcomeMsg) -> None:
+        if self.done.is_set():
+            return
+        write_json(self.out / self._FILES[msg.kind], json.loads(msg.record_json))
+        self.done.set()
+
+    def wait(self, limit_s: float) -> str | None:
+        """Wait for the outcome; None once it is written, else why not (timeout, plant gone)."""
+        t_end = time.monotonic() + limit_s
+        while not self.done.wait(0.2):
+            if self.watch.lost():
+                if self.done.wait(2.0):  # its last message may trail its token by a moment
+                    return None
+                return "the remote plant vanished (liveliness token withdrawn) before it sent an outcome"
+            if time.monotonic() > t_end:
+                return f"the remote plant sent no outcome within {limit_s:.0f} s; stopped"
+        return None
+
+    def close(self) -> None:
+        self.watch.close()
+        undeclare(self._sub)
+
+
 def _print_view_url(p: NodeProcess) -> None:
     for line in p.tail(50).splitlines():
         if "live view:" in line:
@@ -513,15 +585,20 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
         print(f"bench up: error: plant ({err['stage']}): {err['error']}; nothing flown", file=sys.stderr)
         return EXIT_BAD_RUN
     if not path.exists():
-        print(
-            f"bench up: error: the plant wrote no outcome ({path}); "
-            f"log {procs['plant'].log}:\n{procs['plant'].tail()}",
-            file=sys.stderr,
+        where = (
+            f"log {procs['plant'].log}:\n{procs['plant'].tail()}"
+            if "plant" in procs
+            else "; ".join(notes) or "the remote plant sent none"
         )
+        print(f"bench up: error: the plant wrote no outcome ({path}); {where}", file=sys.stderr)
         return EXIT_BAD_RUN
     rec = json.loads(path.read_text())
-    outcome = outcome_from_record(rec, scenario)
-    loop: dict[str, Any] = dict(rec["loop"])
+    try:
+        outcome = outcome_from_record(rec, scenario)
+        loop: dict[str, Any] = dict(rec["loop"])
+    except (KeyError, TypeError, ValueError) as exc:
+        print(f"bench up: error: the plant's outcome record {path} is malformed ({exc!r})", file=sys.stderr)
+        return EXIT_BAD_RUN
     ctrl_h = health.get("controller")
     loop["dropped"] = int(loop.get("dropped_commands", 0)) + (ctrl_h.dropped if ctrl_h is not None else 0)
     loop["controller_rejected"] = ctrl_h.rejected if ctrl_h is not None else None

@@ -83,7 +83,7 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--secure", metavar="DIR", help="with --connect: identities from `bench secure init DIR`")
     p.add_argument(
-        "--remote", action="append", default=[], choices=("controller", "recorder"),
+        "--remote", action="append", default=[], choices=("plant", "controller", "recorder"),
         help="with --connect: this node runs on another host (`bench node KIND --connect ...`); wait for it "
         "to announce itself with this scenario's digest (repeatable)",
     )  # fmt: skip

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import json
 import math
 import operator
 import re
@@ -54,7 +55,9 @@ from bus.errors import (
     WrongMessageError,
 )
 from bus.messages import (
+    MAX_RECORD_BYTES,
     MESSAGE_TYPES,
+    OUTCOME_KINDS,
     ControlReplyMsg,
     ControlRequestMsg,
     ControlVerb,
@@ -63,6 +66,7 @@ from bus.messages import (
     Message,
     NodeState,
     ObserverMsg,
+    OutcomeMsg,
     RateCommandMsg,
     ReferenceMsg,
     StateMsg,
@@ -235,6 +239,18 @@ def _event_cross(kw: dict[str, Any]) -> str | None:
     return None
 
 
+def _outcome_cross(kw: dict[str, Any]) -> str | None:
+    if kw["kind"] not in OUTCOME_KINDS:
+        return f"kind must be one of {OUTCOME_KINDS}"
+    try:
+        rec = json.loads(kw["record_json"])
+    except ValueError as exc:
+        return f"record_json is not JSON ({exc})"
+    if not isinstance(rec, dict):
+        return "record_json must be a JSON object"
+    return None
+
+
 def _layout(
     cls: type[Any],
     *fields: _Field,
@@ -342,6 +358,13 @@ _LAYOUTS: Final[dict[type[Any], _Layout]] = {
         _str("node", _NAME_RE, 32),
         _enum("state", NodeState),
         _str("message", None, MAX_TEXT_BYTES, allow_empty=True),
+    ),
+    OutcomeMsg: _layout(
+        OutcomeMsg,
+        _str("node", _NAME_RE, 32),
+        _str("kind", _TOKEN_RE, 32),
+        _str("record_json", None, MAX_RECORD_BYTES),
+        cross=_outcome_cross,
     ),
 }
 _BY_TYPE: Final[dict[int, _Layout]] = {cls.MSG_TYPE: _LAYOUTS[cls] for cls in MESSAGE_TYPES}

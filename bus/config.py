@@ -406,7 +406,7 @@ def bench_acl(
 
     - everyone listed: receive everything; declare subscribers and liveliness subscribers
       anywhere under ``bench/``; query ``ready``; and on its *own* keys only: put
-      ``health/<id>`` and ``event/<id>``, declare the queryables ``ctl/<id>`` and
+      ``health/<id>``, ``event/<id>`` and ``outcome/<id>``, declare the queryables ``ctl/<id>`` and
       ``ready/<id>`` and reply on them, hold the liveliness token ``alive/<id>``;
     - ``plants``: also put ``state``;
     - ``controllers``: also put ``cmd``, ``ref`` and ``observer``;
@@ -467,7 +467,12 @@ def bench_acl(
     ]
     for name in everyone:  # the keys each identity owns
         rules += [
-            rule(f"own_put_{name}", "ingress", ["put"], [f"{b}/health/{name}", f"{b}/event/{name}"]),
+            rule(
+                f"own_put_{name}",
+                "ingress",
+                ["put"],
+                [f"{b}/health/{name}", f"{b}/event/{name}", f"{b}/outcome/{name}"],
+            ),
             rule(
                 f"own_serve_{name}",
                 "ingress",

@@ -299,6 +299,33 @@ class ControlReplyMsg:
     message: str = ""
 
 
+#: Largest UTF-8 byte length of :attr:`OutcomeMsg.record_json` (the body length is a u16).
+MAX_RECORD_BYTES = 60_000
+#: The kinds of :class:`OutcomeMsg`.
+OUTCOME_KINDS = ("outcome", "error")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OutcomeMsg:
+    """How one run ended, as its plant node wrote it (plant -> ``bench up``), so a plant on
+    another host reports back over the bus. Topic ``bench/<vehicle>/outcome/<node>``.
+
+    - ``kind``: ``outcome`` (``record_json`` is the ``plant_outcome.json`` record) or ``error``
+      (the ``plant_error.json`` record: ``stage`` and ``error``; nothing was flown).
+    - ``record_json``: one JSON object, UTF-8, at most :data:`MAX_RECORD_BYTES`.
+    """
+
+    MSG_TYPE: ClassVar[int] = 10
+    VERSION: ClassVar[int] = 1
+
+    seq: int
+    t_sim_us: int
+    t_mono_ns: int
+    node: str
+    kind: str
+    record_json: str
+
+
 Message = (
     StateMsg
     | TorqueCommandMsg
@@ -309,6 +336,7 @@ Message = (
     | HealthMsg
     | ControlRequestMsg
     | ControlReplyMsg
+    | OutcomeMsg
 )
 CommandMsg = TorqueCommandMsg | RateCommandMsg
 
@@ -323,6 +351,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     HealthMsg,
     ControlRequestMsg,
     ControlReplyMsg,
+    OutcomeMsg,
 )
 
 

@@ -10,6 +10,7 @@ Layout (``<vehicle>`` and ``<node>`` follow :data:`NAME_PATTERN`)::
     bench/<vehicle>/health/<node>    HealthMsg          each node, heartbeat
     bench/<vehicle>/ctl/<node>       queryable: ControlRequestMsg -> ControlReplyMsg
     bench/<vehicle>/ready/<node>     queryable: any payload -> ControlReplyMsg (state)
+    bench/<vehicle>/outcome/<node>   OutcomeMsg         plant -> bench up, once, at the end
 
 Names are validated so a vehicle called ``*`` or ``a/b`` can never widen a subscription or
 address somebody else's keys.
@@ -34,9 +35,9 @@ _NAME_RE = re.compile(NAME_PATTERN)
 #: Per-vehicle topics without a node part.
 VehicleTopic = Literal["state", "cmd", "ref", "observer"]
 #: Per-node topics (``bench/<vehicle>/<kind>/<node>``).
-NodeTopic = Literal["health", "ctl", "ready", "alive", "event"]
+NodeTopic = Literal["health", "ctl", "ready", "alive", "event", "outcome"]
 _VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "ref", "observer"})
-_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive", "event"})
+_NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive", "event", "outcome"})
 
 
 def validate_name(name: str, what: str = "vehicle") -> str:
@@ -91,7 +92,7 @@ def node_key(vehicle: str, kind: NodeTopic, node: str) -> str:
     ----------
     vehicle : str
         Vehicle name (:func:`validate_name`).
-    kind : {"health", "ctl", "ready", "alive", "event"}
+    kind : {"health", "ctl", "ready", "alive", "event", "outcome"}
         Topic kind.
     node : str
         Node name (:func:`validate_name`), e.g. ``controller``, ``plant``, ``recorder``.
@@ -181,6 +182,10 @@ class VehicleTopics:
     def alive(self, node: str) -> str:
         """``bench/<vehicle>/alive/<node>``: the node's Zenoh liveliness token (gone when it dies)."""
         return node_key(self.vehicle, "alive", node)
+
+    def outcome(self, node: str) -> str:
+        """``bench/<vehicle>/outcome/<node>``: how the run ended, as that plant node wrote it."""
+        return node_key(self.vehicle, "outcome", node)
 
     def ctl(self, node: str) -> str:
         """``bench/<vehicle>/ctl/<node>``."""

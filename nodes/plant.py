@@ -71,6 +71,7 @@ from nodes.transport import (
     add_common_args,
     node_scenario,
     node_session,
+    publish_outcome,
     ready_message,
     request,
     run_node,
@@ -750,6 +751,7 @@ def _main(
                     events.publish(0.0, "arm_refused", str(exc))
                     events.publish(0.0, "exit", f"not flown: {exc}", exit_reason="refused")
                     _plant_error(out, "arm", str(exc))
+                    publish_outcome(session, topics, node, "error", {"stage": "arm", "error": str(exc)})
                     control.set_state(NodeState.STOPPED)
                     return None
                 print(f"[plant] armed: flying {scenario.name} on {scenario.target}", flush=True)
@@ -784,8 +786,10 @@ def _main(
             if hw_side is not None:
                 loop["hardware"] = hw_side.link_stats(outcome.wall_s)
             outcome.rejected_commands += ctrl.rejects.total
+            record = outcome_record(outcome, loop, cfg.mode)
             if out is not None:
-                write_json(Path(out) / "plant_outcome.json", outcome_record(outcome, loop, cfg.mode))
+                write_json(Path(out) / "plant_outcome.json", record)
+            publish_outcome(session, topics, node, "outcome", record)  # for a bench up elsewhere
             outcome_loop[id(outcome)] = loop
             if control.state is NodeState.RUNNING:
                 control.set_state(NodeState.STOPPED)

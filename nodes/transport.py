@@ -48,7 +48,15 @@ from bus import EventMsg, HealthMsg, LatencyWindow, VehicleTopics
 from bus.codec import decode_as, encode
 from bus.config import TlsFiles, bench_acl, connect_config, peer_config, router_config, to_json5
 from bus.errors import ConfigError, ControlError, NobodyListening, RejectError, RequestTimeout
-from bus.messages import ControlReplyMsg, ControlRequestMsg, ControlVerb, Message, NodeState
+from bus.messages import (
+    MAX_RECORD_BYTES,
+    ControlReplyMsg,
+    ControlRequestMsg,
+    ControlVerb,
+    Message,
+    NodeState,
+    OutcomeMsg,
+)
 from bus.rejects import RejectCounter
 from bus.topics import name_arg
 from metrics.runlog import Event
@@ -793,6 +801,39 @@ def write_json(path: Path, obj: Any) -> None:
     tmp = path.with_suffix(path.suffix + ".partial")
     tmp.write_text(json.dumps(obj, indent=1, allow_nan=True, default=_json_default))
     tmp.replace(path)
+
+
+def record_text(record: Mapping[str, Any], limit: int = MAX_RECORD_BYTES) -> str:
+    """``record`` as compact JSON of at most ``limit`` UTF-8 bytes (NaN written as ``NaN``).
+
+    Only an events list too long for one :class:`bus.OutcomeMsg` is shortened: its middle is
+    dropped, the first and last events kept, and ``events_dropped`` says how many went (the
+    plant's own ``plant_outcome.json`` keeps them all). Raise ValueError if even that won't fit.
+    """
+    rec = dict(record)
+    events = list(rec.get("events", []))
+    keep = len(events)
+    while True:
+        text = json.dumps(rec, allow_nan=True, default=_json_default, separators=(",", ":"))
+        if len(text.encode()) <= limit:
+            return text
+        if keep == 0:
+            raise ValueError(f"the outcome record is {len(text.encode())} bytes even without events (> {limit})")
+        keep //= 2
+        head, tail = (keep + 1) // 2, keep // 2
+        rec["events"] = events[:head] + (events[len(events) - tail :] if tail else [])
+        rec["events_dropped"] = len(events) - keep
+
+
+def publish_outcome(
+    session: zenoh.Session, topics: VehicleTopics, node: str, kind: str, record: Mapping[str, Any]
+) -> None:
+    """Put how the run ended on ``outcome/<node>`` (``kind`` "outcome" or "error"), for a
+    ``bench up`` on another host; reliable and blocking, so closing the session delivers it."""
+    msg = OutcomeMsg(
+        seq=0, t_sim_us=0, t_mono_ns=time.monotonic_ns(), node=node, kind=kind, record_json=record_text(record)
+    )
+    session.put(topics.outcome(node), encode(msg), congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def _json_default(o: Any) -> Any:

@@ -30,6 +30,7 @@ from bus import (
     NodeState,
     NonFiniteError,
     ObserverMsg,
+    OutcomeMsg,
     RateCommandMsg,
     ReferenceMsg,
     SizeError,
@@ -156,6 +157,7 @@ def one_of_each() -> list[Message]:
             state=NodeState.IDLE,
             message="no state",
         ),
+        OutcomeMsg(**STAMP, node="plant", kind="outcome", record_json='{"exit_reasons": ["completed"]}'),
     ]
 
 
@@ -249,6 +251,10 @@ def test_decode_as_refuses_another_message_type() -> None:
         ),
         lambda: ControlRequestMsg(**STAMP, verb=99, requester="op"),  # type: ignore[arg-type]
         lambda: dataclasses.replace(torque(), seq=2**64),
+        lambda: OutcomeMsg(**STAMP, node="plant", kind="verdict", record_json="{}"),
+        lambda: OutcomeMsg(**STAMP, node="plant", kind="outcome", record_json="{not json"),
+        lambda: OutcomeMsg(**STAMP, node="plant", kind="outcome", record_json="[1, 2]"),
+        lambda: OutcomeMsg(**STAMP, node="plant", kind="outcome", record_json="{}" + " " * 60_000),
     ],
 )
 def test_encode_refuses_values_outside_their_documented_domain(bad: Any) -> None:
@@ -496,3 +502,4 @@ def test_messages_stay_immutable_and_keyword_only_with_the_fast_constructor() ->
     assert EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="arm", message="").exit_reason == ""
     assert dataclasses.replace(msg, thrust_n=1.0).thrust_n == 1.0 and msg.thrust_n == 17.658
     assert hash(msg) == hash(torque())
+

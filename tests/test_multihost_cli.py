@@ -91,3 +91,39 @@ def test_bench_up_names_the_remote_node_that_never_announced_itself(
     assert r.returncode == 1
     assert "remote node 'controller' did not announce itself" in r.stderr
     assert f"bench node controller --connect {ep}" in r.stderr
+
+
+def test_bench_up_says_when_its_remote_plant_vanishes_mid_run_and_never_reports_completed(
+    secure: Path, free_port: Callable[[], int], tmp_path: Path
+) -> None:
+    ep = f"tls/127.0.0.1:{free_port()}"
+    link = ["--connect", ep, "--secure", str(secure)]
+    scenario = ["hover_smoke", "--set", "duration_s=60"]
+    router = subprocess.Popen([sys.executable, "-m", "bench.cli", "router", "--listen", ep, "--secure", str(secure)],
+                              cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    plant_log = tmp_path / "remote_plant.log"
+    with plant_log.open("wb") as log:
+        plant = subprocess.Popen(
+            [sys.executable, "-m", "bench.cli", "node", "plant", *link, "--scenario", *scenario],
+            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+    up = subprocess.Popen(
+        [sys.executable, "-m", "bench.up", "up", *scenario, *link, "--remote", "plant", "--no-recorder",
+         "--json", "--out", str(tmp_path / "run")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        t_end = time.monotonic() + 90
+        while "[plant] running" not in plant_log.read_text(errors="replace"):
+            assert time.monotonic() < t_end and up.poll() is None, plant_log.read_text(errors="replace")
+            time.sleep(0.2)
+        plant.kill()  # the plant's host is gone mid-run: no outcome will ever come
+        out, err = up.communicate(timeout=120)  # the timeout is the "never a hang" bound
+    finally:
+        for p in (up, plant, router):
+            if p.poll() is None:
+                p.kill()
+            p.wait(10)
+    assert up.returncode == 1
+    assert "the remote plant vanished" in err and "completed" not in out
+    assert not (tmp_path / "run" / "plant_outcome.json").exists()

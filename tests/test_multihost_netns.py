@@ -96,7 +96,8 @@ def pair() -> Iterator[Pair]:
             subprocess.run([*ip, "netns", "del", ns], capture_output=True)
 
 
-def _fly(pair: Pair, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: ignore[type-arg]
+def _fly(pair: Pair, tmp: Path, *extra: str, remote: str = "controller") -> tuple[int, dict, str]:  # type: ignore[type-arg]
+    """Router (and the other nodes, through `bench up`) in namespace A, ``remote`` in B."""
     secure = tmp / "secure"
     subprocess.run([*BENCH, "secure", "init", str(secure), "--san", f"IP:{pair.ip_a}"], check=True,
                    capture_output=True, cwd=ROOT)  # fmt: skip
@@ -105,9 +106,9 @@ def _fly(pair: Pair, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: 
     log = (tmp / "router.log").open("wb")
     router = subprocess.Popen([*ns, pair.a, *BENCH, "router", "--listen", ep, "--secure", str(secure)],
                               cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
-    ctl_log = (tmp / "controller.log").open("wb")
+    ctl_log = (tmp / f"{remote}.log").open("wb")
     controller = subprocess.Popen(
-        [*ns, pair.b, *BENCH, "node", "controller", "--connect", ep, "--secure", str(secure),
+        [*ns, pair.b, *BENCH, "node", remote, "--connect", ep, "--secure", str(secure),
          "--scenario", *SCENARIO[:1], *SCENARIO[1:]],
         cwd=ROOT, stdout=ctl_log, stderr=subprocess.STDOUT,
     )  # fmt: skip
@@ -115,7 +116,7 @@ def _fly(pair: Pair, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: 
         time.sleep(1.0)
         r = subprocess.run(
             [*ns, pair.a, *BENCH, "up", *SCENARIO, "--connect", ep, "--secure", str(secure),
-             "--remote", "controller", "--out", str(tmp / "run"), "--json", *extra],
+             "--remote", remote, "--out", str(tmp / "run"), "--json", *extra],
             cwd=ROOT, capture_output=True, text=True, timeout=240,
         )  # fmt: skip
     finally:
@@ -126,14 +127,17 @@ def _fly(pair: Pair, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: 
             except subprocess.TimeoutExpired:
                 proc.kill()
     obj = json.loads(r.stdout.strip().splitlines()[-1]) if r.stdout.strip() else {}
-    return r.returncode, obj, r.stderr + (tmp / "controller.log").read_text(errors="replace")[-2000:]
+    return r.returncode, obj, r.stderr + (tmp / f"{remote}.log").read_text(errors="replace")[-2000:]
 
 
+@pytest.mark.parametrize("remote", ["controller", "plant"])
 def test_lockstep_across_two_namespaces_over_mutual_tls_equals_the_in_process_run(
-    pair: Pair, tmp_path: Path
+    pair: Pair, tmp_path: Path, remote: str
 ) -> None:
-    rc, obj, err = _fly(pair, tmp_path)
+    rc, obj, err = _fly(pair, tmp_path, remote=remote)
     assert rc == 0, (obj, err)
+    # a remote plant's outcome came over the bus and is kept where a local one writes it
+    assert json.loads((tmp_path / "run" / "plant_outcome.json").read_text())["exit_reasons"] == ["completed"]
     local = run(load_scenario(SCENARIO[0], [SCENARIO[2]]), record=False)
     for ax, m in obj["metrics"].items():
         k = ("x", "y", "z", "phi", "theta", "psi").index(ax)
