@@ -137,9 +137,11 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     # lazy: the commands load numba kernels, zenoh and rerun (~1.5 s); --help, scenarios and doctor stay fast
     from bench import commands, net, up
+    from nodes import link
 
     return {
         "router": net.cmd_router,
+        "link": link.cmd_link,
         "secure": net.cmd_secure,
         **{verb: net.cmd_operator for verb in OPERATOR_VERBS},
         "doctor": _cmd_doctor,

@@ -253,7 +253,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if "plant" in args.remote and args.emulate:
         print(
             "bench up: error: --emulate with --remote plant: the emulator runs next to the plant "
-            "(start `python -m targets.emulate` on the plant's host and give its URL to the plant's --mavlink)",
+            "(start `python -m targets.emulate` on the plant's host, its URL to the plant's --mavlink)",
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT

@@ -8,6 +8,7 @@ from typing import Any
 
 from bus.targets import TARGET_NAMES
 from bus.topics import name_arg
+from nodes.link_faults import add_link_parser
 from specs.argtypes import positive_seconds
 
 NODES = ("plant", "controller", "recorder")
@@ -104,7 +105,7 @@ OPERATOR_VERBS = ("arm", "start", "stop", "kill")
 
 
 def add_net_parsers(sub: Any) -> None:
-    """Register the multi-host commands: ``router``, ``secure init``, ``arm|start|stop|kill``."""
+    """Register the multi-host commands: ``router``, ``secure init``, ``link``, ``arm|start|stop|kill``."""
     p = sub.add_parser("router", help="run the Zenoh router of a multi-host bench (hosted in Python)")
     p.add_argument(
         "--listen", action="append", required=True, metavar="ENDPOINT",
@@ -123,6 +124,8 @@ def add_net_parsers(sub: Any) -> None:
         help="extra subjectAltName on every certificate, e.g. the router's address IP:10.0.0.5",
     )  # fmt: skip
     i.add_argument("--days", type=int, default=825, help="certificate validity [days]")
+
+    add_link_parser(sub)
 
     for verb in OPERATOR_VERBS:
         p = sub.add_parser(verb, help=f"as the operator, ask the plant node to {verb} (multi-host bench)")

@@ -419,7 +419,7 @@ class RemoteControllerSide:
         cmd, obs = got
         now = time.monotonic_ns()
         lat = (now - msg.t_mono_ns) / 1e3
-        if cmd.state_seq == k:
+        if cmd.state_seq == k and cmd.t_mono_ns:  # a controller's answer (a hold record has no stamp)
             self.stats.latency_us.append(lat)
             self.window.add(lat)
         if self.cfg.mode == "realtime" and self.plant.pacer is not None and self.plant.pacer.t0 is not None:

@@ -336,7 +336,14 @@ def run_router(cfg: Mapping[str, Any], stop: threading.Event) -> None:
         raise ValueError("run_router needs a router configuration (mode 'router')")
     with zenoh.open(zenoh_config(cfg)):
         _LOG.info("router listening on %s", cfg.get("listen", {}).get("endpoints"))
-        stop.wait()
+        wait_for_stop(stop)
+
+
+def wait_for_stop(stop: threading.Event) -> None:
+    """Block until ``stop`` is set, waking often: a signal Zenoh's threads happened to receive
+    only runs its Python handler (the one that sets ``stop``) once the main thread wakes."""
+    while not stop.wait(0.2):
+        pass
 
 
 def _tls_files(tls_dir: str, name: str) -> TlsFiles:
@@ -818,7 +825,7 @@ def record_text(record: Mapping[str, Any], limit: int = MAX_RECORD_BYTES) -> str
         if len(text.encode()) <= limit:
             return text
         if keep == 0:
-            raise ValueError(f"the outcome record is {len(text.encode())} bytes even without events (> {limit})")
+            raise ValueError(f"the outcome record is {len(text.encode())} bytes without events (> {limit})")
         keep //= 2
         head, tail = (keep + 1) // 2, keep // 2
         rec["events"] = events[:head] + (events[len(events) - tail :] if tail else [])
@@ -830,9 +837,8 @@ def publish_outcome(
 ) -> None:
     """Put how the run ended on ``outcome/<node>`` (``kind`` "outcome" or "error"), for a
     ``bench up`` on another host; reliable and blocking, so closing the session delivers it."""
-    msg = OutcomeMsg(
-        seq=0, t_sim_us=0, t_mono_ns=time.monotonic_ns(), node=node, kind=kind, record_json=record_text(record)
-    )
+    text = record_text(record)
+    msg = OutcomeMsg(seq=0, t_sim_us=0, t_mono_ns=time.monotonic_ns(), node=node, kind=kind, record_json=text)
     session.put(topics.outcome(node), encode(msg), congestion_control=zenoh.CongestionControl.BLOCK)
 
 
