@@ -502,4 +502,3 @@ def test_messages_stay_immutable_and_keyword_only_with_the_fast_constructor() ->
     assert EventMsg(seq=0, t_sim_us=0, t_mono_ns=0, kind="arm", message="").exit_reason == ""
     assert dataclasses.replace(msg, thrust_n=1.0).thrust_n == 1.0 and msg.thrust_n == 17.658
     assert hash(msg) == hash(torque())
-

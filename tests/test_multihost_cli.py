@@ -99,8 +99,10 @@ def test_bench_up_says_when_its_remote_plant_vanishes_mid_run_and_never_reports_
     ep = f"tls/127.0.0.1:{free_port()}"
     link = ["--connect", ep, "--secure", str(secure)]
     scenario = ["hover_smoke", "--set", "duration_s=60"]
-    router = subprocess.Popen([sys.executable, "-m", "bench.cli", "router", "--listen", ep, "--secure", str(secure)],
-                              cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    router = subprocess.Popen(
+        [sys.executable, "-m", "bench.cli", "router", "--listen", ep, "--secure", str(secure)],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
     plant_log = tmp_path / "remote_plant.log"
     with plant_log.open("wb") as log:
         plant = subprocess.Popen(
