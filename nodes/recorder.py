@@ -8,7 +8,7 @@ queues the raw bytes):
   Parquet file ``<out>/<table>/part-NNNNNN.parquet`` every ``flush_s`` (atomically: written to a
   dot-file, then renamed). ``pyarrow.parquet.read_table(<out>/<table>)`` reads the whole table; a
   ``kill -9`` loses only the rows since the last part (<= ``flush_s``), everything before stays
-  readable (:func:`read_table`);
+  readable (:func:`nodes.record_columns.read_table`);
 - joins state, command, observer and reference of each tick into one dashboard row and streams
   the rows in blocks to :class:`dashboards.record.RrdStream` (``<out>/run.rrd``, flushed at least
   every second; with ``--view web`` also to a live web viewer on 127.0.0.1);
@@ -23,41 +23,37 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import enum
 import logging
-import math
 import os
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import zenoh
 
 from bus import (
     EventMsg,
     HealthMsg,
     LatencyWindow,
-    Message,
     NodeState,
     ObserverMsg,
+    OutcomeMsg,
     RateCommandMsg,
     ReferenceMsg,
     RejectCounter,
     StateMsg,
     TorqueCommandMsg,
-    TruthState,
     VehicleTopics,
     decode,
 )
+from bus.batch import BatchDecoder, batch_decoder
 from bus.errors import RejectError
 from dashboards.live import start_live_view
 from dashboards.record import HealthSeries, RrdStream
 from metrics.runlog import Event
+from nodes.record_columns import PartTable, TickJoiner, columns_of, row_of
 from nodes.transport import (
     Counters,
     Heartbeat,
@@ -86,135 +82,12 @@ TABLES: dict[type[Any], str] = {
     ObserverMsg: "observer",
     EventMsg: "event",
     HealthMsg: "health",
+    OutcomeMsg: "outcome",
 }
-_TRUTH_TEMPLATE = TruthState(
-    position_ned_m=(math.nan,) * 3,
-    velocity_ned_m_s=(math.nan,) * 3,
-    euler_rad=(math.nan,) * 3,
-    body_rates_rad_s=(math.nan,) * 3,
-    rotor_speed_rad_s=(math.nan,) * 4,
-    rotor_saturated=False,
-    wind_ned_m_s=(math.nan,) * 3,
-    disturbance_position_m_s2=(math.nan,) * 3,
-    disturbance_attitude_rad_s2=(math.nan,) * 3,
-)
-_SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
-
-
-_FIELD_NAMES: dict[type[Any], tuple[str, ...]] = {}
-
-
 #: Samples the channel holds for the loop thread (a few seconds at 1 kHz; then back-pressure).
 _FIFO_SIZE = 65536
-
-_ROW_BUILDERS: dict[type[Any], Callable[[Any], dict[str, Any]]] = {}
-
-
-def row_of(msg: Any) -> dict[str, Any]:
-    """The Parquet row of a message: vectors split per component (``position_ned_m_x`` ...,
-    ``rotor_speed_rad_s_1`` ...), the truth block as ``truth_*`` columns plus ``has_truth``
-    (NaN columns when absent), enums as ints. One generated function per message class (a
-    single dict display: about 10x cheaper than walking the fields at every message, which was
-    the recorder's largest cost)."""
-    build = _ROW_BUILDERS.get(type(msg))
-    if build is None:
-        build = _ROW_BUILDERS[type(msg)] = _compile_row_builder(msg)
-    return build(msg)
-
-
-def _compile_row_builder(sample: Any) -> Callable[[Any], dict[str, Any]]:
-    items: list[str] = []
-
-    def walk(obj: Any, expr: str, prefix: str) -> None:
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            name, e = prefix + f.name, f"{expr}.{f.name}"
-            if f.name == "truth":
-                items.append(f"'has_truth': {e} is not None")
-                walk(_TRUTH_TEMPLATE, "t", "truth_")
-            elif isinstance(v, tuple):
-                suffixes = _SUFFIX.get(len(v), tuple(str(i) for i in range(len(v))))
-                items.extend(f"'{name}_{sfx}': float({e}[{i}])" for i, sfx in enumerate(suffixes))
-            elif isinstance(v, enum.IntEnum):
-                items.append(f"'{name}': int({e})")
-            else:
-                items.append(f"'{name}': {e}")
-
-    walk(sample, "m", "")
-    truth = (
-        "t = m.truth if m.truth is not None else _TRUTH_TEMPLATE\n    " if hasattr(sample, "truth") else ""
-    )
-    src = f"def build(m):\n    {truth}return {{{', '.join(items)}}}\n"
-    scope: dict[str, Any] = {"_TRUTH_TEMPLATE": _TRUTH_TEMPLATE}
-    exec(compile(src, f"<recorder row of {type(sample).__name__}>", "exec"), scope)  # noqa: S102
-    built: Callable[[Any], dict[str, Any]] = scope["build"]
-    return built
-
-
-def _arrow_type(v: Any) -> pa.DataType:
-    if isinstance(v, bool):
-        return pa.bool_()
-    if isinstance(v, int):
-        return pa.uint64() if v >= 0 else pa.int64()
-    if isinstance(v, float):
-        return pa.float64()
-    return pa.string()
-
-
-class PartTable:
-    """Rows of one message type, written as one Parquet part per flush."""
-
-    def __init__(self, directory: Path) -> None:
-        self.dir = directory
-        self.rows: list[dict[str, Any]] = []
-        self.schema: pa.Schema | None = None
-        self.parts = 0
-        self.rows_written = 0
-
-    def add(self, row: dict[str, Any]) -> None:
-        self.rows.append(row)
-
-    def flush(self) -> None:
-        if not self.rows:
-            return
-        if self.schema is None:
-            first = self.rows[0]
-            fields = []
-            for k, v in first.items():
-                t = _arrow_type(v)
-                if k in (
-                    "seq",
-                    "t_mono_ns",
-                    "tick",
-                    "state_seq",
-                    "ticks",
-                    "missed_deadlines",
-                    "dropped",
-                    "rejected",
-                    "recv_mono_ns",
-                ):
-                    t = pa.uint64()
-                elif k == "t_sim_us":
-                    t = pa.int64()
-                fields.append(pa.field(k, t))
-            self.schema = pa.schema(fields)
-        table = pa.Table.from_pylist(self.rows, schema=self.schema)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        name = f"part-{self.parts:06d}.parquet"
-        tmp = self.dir / f".{name}.tmp"
-        pq.write_table(table, tmp)
-        os.replace(tmp, self.dir / name)
-        self.parts += 1
-        self.rows_written += len(self.rows)
-        self.rows = []
-
-
-def read_table(directory: Path | str) -> pa.Table:
-    """Read every complete part of a recorder table (after a clean stop or a ``kill -9``)."""
-    files = sorted(Path(directory).glob("part-*.parquet"))
-    if not files:
-        raise FileNotFoundError(f"no Parquet parts in {directory}")
-    return pa.concat_tables([pq.read_table(f) for f in files])
+#: Samples taken from the channel per decoding pass (a bound on the pass, not on the rate).
+_DRAIN_BATCH = 4096
 
 
 @dataclasses.dataclass
@@ -252,104 +125,6 @@ class StreamSeq:
             "gap_ranges": [list(g) for g in self.gaps[:10]],
             "duplicates_or_reordered": self.duplicates,
         }
-
-
-_ROW3 = (
-    "position_ned_m velocity_ned_m_s euler_rad body_rates_rad_s meas_position_ned_m meas_euler_rad "
-    "meas_body_rates_rad_s ref_position_ned_m ref_euler_rad euler_sp_rad torque_nm rates_sp_rad_s "
-    "sliding_attitude "
-    "sliding_position disturbance_est_attitude disturbance_est_position velocity_est_ned_m_s wind_ned_m_s "
-    "disturbance_true_position disturbance_true_attitude"
-).split()
-
-
-class TickJoiner:
-    """Join the messages of each tick into dashboard rows (``RrdStream.append_block`` fields)."""
-
-    def __init__(self, lag: int = 50) -> None:
-        self.lag = lag
-        self.pending: dict[int, dict[str, Any]] = {}
-        self.max_k = -1
-        self.emitted_k = -1
-
-    def _row(self, k: int) -> dict[str, Any] | None:
-        if k <= self.emitted_k:
-            return None
-        return self.pending.setdefault(k, {})
-
-    def add(self, msg: Message, wall_s: float | None) -> None:
-        if isinstance(msg, StateMsg):
-            r = self._row(msg.seq)
-            if r is None:
-                return
-            r["t_s"] = msg.t_sim_us / 1e6
-            if wall_s is not None:
-                r["wall_time_s"] = wall_s
-            r["meas_position_ned_m"] = msg.position_ned_m
-            r["meas_euler_rad"] = msg.euler_rad
-            r["meas_body_rates_rad_s"] = msg.body_rates_rad_s
-            tr = msg.truth
-            if tr is not None:
-                r["position_ned_m"] = tr.position_ned_m
-                r["velocity_ned_m_s"] = tr.velocity_ned_m_s
-                r["euler_rad"] = tr.euler_rad
-                r["body_rates_rad_s"] = tr.body_rates_rad_s
-                r["rotor_speed_rad_s"] = tr.rotor_speed_rad_s
-                r["rotor_saturated"] = tr.rotor_saturated
-                r["wind_ned_m_s"] = tr.wind_ned_m_s
-                r["disturbance_true_position"] = tr.disturbance_position_m_s2
-                r["disturbance_true_attitude"] = tr.disturbance_attitude_rad_s2
-            else:
-                r["euler_rad"] = msg.euler_rad
-                r["body_rates_rad_s"] = msg.body_rates_rad_s
-                r["position_ned_m"] = msg.position_ned_m
-            self.max_k = max(self.max_k, msg.seq)
-        elif isinstance(msg, TorqueCommandMsg):
-            r = self._row(msg.state_seq)
-            if r is not None:
-                r["thrust_n"] = msg.thrust_n
-                r["torque_nm"] = msg.torque_nm
-        elif isinstance(msg, RateCommandMsg):
-            r = self._row(msg.state_seq)
-            if r is not None:
-                r["rates_sp_rad_s"] = msg.rates_sp_rad_s
-        elif isinstance(msg, ObserverMsg):
-            r = self._row(msg.tick)
-            if r is not None:
-                r["euler_sp_rad"] = msg.euler_sp_rad
-                r["sliding_attitude"] = msg.sliding_attitude_rad_s
-                r["sliding_position"] = msg.sliding_position_m_s
-                r["disturbance_est_attitude"] = msg.disturbance_est_attitude_rad_s2
-                r["disturbance_est_position"] = msg.disturbance_est_position_m_s2
-                r["velocity_est_ned_m_s"] = msg.velocity_est_ned_m_s
-        elif isinstance(msg, ReferenceMsg):
-            r = self._row(msg.tick)
-            if r is not None:
-                r["ref_position_ned_m"] = msg.position_ned_m
-                r["ref_euler_rad"] = msg.euler_rad
-
-    def take(self, final: bool = False) -> dict[str, np.ndarray] | None:
-        """Rows old enough to be complete (all on ``final``) as a block, in tick order."""
-        limit = self.max_k if final else self.max_k - self.lag
-        ks = sorted(k for k in self.pending if k <= limit)
-        rows = [self.pending.pop(k) for k in ks]
-        rows = [r for r in rows if "t_s" in r]  # a tick whose state was lost has no time stamp
-        if ks:
-            self.emitted_k = max(self.emitted_k, ks[-1])
-        if not rows:
-            return None
-        block: dict[str, np.ndarray] = {"t_s": np.array([r["t_s"] for r in rows])}
-        if any("wall_time_s" in r for r in rows):
-            block["wall_time_s"] = np.array([r.get("wall_time_s", math.nan) for r in rows])
-        for name in _ROW3:
-            if any(name in r for r in rows):
-                block[name] = np.array([r.get(name, (math.nan,) * 3) for r in rows], dtype=np.float64)
-        if any("thrust_n" in r for r in rows):
-            block["thrust_n"] = np.array([r.get("thrust_n", math.nan) for r in rows])
-        if any("rotor_speed_rad_s" in r for r in rows):
-            block["rotor_speed_rad_s"] = np.array([r.get("rotor_speed_rad_s", (math.nan,) * 4) for r in rows])
-            block["rotor_saturated"] = np.array([bool(r.get("rotor_saturated", False)) for r in rows])
-        return block
 
 
 class Recorder:
@@ -428,7 +203,24 @@ class Recorder:
 
         return RrdStream(path, **kw)
 
+    def _part(self, table: str) -> PartTable:
+        part = self.tables.get(table)
+        if part is None:
+            part = self.tables[table] = PartTable(self.out / table)
+        return part
+
+    def _seqs(self, sub: str, table: str) -> StreamSeq:
+        key = f"{sub}:{table}"
+        seqs = self.streams.get(key)
+        if seqs is None:
+            seqs = self.streams[key] = StreamSeq()
+        return seqs
+
+    def _sub_key(self, key: str) -> str:
+        return key[len(self._prefix) :] if key.startswith(self._prefix) else key
+
     def _handle(self, key: str, data: bytes, recv_ns: int) -> None:
+        """One message of a layout with strings (events, heartbeats, outcome) or a refused one."""
         try:
             msg = decode(data)
         except RejectError as exc:
@@ -438,23 +230,17 @@ class Recorder:
         if table is None:
             self.rejects.reject("wrong_message", detail=f"{key}: {type(msg).__name__}")
             return
-        sub = key[len(self._prefix) :] if key.startswith(self._prefix) else key
+        dec = batch_decoder(data)
+        if dec is not None:  # a per-tick message: the block path, as one record
+            self._handle_block(key, dec, [data], [recv_ns])
+            return
+        sub = self._sub_key(key)
         self.counters.ticks += 1
-        stream_key = f"{sub}:{table}"
-        seqs = self.streams.get(stream_key)
-        if seqs is None:
-            seqs = self.streams[stream_key] = StreamSeq()
-        seqs.see(msg.seq)
+        self._seqs(sub, table).see(msg.seq)
         row = row_of(msg)
         row["key"] = sub
         row["recv_mono_ns"] = recv_ns
-        part = self.tables.get(table)
-        if part is None:
-            part = self.tables[table] = PartTable(self.out / table)
-        part.add(row)
-        wall = None
-        if self.wall_time:
-            wall = time.time() - (time.monotonic_ns() - msg.t_mono_ns) / 1e9
+        self._part(table).add(row)
         if isinstance(msg, EventMsg):
             self.events_seen += 1
             if msg.kind == "exit" and sub == self._plant_events:
@@ -476,19 +262,74 @@ class Recorder:
                         np.array([msg.missed_deadlines > prev]),
                     )
                 )
+
+    def _handle_block(self, key: str, dec: BatchDecoder, payloads: list[bytes], recv_ns: list[int]) -> None:
+        """Per-tick messages of one key and layout, decoded column-wise (``bus.batch``); each one
+        refused goes through :meth:`_handle`, which counts the codec's precise reason."""
+        rec, ok = dec.decode(payloads)
+        if not ok.all():
+            for i in np.flatnonzero(~ok).tolist():
+                try:
+                    decode(payloads[i])
+                except RejectError as exc:
+                    self.rejects.reject(exc, detail=key)
+                else:  # never (tests/test_bus_batch.py): decode is the judge, keep the record
+                    ok[i] = True
+            rec = rec[ok]
+            recv = np.asarray(recv_ns, dtype=np.uint64)[ok]
         else:
-            self.joiner.add(msg, wall)
+            recv = np.asarray(recv_ns, dtype=np.uint64)
+        n = int(rec.shape[0])
+        if n == 0:
+            return
+        table = TABLES[dec.cls]
+        sub = self._sub_key(key)
+        self.counters.ticks += n
+        see = self._seqs(sub, table).see
+        for seq in rec["seq"].tolist():
+            see(seq)
+        cols = columns_of(dec, rec)
+        cols["key"] = np.full(n, sub, dtype=object)
+        cols["recv_mono_ns"] = recv
+        self._part(table).add_columns(cols)
+        if self.stream is not None:
+            wall = None
+            if self.wall_time and dec.cls is StateMsg:
+                now_wall, now_ns = time.time(), time.monotonic_ns()
+                wall = now_wall - (now_ns - rec["t_mono_ns"].astype(np.float64)) / 1e9
+            self.joiner.add_block(dec, rec, wall)
 
     def _drain(self) -> int:
-        """Handle every sample waiting in the channel; return how many were not heartbeats."""
+        """Handle every sample waiting in the channel; return how many were not heartbeats.
+
+        Per-tick messages are grouped by key and layout and decoded a group at a time; the rest
+        (and anything malformed) one by one, in arrival order."""
         n = 0
         health = self._prefix + "health/"
         try_recv = self._sub.try_recv
-        while (sample := try_recv()) is not None:
-            key = str(sample.key_expr)
-            self._handle(key, sample.payload.to_bytes(), time.monotonic_ns())
-            n += not key.startswith(health)
-        return n
+        while True:
+            groups: dict[tuple[str, bytes], tuple[BatchDecoder, list[bytes], list[int]]] = {}
+            taken = 0
+            while taken < _DRAIN_BATCH and (sample := try_recv()) is not None:
+                taken += 1
+                key = str(sample.key_expr)
+                data = sample.payload.to_bytes()
+                recv = time.monotonic_ns()
+                dec = batch_decoder(data)
+                if dec is None:
+                    self._handle(key, data, recv)
+                    n += not key.startswith(health)
+                    continue
+                g = groups.get((key, dec.prefix))
+                if g is None:
+                    g = groups[(key, dec.prefix)] = (dec, [], [])
+                g[1].append(data)
+                g[2].append(recv)
+                n += 1
+            for (key, _), (dec, payloads, recvs) in groups.items():
+                self._handle_block(key, dec, payloads, recvs)
+            if taken < _DRAIN_BATCH:
+                return n
 
     def _flush(self, final: bool = False) -> None:
         if self.stream is not None:

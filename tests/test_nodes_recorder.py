@@ -19,6 +19,7 @@ from bus import EventMsg, ObserverMsg, StateMsg, TorqueCommandMsg, TruthState, V
 from bus.errors import BusError
 from dashboards.readback import open_recording
 from nodes import recorder
+from nodes.record_columns import read_table
 from nodes.transport import request, session_config
 from scenarios.model import load_scenario
 
@@ -153,7 +154,7 @@ def test_recorder_files_hold_every_sequence_number_of_a_short_run(tmp_path: Path
         th.join(60)
     summary = out["summary"]
     for table in ("state", "torque_command", "observer"):
-        seqs = recorder.read_table(tmp_path / table).column("seq").to_numpy()
+        seqs = read_table(tmp_path / table).column("seq").to_numpy()
         np.testing.assert_array_equal(np.sort(seqs), np.arange(n))
     assert summary["total_gaps"] == 0 and summary["rejected"] == 0
     assert (
@@ -216,7 +217,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, f
     finally:
         if proc.poll() is None:
             proc.kill()
-    seqs = np.sort(recorder.read_table(tmp_path / "state").column("seq").to_numpy())
+    seqs = np.sort(read_table(tmp_path / "state").column("seq").to_numpy())
     assert seqs.size > 0
     np.testing.assert_array_equal(seqs, np.arange(seqs.size))  # a contiguous prefix from 0
     with open_recording(tmp_path / "run.rrd") as (stream, extent):
@@ -231,7 +232,7 @@ def test_a_row_splits_vectors_and_always_has_the_truth_columns() -> None:
 
     from test_bus_codec import state, torque, truth
 
-    from nodes.recorder import row_of
+    from nodes.record_columns import row_of
 
     plain, with_truth = state(), dataclasses.replace(state(), truth=truth())
     a, b = row_of(plain), row_of(with_truth)
@@ -244,3 +245,80 @@ def test_a_row_splits_vectors_and_always_has_the_truth_columns() -> None:
     r = row_of(c)
     assert r["state_t_mono_ns"] == c.state_t_mono_ns and r["torque_nm_z"] == c.torque_nm[2]
     assert r["armed"] is True and "torque_nm" not in r
+
+
+def test_a_block_of_records_gives_the_columns_and_the_schema_of_its_rows(tmp_path: Path) -> None:
+    from test_bus_codec import one_of_each
+
+    from bus.batch import batch_decoder
+    from bus.codec import decode
+    from nodes.record_columns import PartTable, columns_of, row_of
+
+    for msg in one_of_each():
+        data = encode(msg)
+        dec = batch_decoder(data)
+        if dec is None:
+            continue
+        rec, ok = dec.decode([data, data])
+        assert ok.all()
+        cols, row = columns_of(dec, rec), row_of(decode(data))
+        assert list(cols) == list(row), type(msg).__name__  # the same columns, in the same order
+        for name, v in row.items():
+            got = cols[name][1].item()
+            assert got == v or (v != v and got != got), (type(msg).__name__, name, got, v)
+            assert type(got) is type(v), (name, type(got), type(v))
+        # one table written from rows and one from a block: the same Parquet schema and values
+        where = tmp_path / dec.prefix.hex()
+        by_rows, by_block = PartTable(where / "rows"), PartTable(where / "block")
+        for r in (dict(row, key="state", recv_mono_ns=7),) * 2:
+            by_rows.add(r)
+        by_block.add_columns(
+            dict(cols, key=np.array(["state"] * 2, dtype=object), recv_mono_ns=np.array([7, 7], np.uint64))
+        )
+        by_rows.flush()
+        by_block.flush()
+        a, b = read_table(by_rows.dir), read_table(by_block.dir)
+        assert a.schema == b.schema and a.to_pylist() == b.to_pylist() or _nan_equal(a, b)
+
+
+def _nan_equal(a: object, b: object) -> bool:
+    import pyarrow as pa
+
+    assert isinstance(a, pa.Table) and isinstance(b, pa.Table)
+    return a.schema == b.schema and all(
+        np.array_equal(x.to_numpy(), y.to_numpy(), equal_nan=x.type == pa.float64())
+        for x, y in zip(a.columns, b.columns, strict=True)
+    )
+
+
+def test_the_tick_joiner_joins_by_tick_drops_what_is_late_and_ticks_whose_state_was_lost() -> None:
+    import dataclasses
+
+    from test_bus_codec import state, torque, truth
+
+    from bus.batch import batch_decoder
+    from nodes.record_columns import TickJoiner
+
+    def block(msgs: list[object]) -> tuple[object, np.ndarray]:
+        data = [encode(m) for m in msgs]  # type: ignore[arg-type]
+        dec = batch_decoder(data[0])
+        assert dec is not None
+        rec, ok = dec.decode(data)
+        assert ok.all()
+        return dec, rec
+
+    j = TickJoiner(lag=2)
+    states = [dataclasses.replace(state(truth=truth()), seq=k, t_sim_us=k * 2000) for k in range(6) if k != 3]
+    cmds = [dataclasses.replace(torque(), state_seq=k, thrust_n=float(k)) for k in range(6)]
+    j.add_block(*block(cmds[:2]))  # type: ignore[arg-type]
+    j.add_block(*block(states))  # type: ignore[arg-type]
+    j.add_block(*block([dataclasses.replace(cmds[1], thrust_n=11.0)]))  # type: ignore[arg-type]  # a re-send wins
+    out = j.take()  # max tick 5, lag 2: ticks <= 3 are complete; tick 3 has no state
+    assert out is not None
+    assert out["t_s"].tolist() == [0.0, 0.002, 0.004]
+    assert out["thrust_n"].tolist()[:2] == [0.0, 11.0] and np.isnan(out["thrust_n"][2])
+    assert out["euler_rad"].shape == (3, 3) and out["rotor_saturated"].dtype == np.bool_
+    j.add_block(*block(cmds[2:]))  # type: ignore[arg-type]  # tick 2's command came too late: dropped
+    rest = j.take(final=True)
+    assert rest is not None and rest["t_s"].tolist() == [0.008, 0.010]
+    assert rest["thrust_n"].tolist() == [4.0, 5.0]
