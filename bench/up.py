@@ -295,6 +295,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         plant_argv += ["--watchdog-s", str(args.watchdog_s)]
     if args.max_state_age_s is not None:
         plant_argv += ["--max-state-age-s", str(args.max_state_age_s)]
+    if args.hold_s is not None:
+        plant_argv += ["--hold-s", str(args.hold_s)]
     emulator_argv: list[str] | None = None
     if hardware:
         url = args.mavlink

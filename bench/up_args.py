@@ -73,6 +73,12 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
         help="[s] realtime: fly a command only while the state it answers is at most this old "
         "(default: one control period; docs/safety.md)",
     )
+    p.add_argument(
+        "--hold-s",
+        type=positive_seconds,
+        help="[s] realtime: hold the last fresh command this long, then the plant's level hold until a "
+        "fresh one (default: 5 control periods; docs/safety.md)",
+    )
     p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
     p.add_argument(
         "--ready-timeout-s", type=positive_seconds, default=90.0, help="[s] wait for every node's ready reply"

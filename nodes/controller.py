@@ -69,6 +69,24 @@ _LOG = logging.getLogger("nodes.controller")
 _STATE_WINDOW_S = 1.0
 
 
+class StateLag:
+    """How long a state waited before the law could take it, on any pair of clocks.
+
+    ``lag = (now - stamp) - min(now - stamp)``: the minimum over the run is the link's floor
+    plus the offset between the plant's clock and this one, so the difference is the time the
+    state spent queued behind others (a loaded or stalled controller), even across hosts.
+    """
+
+    def __init__(self) -> None:
+        self._floor: int | None = None
+
+    def lag_ns(self, stamp_ns: int, now_ns: int) -> int:
+        d = now_ns - stamp_ns
+        if self._floor is None or d < self._floor:
+            self._floor = d
+        return d - self._floor
+
+
 class CapabilityMismatch(RuntimeError):
     """The plant declares a capability other than the one the scenario's loops need."""
 
@@ -121,8 +139,14 @@ class ControllerNode:
         controller: str,
         node: str,
         plant: str = "plant",
+        realtime: bool = False,
     ) -> None:
         self.side = LawControllerSide(scenario, controller)
+        # real time: a state that queued longer than one period is stale at the plant whatever
+        # the law answers (its max_state_age_s), and answering it delays the current one: skip
+        self._skip_after_ns = int(1e9 / scenario.rates.controller_hz) if realtime else None
+        self._lag = StateLag()
+        self.skipped = 0
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
         self.control = NodeControl(
@@ -189,6 +213,11 @@ class ControllerNode:
             except RejectError as exc:  # older than the last taken, or far ahead: a window never poisoned
                 self.rejects.reject(exc)
                 return
+            if self._skip_after_ns is not None:
+                if self._lag.lag_ns(msg.t_mono_ns, time.monotonic_ns()) > self._skip_after_ns:
+                    self.skipped += 1  # superseded unread: a drop, as the heartbeat counts it
+                    self.counters.dropped += 1
+                    return
             t = float(self.side.t_ticks[k])
             self.t_now = t
             cmd = self.side.step(k, plant_measurement(msg))
@@ -262,6 +291,7 @@ def main(
     plant: str = "plant",
     ready_timeout_s: float = 60.0,
     run_timeout_s: float | None = None,
+    realtime: bool = False,
 ) -> int:
     """Serve ``scenario`` with ``controller`` until the run's exit event, STOP or KILL.
 
@@ -279,6 +309,10 @@ def main(
         [s] How long to wait for the plant's ready reply.
     run_timeout_s : float, optional
         [s] Give up after this long (None: the scenario's duration x 20 + 60 s).
+    realtime : bool
+        The plant runs in real time: states that queued here longer than one control period
+        are skipped (counted as dropped), so a controller that fell behind answers the current
+        state next instead of working through a backlog the plant would refuse as stale.
 
     Returns
     -------
@@ -289,7 +323,7 @@ def main(
     warm_up(scenario, name)
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
-        cn = ControllerNode(session, topics, scenario, name, node, plant)
+        cn = ControllerNode(session, topics, scenario, name, node, plant, realtime=realtime)
         try:
             try:
                 cap = plant_capability(session, topics, plant, ready_timeout_s)
@@ -350,6 +384,7 @@ def _cli(argv: list[str] | None) -> int:
         vehicle=args.vehicle,
         node=args.node,
         plant=args.plant,
+        realtime=args.mode == "realtime",
     )
 
 

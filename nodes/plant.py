@@ -135,6 +135,13 @@ class PlantNodeConfig:
         (``--rt``, default); the library default is off, so a test process calling
         :func:`main` keeps its own scheduling. Off on hardware targets: their adapter threads
         (MAVSDK, pymavlink) must never wait behind the loop.
+    hold_s : float or None
+        [s, wall] Realtime: how long the last fresh command is held over late or stale ticks
+        (a zero-order hold) before the plant flies its own level hold (the watchdog's failsafe
+        law, hover thrust) until a fresh command comes; the watchdog still ends the run after
+        ``watchdog`` without one. None: 5 control periods (engineering choice: a held torque is
+        open loop; held for 0.3 s by a controller behind a loaded CPU it tilted the vehicle past
+        90 deg, while a few periods of hold cover a jittery link).
     peer_ready_s : float
         [s, wall] How long to wait for them. Engineering choice 90 s, as ``bench up
         --ready-timeout-s``: a peer loading its JIT cache on a loaded machine takes tens of seconds.
@@ -150,13 +157,15 @@ class PlantNodeConfig:
     peer_ready_s: float = 90.0
     truth: bool = True
     max_state_age_s: float | None = None
+    hold_s: float | None = None
     rt: bool = False
 
     def __post_init__(self) -> None:
         # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
-        for name in ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s"):
+        timeouts = ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s", "hold_s")
+        for name in timeouts:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"PlantNodeConfig.{name}={v!r} must be a finite number > 0")
@@ -182,6 +191,8 @@ class LoopStats:
     missed_deadlines: int = 0
     resent_states: int = 0
     duplicate_commands: int = 0
+    level_hold_ticks: int = 0  # realtime ticks flown on the plant's level hold (hold_s expired)
+    level_holds: int = 0  # how many times that began
     watchdog_tick: int | None = None
     last_command_tick: int | None = None
     lost_peers: dict[str, float] = field(default_factory=dict)  # node -> run time [s] it was gone
@@ -202,6 +213,8 @@ class LoopStats:
             "rejected_by_reason": dict(rejects.counts),
             "resent_states": self.resent_states,
             "duplicate_commands": self.duplicate_commands,
+            "level_hold_ticks": self.level_hold_ticks,
+            "level_holds": self.level_holds,
             "watchdog_tick": self.watchdog_tick,
             "last_command_tick": self.last_command_tick,
             "lost_peers": dict(self.lost_peers),
@@ -259,6 +272,9 @@ class RemoteControllerSide:
         self.rejects = RejectCounter("plant")
         self.states = StateWindow()
         self.max_state_age_s = cfg.max_state_age_s if cfg.max_state_age_s is not None else dt
+        self.hold_s = cfg.hold_s if cfg.hold_s is not None else 5 * dt
+        self._level_holding = False
+        self._level_event_t = -math.inf
         self.stats = LoopStats()
         self.counters = Counters()
         self.window = LatencyWindow(1000)
@@ -429,6 +445,10 @@ class RemoteControllerSide:
             if hook is not None:  # hardware: the target's own failsafe (rig motors cut, vehicle HOLD)
                 hook(t, f"watchdog at tick {k}")
             return self._failsafe(t, pm)
+        if self.cfg.mode == "realtime" and self._hold_expired(t, pm):
+            return failsafe_command(
+                pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=False
+            )
         cmd, obs = got
         now = time.monotonic_ns()
         lat = (now - msg.t_mono_ns) / 1e3
@@ -540,6 +560,27 @@ class RemoteControllerSide:
             return self._applied if self._applied is not None else self._hold(k)
 
     _start_ns = 0
+
+    def _hold_expired(self, t: float, pm: PlantMeasurement) -> bool:
+        """Realtime: no fresh command for ``hold_s``: fly the level hold this tick (True)."""
+        since_ns = self._last_fresh_ns or self._start_ns
+        if (time.monotonic_ns() - since_ns) / 1e9 <= self.hold_s:
+            self._level_holding = False
+            return False
+        self.stats.level_hold_ticks += 1
+        if not self._level_holding:
+            self._level_holding = True
+            self.stats.level_holds += 1
+            self._yaw_hold = float(np.nan_to_num(pm.measurement.euler_rad[0, 2]))
+            if t - self._level_event_t >= 1.0:  # one event a second at most: a flapping link
+                self._level_event_t = t
+                self._event(
+                    t,
+                    "level_hold",
+                    f"no fresh command for {self.hold_s:.3f} s: the plant holds the vehicle level "
+                    f"until one comes ({self.stats.level_holds} time(s) so far)",
+                )
+        return True
 
     def _hold(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None]:
         """Before the first command in realtime: a disarmed record (motors idle would drop the
@@ -852,6 +893,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
         "(default: one control period)",
     )
     p.add_argument(
+        "--hold-s",
+        type=positive_seconds,
+        help="[s] realtime: hold the last fresh command this long, then the plant's level hold until a "
+        "fresh one (default: 5 control periods)",
+    )
+    p.add_argument(
         "--peers", default="controller", help="comma-separated nodes to await before the first tick"
     )
     p.add_argument("--out", help="directory for plant_outcome.json")
@@ -901,6 +948,7 @@ def _cli(argv: list[str] | None) -> int:
         watchdog_s=watchdog_s,
         failsafe_grace_s=args.failsafe_grace_s,
         max_state_age_s=args.max_state_age_s,
+        hold_s=args.hold_s,
         peers=tuple(p for p in args.peers.split(",") if p),
         truth=not args.no_truth and hardware is None,
         rt=args.rt,

@@ -204,3 +204,19 @@ def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_p
     assert obj["exit_reason"] == "watchdog", (obj, err)
     log = (tmp_path / "logs" / "controller.log").read_text()
     assert "Traceback" not in log, log[-3000:]
+
+
+@pytest.mark.slow
+def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies_on_from_the_current_state(
+    tmp_path: Path,
+) -> None:
+    # A 0.3 s stall under a 2 s watchdog: holding its last torque that long tilted the vehicle
+    # past the envelope (a CI flake), and on resuming it answered a backlog of stale states.
+    up = ["--set", "duration_s=5", "--no-recorder", "--watchdog-s", "2"]
+    rc, obj, err = _up_and_signal(tmp_path, up, "controller", [(signal.SIGSTOP, 0.3), (signal.SIGCONT, 0.0)])
+    assert rc == 0 and obj["exit_reason"] == "completed", (obj, err)
+    loop = obj["loop"]
+    assert loop["level_holds"] >= 1 and loop["level_hold_ticks"] >= 100  # most of the 150 stalled ticks
+    assert loop["dropped"] > 0  # the backlog queued during the stall was skipped, not answered
+    events = json.loads((tmp_path / "plant_outcome.json").read_text())["events"]
+    assert any(e["kind"] == "level_hold" for e in events)
