@@ -18,23 +18,32 @@ Prints one JSON line per rate: ``rate_hz``, ``latency_p50_us``, ``latency_p99_us
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the namespace helper the tests use too
+from netns import Pair, veth_pair  # noqa: E402
 
 
-def pingpong_p50(n: int) -> float | None:
+def pingpong_p50(n: int, pair: Pair | None = None) -> float | None:
+    """The raw Zenoh ping-pong floor: on loopback, or from namespace a to b over the veth."""
+    where: list[str] = []
+    if pair is not None:
+        where = [*pair.exec_in(pair.a)]
+    extra = [] if pair is None else ["--host", pair.ip_a, "--pong-prefix", " ".join(pair.exec_in(pair.b))]
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "pingpong.py"), "-n", str(n)],
+        [*where, sys.executable, str(ROOT / "benchmarks" / "pingpong.py"), "-n", str(n), *extra],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -53,18 +62,24 @@ def _kind(p: psutil.Process) -> str | None:
         cmd = " ".join(p.cmdline())
     except psutil.Error:
         return None
-    for mod, kind in (
-        ("nodes.plant", "plant"),
-        ("nodes.controller", "controller"),
-        ("nodes.recorder", "recorder"),
-    ):
-        if mod in cmd:
+    for kind in ("plant", "controller", "recorder"):
+        if f"nodes.{kind}" in cmd or f"bench.cli node {kind}" in cmd:
             return kind
     return None
 
 
-def run_rate(rate: int, duration: float, view: bool, out: Path) -> dict[str, Any]:
+def run_rate(
+    rate: int,
+    duration: float,
+    view: bool,
+    out: Path,
+    where: list[str] | None = None,
+    extra: list[str] | None = None,
+) -> dict[str, Any]:
+    """``bench up hover_smoke --realtime`` at ``rate``, under the command prefix ``where`` with
+    ``extra`` flags; CPU of every plant, controller and recorder process this benchmark started."""
     argv = [
+        *(where or []),
         sys.executable,
         "-m",
         "bench.up",
@@ -85,8 +100,9 @@ def run_rate(rate: int, duration: float, view: bool, out: Path) -> dict[str, Any
     ]
     if view:
         argv += ["--view", "web"]
+    argv += extra or []
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    parent = psutil.Process(proc.pid)
+    parent = psutil.Process()  # this one: the remote controller of --netns is ours, not bench up's
     cpu: dict[str, list[float]] = {"plant": [], "controller": [], "recorder": []}
     seen: dict[int, psutil.Process] = {}
     while proc.poll() is None:
@@ -150,6 +166,42 @@ def lockstep_session() -> dict[str, Any]:
     return out
 
 
+@contextlib.contextmanager
+def across_namespaces(rate: int, tmp: Path) -> Iterator[tuple[Pair, list[str], list[str]]]:
+    """Router, plant and recorder in namespace a, the controller in b, over mutual TLS (the
+    test's topology): yields the pair, the prefix and the extra flags of ``bench up``."""
+    bench = [sys.executable, "-m", "bench.cli"]
+    with veth_pair() as pair:
+        secure = tmp / "secure"
+        subprocess.run([*bench, "secure", "init", str(secure), "--san", f"IP:{pair.ip_a}"], check=True,
+                       capture_output=True, cwd=ROOT)  # fmt: skip
+        ep = f"tls/{pair.ip_a}:7447"
+        router = subprocess.Popen(
+            [*pair.exec_in(pair.a), *bench, "router", "--listen", ep, "--secure", str(secure)],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        ctl = subprocess.Popen(
+            [*pair.exec_in(pair.b), *bench, "node", "controller", "--connect", ep, "--secure", str(secure),
+             "--mode", "realtime", "--scenario", "hover_smoke", "--set", f"rates.controller_hz={rate}",
+             "--set", f"rates.physics_hz={max(1000, rate)}", "--set", f"duration_s={_DURATION[0]}"],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            time.sleep(1.0)
+            flags = ["--connect", ep, "--secure", str(secure), "--remote", "controller"]
+            yield pair, pair.exec_in(pair.a), flags
+        finally:
+            for p in (ctl, router):
+                p.terminate()
+                try:
+                    p.wait(15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+_DURATION = [20.0]  # the run length the remote controller must load (same scenario digest)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="500,1000", help="comma-separated control rates [Hz]")
@@ -159,14 +211,24 @@ def main() -> int:
     ap.add_argument(
         "--lockstep", action="store_true", help="also time the default lockstep session (80 s at 500 Hz)"
     )
+    ap.add_argument(
+        "--netns", action="store_true",
+        help="root: plant + recorder in one network namespace, the controller in another (mutual TLS, veth)",
+    )  # fmt: skip
     args = ap.parse_args()
+    _DURATION[0] = args.duration
     lines = []
     if args.lockstep:
         lines.append(lockstep_session())
     for rate in (int(r) for r in args.rates.split(",")):
-        raw = pingpong_p50(args.pingpong_n)
         with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
-            r = run_rate(rate, args.duration, args.view, Path(tmp))
+            if args.netns:
+                with across_namespaces(rate, Path(tmp)) as (pair, where, extra):
+                    raw = pingpong_p50(args.pingpong_n, pair)
+                    r = run_rate(rate, args.duration, args.view, Path(tmp) / "run", where, extra)
+            else:
+                raw = pingpong_p50(args.pingpong_n)
+                r = run_rate(rate, args.duration, args.view, Path(tmp))
         loop = r["loop"]
         line = {
             "rate_hz": rate,
@@ -183,6 +245,7 @@ def main() -> int:
             "duration_s": args.duration,
             "view": args.view,
             "exit_reason": r["exit_reason"],
+            "netns": args.netns,
             "cpu_percent_median": r["cpu_percent_median"],
         }
         print(

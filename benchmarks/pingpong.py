@@ -62,21 +62,39 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def pong(port: int) -> None:
-    """Child process: connect to the pinger and echo every ping until stdin closes."""
-    with open_session(peer_config(None, [port], gossip=False)) as session:
+def _raw_peer(listen: list[str], connect: list[str]) -> dict[str, Any]:
+    """A bare peer config for a non-loopback link (the floor, in clear text: a benchmark inside
+    network namespaces of our own; the bench itself never builds this, see bus.config)."""
+    return {
+        "mode": "peer",
+        "listen": {"endpoints": listen},
+        "connect": {"endpoints": connect},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    }
+
+
+def pong(target: str) -> None:
+    """Child process: connect to the pinger (a port on loopback, or an endpoint) and echo every
+    ping until stdin closes."""
+    cfg = peer_config(None, [int(target)], gossip=False) if target.isdigit() else _raw_peer([], [target])
+    with open_session(cfg) as session:
         pub = session.declare_publisher(PONG_KEY, express=True)
         session.declare_subscriber(PING_KEY, lambda sample: pub.put(sample.payload))
         print("ready", flush=True)
         sys.stdin.read()  # parent closes stdin when done
 
 
-def ping(n: int, warmup: int, payload_bytes: int) -> list[float]:
-    """Parent: run ``warmup + n`` round trips; return the last ``n`` round-trip times [us]."""
+def ping(n: int, warmup: int, payload_bytes: int, host: str | None = None, prefix: str = "") -> list[float]:
+    """Parent: run ``warmup + n`` round trips; return the last ``n`` round-trip times [us].
+
+    ``host``: listen on that address instead of loopback (the pong connects to it); ``prefix``:
+    a command the pong runs under (e.g. ``ip netns exec B``)."""
     port = _free_port()
-    with open_session(peer_config(port, gossip=False)) as session:
+    cfg = peer_config(port, gossip=False) if host is None else _raw_peer([f"tcp/{host}:{port}"], [])
+    target = str(port) if host is None else f"tcp/{host}:{port}"
+    with open_session(cfg) as session:
         child = subprocess.Popen(
-            [sys.executable, __file__, "--pong", str(port)],
+            [*prefix.split(), sys.executable, __file__, "--pong", target],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -221,12 +239,14 @@ def main() -> int:
     parser.add_argument("-n", type=int, default=5000, help="measured round trips")
     parser.add_argument("--warmup", type=int, default=500, help="discarded round trips")
     parser.add_argument("--payload", type=int, default=encoded_size(StateMsg), help="payload bytes")
-    parser.add_argument("--pong", type=int, metavar="PORT", help=argparse.SUPPRESS)
+    parser.add_argument("--pong", metavar="PORT|ENDPOINT", help=argparse.SUPPRESS)
+    parser.add_argument("--host", help="listen on this address, not loopback (across namespaces)")
+    parser.add_argument("--pong-prefix", default="", help="the pong's command prefix: 'ip netns exec B'")
     args = parser.parse_args()
     if args.pong is not None:
         pong(args.pong)
         return 0
-    rtts = sorted(ping(args.n, args.warmup, args.payload))
+    rtts = sorted(ping(args.n, args.warmup, args.payload, args.host, args.pong_prefix))
     p50 = statistics.median(rtts)
     p99 = rtts[min(len(rtts) - 1, math.ceil(0.99 * len(rtts)) - 1)]
     codec = codec_times()
