@@ -55,10 +55,12 @@ from bus.messages import (
 from bus.rejects import RejectCounter
 from bus.topics import VehicleTopics, validate_name
 from bus.validate import (
+    Answer,
     CommandLimits,
     SequenceWindow,
     StateWindow,
     admit,
+    admit_answer,
     admit_command,
     validate_command,
 )
@@ -110,6 +112,8 @@ __all__ = [
     "VersionError",
     "WrongMessageError",
     "admit",
+    "Answer",
+    "admit_answer",
     "admit_command",
     "decode",
     "decode_as",

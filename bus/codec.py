@@ -825,6 +825,36 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
     return msg
 
 
+def split_frames(data: bytes | bytearray | memoryview, max_frames: int) -> list[bytes]:
+    """Cut a payload of complete messages back to back (an answer: command, observer record,
+    reference) into one ``bytes`` per message, by each header's ``body_len``.
+
+    Only the framing is checked here (each frame is then decoded on its own, CRC and all).
+
+    Raises
+    ------
+    SizeError
+        Empty, a frame shorter than header + CRC or running past the end, or more than
+        ``max_frames`` frames.
+    """
+    buf = bytes(data)
+    frames: list[bytes] = []
+    pos, n = 0, len(buf)
+    while pos < n:
+        if len(frames) == max_frames:
+            raise SizeError(f"more than {max_frames} messages in one payload")
+        if n - pos < HEADER_SIZE + TRAILER_SIZE:
+            raise SizeError(f"{n - pos} trailing bytes, shorter than header + CRC")
+        end = pos + HEADER_SIZE + int.from_bytes(buf[pos + 6 : pos + 8], "little") + TRAILER_SIZE
+        if end > n:
+            raise SizeError(f"a message of {end - pos} bytes runs past the payload's end ({n - pos} left)")
+        frames.append(buf[pos:end])
+        pos = end
+    if not frames:
+        raise SizeError("empty payload")
+    return frames
+
+
 def decode_as(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Decode ``data`` and require it to be a ``cls`` (e.g. a plant expecting only commands).
 

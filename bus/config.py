@@ -409,7 +409,7 @@ def bench_acl(
       ``health/<id>``, ``event/<id>`` and ``outcome/<id>``, declare the queryables ``ctl/<id>`` and
       ``ready/<id>`` and reply on them, hold the liveliness token ``alive/<id>``;
     - ``plants``: also put ``state``;
-    - ``controllers``: also put ``cmd``, ``ref`` and ``observer``;
+    - ``controllers``: also put ``cmd`` (the answer: command, observer record, reference);
     - ``operators``: also query ``ctl/*`` (arm, disarm, start, stop, kill) and put
       ``operator/confirm``.
 
@@ -449,7 +449,7 @@ def bench_acl(
         ),
         rule("ready_query", "ingress", ["query"], [f"{b}/ready/*"]),
         rule("state_put", "ingress", ["put"], [f"{b}/state"]),
-        rule("command_put", "ingress", ["put"], [f"{b}/cmd", f"{b}/ref", f"{b}/observer"]),
+        rule("command_put", "ingress", ["put"], [f"{b}/cmd"]),
         rule("control_query", "ingress", ["query"], [f"{b}/ctl/*"]),
         rule("operator_put", "ingress", ["put"], [f"{b}/operator/confirm"]),
     ]

@@ -169,8 +169,9 @@ class RateCommandMsg:
 class ReferenceMsg:
     """The reference the controller tracked at one tick (controller -> recorder/dashboards).
 
-    Topic ``bench/<vehicle>/ref``. Mirrors ``controller.interface.Reference``; all finite
-    (unused parts, e.g. position on the attitude-only rig, are sent as zeros).
+    Sent inside the controller's answer on ``bench/<vehicle>/cmd`` (``bus.admit_answer``).
+    Mirrors ``controller.interface.Reference``; all finite (unused parts, e.g. position on the
+    attitude-only rig, are sent as zeros).
     """
 
     MSG_TYPE: ClassVar[int] = 4
@@ -192,8 +193,9 @@ class ReferenceMsg:
 class ObserverMsg:
     """Controller internals at one tick (controller -> recorder/dashboards); never drives actuators.
 
-    Topic ``bench/<vehicle>/observer``. NaN in any component = the law has no such quantity
-    (e.g. a PID has no sliding variable); infinities are refused.
+    Sent inside the controller's answer on ``bench/<vehicle>/cmd`` (``bus.admit_answer``); the
+    plant takes its set-point for the run log. NaN in any component = the law has no such
+    quantity (e.g. a PID has no sliding variable); infinities are refused.
     """
 
     MSG_TYPE: ClassVar[int] = 5

@@ -3,9 +3,9 @@
 Layout (``<vehicle>`` and ``<node>`` follow :data:`NAME_PATTERN`)::
 
     bench/<vehicle>/state            StateMsg           plant/rig/flight adapter -> all
-    bench/<vehicle>/cmd              Torque/RateCommand controller -> plant
-    bench/<vehicle>/ref              ReferenceMsg       controller -> recorder
-    bench/<vehicle>/observer         ObserverMsg        controller -> recorder
+    bench/<vehicle>/cmd              one answer a tick  controller -> plant, recorder: a Torque- or
+                                                        RateCommandMsg, then the ObserverMsg and the
+                                                        ReferenceMsg of its tick, back to back
     bench/<vehicle>/event            EventMsg           any node -> recorder
     bench/<vehicle>/health/<node>    HealthMsg          each node, heartbeat
     bench/<vehicle>/ctl/<node>       queryable: ControlRequestMsg -> ControlReplyMsg
@@ -33,10 +33,10 @@ NAME_PATTERN = r"[a-z][a-z0-9_-]{0,31}"
 _NAME_RE = re.compile(NAME_PATTERN)
 
 #: Per-vehicle topics without a node part.
-VehicleTopic = Literal["state", "cmd", "ref", "observer"]
+VehicleTopic = Literal["state", "cmd"]
 #: Per-node topics (``bench/<vehicle>/<kind>/<node>``).
 NodeTopic = Literal["health", "ctl", "ready", "alive", "event", "outcome"]
-_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "ref", "observer"})
+_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd"})
 _NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive", "event", "outcome"})
 
 
@@ -76,7 +76,7 @@ def key(vehicle: str, kind: VehicleTopic) -> str:
     ----------
     vehicle : str
         Vehicle name (:func:`validate_name`).
-    kind : {"state", "cmd", "ref", "observer"}
+    kind : {"state", "cmd"}
         Topic kind.
     """
     validate_name(vehicle)
@@ -159,16 +159,6 @@ class VehicleTopics:
     def cmd(self) -> str:
         """``bench/<vehicle>/cmd``."""
         return key(self.vehicle, "cmd")
-
-    @property
-    def ref(self) -> str:
-        """``bench/<vehicle>/ref``."""
-        return key(self.vehicle, "ref")
-
-    @property
-    def observer(self) -> str:
-        """``bench/<vehicle>/observer``."""
-        return key(self.vehicle, "observer")
 
     def event(self, node: str) -> str:
         """``bench/<vehicle>/event/<node>``: the events one node publishes (its own key, so the

@@ -14,9 +14,24 @@ import math
 from dataclasses import dataclass
 from typing import TypeVar
 
-from bus.codec import decode, decode_as
-from bus.errors import CommandRangeError, OutOfWindowError, RejectError, StaleCommandError, WrongMessageError
-from bus.messages import CommandMsg, Message, RateCommandMsg, TorqueCommandMsg, Vec3
+from bus.codec import decode, decode_as, split_frames
+from bus.errors import (
+    CommandRangeError,
+    FieldError,
+    OutOfWindowError,
+    RejectError,
+    StaleCommandError,
+    WrongMessageError,
+)
+from bus.messages import (
+    CommandMsg,
+    Message,
+    ObserverMsg,
+    RateCommandMsg,
+    ReferenceMsg,
+    TorqueCommandMsg,
+    Vec3,
+)
 from bus.rejects import RejectCounter
 
 M = TypeVar("M", bound=Message)
@@ -244,15 +259,33 @@ def admit(data: bytes | bytearray | memoryview, cls: type[M], rejects: RejectCou
         return None
 
 
-def admit_command(
+#: An answer on ``bench/<vehicle>/cmd``: the command, then optionally its observer record and its
+#: reference (the telemetry of the same tick), complete messages back to back.
+MAX_ANSWER_FRAMES = 3
+
+
+@dataclass(frozen=True, slots=True)
+class Answer:
+    """An admitted answer to one state: the command and, when the controller sent it, the
+    observer record of the same tick (set-point and estimates, for the run log)."""
+
+    command: CommandMsg
+    observer: ObserverMsg | None
+
+
+def admit_answer(
     data: bytes | bytearray | memoryview,
     limits: CommandLimits,
     window: StateWindow,
     rejects: RejectCounter,
-) -> CommandMsg | None:
-    """Decode, range-check and freshness-check one command payload; None (counted) if refused.
+) -> Answer | None:
+    """Decode, range-check and freshness-check one answer payload; None (counted) if refused.
 
-    The only path by which a receiving node should turn bytes into actuator inputs.
+    The only path by which a receiving node should turn bytes into actuator inputs. The payload
+    is a command message, optionally followed by the :class:`ObserverMsg` and the
+    :class:`ReferenceMsg` of the same tick (``bus.codec.split_frames``). Every frame must
+    decode and belong to the command's tick, or the whole answer is refused: nothing of a
+    malformed answer is flown.
 
     Parameters
     ----------
@@ -262,17 +295,40 @@ def admit_command(
         The actuator's limits (:func:`validate_command`).
     window : StateWindow
         The plant's window of published states; it records the answered state only when the
-        command is accepted.
+        answer is accepted.
     rejects : RejectCounter
         Where drops are counted.
     """
     try:
-        msg = decode(data)
+        frames = split_frames(data, MAX_ANSWER_FRAMES)
+        msg = decode(frames[0])
         if not isinstance(msg, TorqueCommandMsg | RateCommandMsg):
             raise WrongMessageError(f"{type(msg).__name__} is not a command")
+        observer: ObserverMsg | None = None
+        seen: set[type[Message]] = set()
+        for frame in frames[1:]:
+            t = decode(frame)
+            if not isinstance(t, ObserverMsg | ReferenceMsg) or type(t) in seen:
+                raise WrongMessageError(f"{type(t).__name__} after a command (an observer, a reference)")
+            if t.tick != msg.tick:
+                raise FieldError(f"{type(t).__name__} of tick {t.tick} with the command of tick {msg.tick}")
+            seen.add(type(t))
+            if isinstance(t, ObserverMsg):
+                observer = t
         validate_command(msg, limits)
         window.admit(msg.state_seq, msg.state_t_mono_ns)
     except RejectError as exc:
         rejects.reject(exc)
         return None
-    return msg
+    return Answer(msg, observer)
+
+
+def admit_command(
+    data: bytes | bytearray | memoryview,
+    limits: CommandLimits,
+    window: StateWindow,
+    rejects: RejectCounter,
+) -> CommandMsg | None:
+    """:func:`admit_answer`, the command only."""
+    answer = admit_answer(data, limits, window, rejects)
+    return None if answer is None else answer.command

@@ -2,10 +2,11 @@
 
 It loads the same scenario (file, ``--set`` overrides, seed) as the plant, so it builds the
 same reference, pre-filter and law. For every admitted ``StateMsg`` (tick ``k = seq``) it calls
-``LawControllerSide.step(k, measurement)`` and publishes, in this order, the command
-(``TorqueCommandMsg`` or ``RateCommandMsg``, by the plant's declared capability) with its own
-tick ``k`` and ``state_seq = k``, the ``ObserverMsg`` (sliding variables, disturbance and velocity
-estimates, attitude set-point) and the ``ReferenceMsg``. A re-sent state (same ``seq``) is
+``LawControllerSide.step(k, measurement)`` and publishes one answer on ``bench/<vehicle>/cmd``:
+the command (``TorqueCommandMsg`` or ``RateCommandMsg``, by the plant's declared capability)
+with its own tick ``k`` and ``state_seq = k``, then the ``ObserverMsg`` (sliding variables,
+disturbance and velocity estimates, attitude set-point) and the ``ReferenceMsg`` of the same
+tick, three complete messages back to back (``bus.admit_answer``). A re-sent state (same ``seq``) is
 answered with the same bytes; states older than the last one taken, or more than 1 s of ticks
 ahead of it, are refused (counted) without moving the window (``bus.SequenceWindow``: no
 forged sequence number locks the real stream out; three consecutive ones re-synchronise).
@@ -129,7 +130,7 @@ def plant_capability(session: zenoh.Session, topics: VehicleTopics, plant: str, 
 
 
 class ControllerNode:
-    """State subscriber -> law -> command/observer/reference publishers (see module docstring)."""
+    """State subscriber -> law -> one answer a tick: command + observer record + reference."""
 
     def __init__(
         self,
@@ -159,7 +160,7 @@ class ControllerNode:
         self._lock = threading.Lock()
         # states ahead by more than the plant's watchdog are out of window (re-sync after 3 in a row)
         self._order = SequenceWindow(ahead=max(1, int(scenario.rates.controller_hz * _STATE_WINDOW_S)))
-        self._cached: tuple[bytes, bytes, bytes] | None = None
+        self._cached: bytes | None = None
         self._cached_stamp = -1
         self._seq = 0
         self._faulted = False
@@ -168,12 +169,6 @@ class ControllerNode:
         self.finished = threading.Event()
         self._pub_cmd = session.declare_publisher(
             topics.cmd, express=True, congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self._pub_obs = session.declare_publisher(
-            topics.observer, express=True, congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self._pub_ref = session.declare_publisher(
-            topics.ref, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.heartbeat = Heartbeat(
             session, topics, node, self.control, self.counters, self.window, self.rejects, lambda: self.t_now
@@ -198,10 +193,7 @@ class ControllerNode:
                 return
             k = msg.seq
             if self._order.is_repeat(k) and self._cached is not None and msg.t_mono_ns == self._cached_stamp:
-                for pub, data in zip(
-                    (self._pub_cmd, self._pub_obs, self._pub_ref), self._cached, strict=True
-                ):
-                    pub.put(data)
+                self._pub_cmd.put(self._cached)
                 return
             if k >= self.k_total or abs(msg.t_sim_us - round(float(self.side.t_ticks[k]) * 1e6)) > 1:
                 self.rejects.reject(
@@ -226,36 +218,36 @@ class ControllerNode:
             except EncodeError as exc:
                 self._fault(t, k, exc)
                 return
-            # The command goes out first: the plant's loop waits for it, while the observer and
-            # reference records only feed the recorder (and, in lockstep, the plant's metrics).
-            self._pub_cmd.put(c)
             now_ns = time.monotonic_ns()
             try:
                 o = encode(observer_msg(self._seq, k, t, cmd))
-                r = self.side.reference_at(k)
-                ref = encode(
-                    ReferenceMsg(
-                        seq=self._seq,
-                        t_sim_us=msg.t_sim_us,
-                        t_mono_ns=now_ns,
-                        tick=k,
-                        position_ned_m=_t(r.position_ned_m[0]),
-                        velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
-                        acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
-                        euler_rad=_t(r.euler_rad[0]),
-                        euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
-                        euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
-                    )
-                )
+                ref = self._reference(k, msg.t_sim_us, now_ns)
             except EncodeError as exc:
                 self._fault(t, k, exc)
                 return
-            self._pub_obs.put(o)
-            self._pub_ref.put(ref)
-            self._cached, self._cached_stamp = (c, o, ref), msg.t_mono_ns
+            answer = c + o + ref  # one message a tick each way (bus.admit_answer)
+            self._pub_cmd.put(answer)
+            self._cached, self._cached_stamp = answer, msg.t_mono_ns
             self._seq += 1
             self.counters.ticks += 1
             self.window.add_ns(msg.t_mono_ns, now_ns)
+
+    def _reference(self, k: int, t_sim_us: int, now_ns: int) -> bytes:
+        r = self.side.reference_at(k)
+        return encode(
+            ReferenceMsg(
+                seq=self._seq,
+                t_sim_us=t_sim_us,
+                t_mono_ns=now_ns,
+                tick=k,
+                position_ned_m=_t(r.position_ned_m[0]),
+                velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
+                acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
+                euler_rad=_t(r.euler_rad[0]),
+                euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
+                euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
+            )
+        )
 
     def _fault(self, t: float, k: int, exc: EncodeError) -> None:
         """A non-finite command (or telemetry) never leaves this node: the plant's watchdog takes over."""
@@ -268,7 +260,7 @@ class ControllerNode:
         # publisher being undeclared (pyo3 "Already mutably borrowed" after a SIGSTOP / SIGCONT)
         with self._lock:
             self._closed = True
-        for d in (self._sub_state, self._sub_event, self._pub_cmd, self._pub_obs, self._pub_ref):
+        for d in (self._sub_state, self._sub_event, self._pub_cmd):
             try:
                 undeclare(d)
             except Exception:

@@ -13,7 +13,7 @@ and returns the command the controller node sent back for that tick:
   tick ``k`` is awaited until ``deadline_frac`` of the period, then the latest admitted command
   is held (zero-order hold); late and missing commands are counted.
 
-Every command passes ``bus.admit_command`` (decode, range, tick) in the subscriber callback: no
+Every answer passes ``bus.admit_answer`` (framing, decode, range, tick) in the subscriber callback: no
 payload reaches ``actuate`` otherwise. If no valid command arrives for ``watchdog_s`` (wall), the
 node records a ``watchdog`` event and applies the failsafe: level attitude and hover thrust for
 ``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
@@ -29,7 +29,6 @@ import signal
 import sys
 import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,8 +47,7 @@ from bus import (
     TorqueCommandMsg,
     TruthState,
     VehicleTopics,
-    admit,
-    admit_command,
+    admit_answer,
     decode_as,
     encode,
 )
@@ -232,8 +230,8 @@ class RemoteControllerSide:
     """Stand-in for :class:`sides.sim.LawControllerSide` whose law runs in the controller node.
 
     Has the attributes ``fly`` reads (``t_ticks``, ``ref``, ``attitude_only``, ``events``) and
-    ``step(k, pm) -> Command``. Commands and observer records arrive on Zenoh callbacks,
-    are admitted (``bus.admit_command`` / ``bus.admit``) there and handed over under a lock.
+    ``step(k, pm) -> Command``. Answers (a command with its observer record) arrive on a Zenoh
+    callback, are admitted there (``bus.admit_answer``) and handed over under a lock.
     """
 
     def __init__(
@@ -286,8 +284,7 @@ class RemoteControllerSide:
         self._last_valid_ns = 0
         self._last_fresh_ns = 0
         self._applied: tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None = None
-        self._obs: OrderedDict[int, ObserverMsg] = OrderedDict()
-        self._last_obs: ObserverMsg | None = None
+        self._cmd_obs: ObserverMsg | None = None  # the observer record that came with _cmd
         self._failsafe_since: float | None = None
         self._idle = False
         self._yaw_hold = 0.0
@@ -297,7 +294,6 @@ class RemoteControllerSide:
         )
         self.peer_watch = PeerWatch(session, topics, cfg.peers)
         self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
-        self._sub_obs = session.declare_subscriber(topics.observer, self._on_obs)
         control.on_arm = self.on_arm
 
     # -- callbacks (Zenoh threads) ------------------------------------------------------
@@ -311,25 +307,14 @@ class RemoteControllerSide:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
                 self.stats.duplicate_commands += 1
                 return
-            msg = admit_command(data, self.limits, self.states, self.rejects)
-            if msg is None:
+            answer = admit_answer(data, self.limits, self.states, self.rejects)
+            if answer is None:
                 return
             if not self._cmd_applied:
                 self._dropped += 1
-            self._cmd, self._cmd_applied = msg, False
+            self._cmd, self._cmd_obs, self._cmd_applied = answer.command, answer.observer, False
             self._last_cmd_bytes = data
             self._last_valid_ns = time.monotonic_ns()
-            self._cond.notify_all()
-
-    def _on_obs(self, sample: zenoh.Sample) -> None:
-        msg = admit(sample.payload.to_bytes(), ObserverMsg, self.rejects)
-        if msg is None:
-            return
-        with self._cond:
-            self._obs[msg.tick] = msg
-            self._last_obs = msg
-            while len(self._obs) > 64:
-                self._obs.popitem(last=False)
             self._cond.notify_all()
 
     # -- tick ---------------------------------------------------------------------------
@@ -497,8 +482,7 @@ class RemoteControllerSide:
         assert cmd is not None
         self._cmd_applied = True
         self.stats.last_command_tick = cmd.state_seq
-        obs = self._obs.get(cmd.tick, self._last_obs)
-        return cmd, obs
+        return cmd, self._cmd_obs
 
     def _wait_lockstep(
         self, k: int, data: bytes
@@ -510,7 +494,7 @@ class RemoteControllerSide:
 
         def ready() -> bool:
             c = self._cmd
-            return c is not None and c.state_seq == k and c.tick in self._obs
+            return c is not None and c.state_seq == k
 
         with self._cond:
             while not ready():
@@ -615,7 +599,7 @@ class RemoteControllerSide:
 
     def close(self) -> None:
         self.peer_watch.close()
-        for d in (self._sub_cmd, self._sub_obs, self._pub_state):
+        for d in (self._sub_cmd, self._pub_state):
             try:
                 undeclare(d)
             except Exception:

@@ -49,7 +49,9 @@ from bus import (
     decode,
 )
 from bus.batch import BatchDecoder, batch_decoder
+from bus.codec import split_frames
 from bus.errors import RejectError
+from bus.validate import MAX_ANSWER_FRAMES
 from dashboards.live import start_live_view
 from dashboards.record import HealthSeries, RrdStream
 from metrics.runlog import Event
@@ -165,6 +167,7 @@ class Recorder:
         self.stream: Any = None
         prefix = f"bench/{topics.vehicle}/"
         self._prefix = prefix
+        self._answers = topics.cmd
         if rrd:
             self.stream = self._open_rrd(scenario, controller or scenario.controller, view)
         self.control = NodeControl(
@@ -315,17 +318,24 @@ class Recorder:
                 key = str(sample.key_expr)
                 data = sample.payload.to_bytes()
                 recv = time.monotonic_ns()
-                dec = batch_decoder(data)
-                if dec is None:
-                    self._handle(key, data, recv)
-                    n += not key.startswith(health)
-                    continue
-                g = groups.get((key, dec.prefix))
-                if g is None:
-                    g = groups[(key, dec.prefix)] = (dec, [], [])
-                g[1].append(data)
-                g[2].append(recv)
-                n += 1
+                n += not key.startswith(health)
+                frames = [data]
+                if key == self._answers:  # command + observer record + reference of one tick
+                    try:
+                        frames = split_frames(data, MAX_ANSWER_FRAMES)
+                    except RejectError as exc:
+                        self.rejects.reject(exc, detail=key)
+                        continue
+                for frame in frames:
+                    dec = batch_decoder(frame)
+                    if dec is None:
+                        self._handle(key, frame, recv)
+                        continue
+                    g = groups.get((key, dec.prefix))
+                    if g is None:
+                        g = groups[(key, dec.prefix)] = (dec, [], [])
+                    g[1].append(frame)
+                    g[2].append(recv)
             for (key, _), (dec, payloads, recvs) in groups.items():
                 self._handle_block(key, dec, payloads, recvs)
             if taken < _DRAIN_BATCH:

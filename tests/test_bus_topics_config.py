@@ -30,12 +30,7 @@ TLS = TlsFiles(root_ca_certificate="ca.crt", certificate="router.crt", private_k
 
 def test_vehicle_topics_follow_the_documented_layout() -> None:
     t = VehicleTopics("uav1")
-    assert (t.state, t.cmd, t.ref, t.observer) == (
-        "bench/uav1/state",
-        "bench/uav1/cmd",
-        "bench/uav1/ref",
-        "bench/uav1/observer",
-    )
+    assert (t.state, t.cmd) == ("bench/uav1/state", "bench/uav1/cmd")
     assert t.event("plant") == "bench/uav1/event/plant"  # each node writes its own event key
     assert t.alive("recorder") == "bench/uav1/alive/recorder"
     assert t.every_node("event") == "bench/uav1/event/*"

@@ -7,6 +7,8 @@ import math
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bus import (
     ChecksumError,
@@ -260,3 +262,74 @@ def test_latency_window_reports_percentiles_of_the_last_samples_only() -> None:
     assert w.stats() == st
     w.add_ns(1_000_000, 1_250_000)
     assert w.stats().max_us == 250.0 and w.stats().count == 100  # 101 rolled out, 250 us in
+
+
+def _obs(tick: int) -> Any:
+    from bus import ObserverMsg
+
+    v = (0.0, 0.1, 0.2)
+    return ObserverMsg(
+        seq=0, t_sim_us=0, t_mono_ns=0, tick=tick, sliding_attitude_rad_s=v, sliding_position_m_s=v,
+        disturbance_est_attitude_rad_s2=v, disturbance_est_position_m_s2=v, velocity_est_ned_m_s=v,
+        euler_sp_rad=v,
+    )  # fmt: skip
+
+
+def _ref(tick: int) -> Any:
+    from bus import ReferenceMsg
+
+    z = (0.0, 0.0, 0.0)
+    return ReferenceMsg(
+        seq=0, t_sim_us=0, t_mono_ns=0, tick=tick, position_ned_m=z, velocity_ned_m_s=z,
+        acceleration_ned_m_s2=z, euler_rad=z, euler_rate_rad_s=z, euler_accel_rad_s2=z,
+    )  # fmt: skip
+
+
+def test_an_answer_is_flown_whole_or_not_at_all() -> None:
+    from bus import admit_answer
+
+    rejects = RejectCounter("plant")
+    w = StateWindow()
+    for k in range(20):
+        w.published(k, k)
+
+    def cmd(k: int) -> bytes:
+        return encode(torque(tick=k, state_seq=k, state_t_mono_ns=k))
+
+    ok = admit_answer(cmd(3) + encode(_obs(3)) + encode(_ref(3)), LIMITS, w, rejects)
+    assert ok is not None and ok.command.tick == 3 and ok.observer == _obs(3)
+    bare = admit_answer(cmd(4), LIMITS, w, rejects)  # a command alone is an answer too
+    assert bare is not None and bare.observer is None
+    refused = [
+        cmd(5) + encode(_obs(6)),  # the observer record of another tick
+        cmd(5) + encode(_obs(5)) + encode(_obs(5)),  # twice
+        cmd(5) + encode(_ref(5)) + encode(_obs(5)) + encode(_ref(5)),  # four frames
+        cmd(5) + cmd(5),  # a second command
+        cmd(5) + b"\x00" * 7,  # trailing bytes
+        cmd(5) + encode(_obs(5))[:-1],  # a truncated observer record
+        encode(_obs(5)) + cmd(5),  # telemetry first
+        cmd(5)[:10] + bytes([cmd(5)[10] ^ 1]) + cmd(5)[11:] + encode(_obs(5)),  # a corrupt command
+    ]
+    for data in refused:
+        assert admit_answer(data, LIMITS, w, rejects) is None, data.hex()
+        assert w.last_state_seq == 4  # nothing of a refused answer moves the window
+    assert rejects.total == len(refused)
+    assert admit_answer(cmd(5) + encode(_obs(5)), LIMITS, w, rejects) is not None
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(1, 3), cut=st.integers(1, 400))
+def test_frames_split_back_exactly_and_any_truncation_is_a_size_error(n: int, cut: int) -> None:
+    from bus.codec import split_frames
+    from bus.errors import SizeError
+
+    frames = [encode(torque(tick=1, state_seq=1, state_t_mono_ns=1)), encode(_obs(1)), encode(_ref(1))][:n]
+    data = b"".join(frames)
+    assert split_frames(data, 3) == frames
+    if cut < len(data):
+        short = data[: len(data) - cut]
+        try:
+            got = split_frames(short, 3)
+        except SizeError:
+            return
+        assert got == frames[: len(got)] and sum(map(len, got)) == len(short)  # cut on a boundary

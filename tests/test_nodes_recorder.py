@@ -101,15 +101,14 @@ def _publish(session: zenoh.Session, ks, period_s: float = 0.0, stop: threading.
     block = zenoh.CongestionControl.BLOCK
     pubs = {
         n: session.declare_publisher(k, congestion_control=block)
-        for n, k in (("s", TOPICS.state), ("c", TOPICS.cmd), ("o", TOPICS.observer))
+        for n, k in (("s", TOPICS.state), ("c", TOPICS.cmd))
     }
     n = 0
     for k in ks:
         if stop is not None and stop.is_set():
             break
         pubs["s"].put(encode(_state(k)))
-        pubs["c"].put(encode(_cmd(k)))
-        pubs["o"].put(encode(_obs(k)))
+        pubs["c"].put(encode(_cmd(k)) + encode(_obs(k)))  # an answer: the command, its observer record
         n += 1
         if period_s:
             time.sleep(period_s)
