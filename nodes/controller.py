@@ -31,7 +31,6 @@ from bus import (
     EventMsg,
     LatencyWindow,
     NodeState,
-    ReferenceMsg,
     RejectCounter,
     SequenceWindow,
     StateMsg,
@@ -41,7 +40,7 @@ from bus import (
 )
 from bus.errors import BusError, EncodeError, FieldError, RejectError
 from controller.interface import Capability, Measurement
-from nodes.convert import command_msg, observer_msg, plant_measurement
+from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
 from nodes.realtime import enter_realtime
 from nodes.transport import (
     Counters,
@@ -221,7 +220,7 @@ class ControllerNode:
             now_ns = time.monotonic_ns()
             try:
                 o = encode(observer_msg(self._seq, k, t, cmd))
-                ref = self._reference(k, msg.t_sim_us, now_ns)
+                ref = encode(reference_msg(self._seq, k, msg.t_sim_us, now_ns, self.side.reference_at(k)))
             except EncodeError as exc:
                 self._fault(t, k, exc)
                 return
@@ -231,23 +230,6 @@ class ControllerNode:
             self._seq += 1
             self.counters.ticks += 1
             self.window.add_ns(msg.t_mono_ns, now_ns)
-
-    def _reference(self, k: int, t_sim_us: int, now_ns: int) -> bytes:
-        r = self.side.reference_at(k)
-        return encode(
-            ReferenceMsg(
-                seq=self._seq,
-                t_sim_us=t_sim_us,
-                t_mono_ns=now_ns,
-                tick=k,
-                position_ned_m=_t(r.position_ned_m[0]),
-                velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
-                acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
-                euler_rad=_t(r.euler_rad[0]),
-                euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
-                euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
-            )
-        )
 
     def _fault(self, t: float, k: int, exc: EncodeError) -> None:
         """A non-finite command (or telemetry) never leaves this node: the plant's watchdog takes over."""
@@ -267,10 +249,6 @@ class ControllerNode:
                 pass
         self.heartbeat.close()
         self.control.close()
-
-
-def _t(v: np.ndarray) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def main(

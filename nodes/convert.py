@@ -17,11 +17,12 @@ from bus import (
     CommandLimits,
     ObserverMsg,
     RateCommandMsg,
+    ReferenceMsg,
     StateMsg,
     TorqueCommandMsg,
     TruthState,
 )
-from controller.interface import Command, Measurement
+from controller.interface import Command, Measurement, Reference
 from sides.protocol import PlantMeasurement
 
 F = NDArray[np.float64]
@@ -130,6 +131,22 @@ def _nan_ok(v: F) -> tuple[float, float, float]:
     """Telemetry vector: NaN allowed, infinities become NaN (the codec refuses them)."""
     a, b, c = (float(x) if math.isfinite(x) else math.nan for x in v[:3])
     return (a, b, c)
+
+
+def reference_msg(seq: int, tick: int, t_sim_us: int, t_mono_ns: int, r: Reference) -> ReferenceMsg:
+    """``ReferenceMsg`` of vehicle 0 of the reference the law tracked at ``tick``."""
+    return ReferenceMsg(
+        seq=seq,
+        t_sim_us=t_sim_us,
+        t_mono_ns=t_mono_ns,
+        tick=tick,
+        position_ned_m=_t(r.position_ned_m[0]),
+        velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
+        acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
+        euler_rad=_t(r.euler_rad[0]),
+        euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
+        euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
+    )
 
 
 def observer_msg(seq: int, tick: int, t_s: float, cmd: Command) -> ObserverMsg:

@@ -226,15 +226,7 @@ def _reply(query: zenoh.Query, rep: zenoh.Reply) -> None:
 def cmd_link(args: argparse.Namespace) -> int:
     """Run the bridge until Ctrl-C / SIGTERM; print the counts as one JSON line at exit."""
     try:
-        faults = LinkFaults(
-            delay_ms=args.delay_ms,
-            jitter_ms=args.jitter_ms,
-            loss=args.loss,
-            duplicate=args.duplicate,
-            reorder=args.reorder,
-            reorder_ms=args.reorder_ms,
-            seed=args.seed,
-        )
+        faults = LinkFaults(**{name: getattr(args, name) for name in LinkFaults.__dataclass_fields__})
         for name, ep in (("--connect", args.connect), ("--listen", args.listen)):
             if not parse_endpoint(ep).is_loopback:
                 raise ConfigError(f"{name} {ep}: bench link rehearses a link on this host (loopback only)")

@@ -19,11 +19,10 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from inprocess import assert_metrics_equal_in_process
 
 from bench.cli import main
 from nodes.link_faults import FaultPlan, LinkFaults
-from scenarios.model import load_scenario
-from sides.runner import run
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = [sys.executable, "-m", "bench.cli"]
@@ -147,12 +146,7 @@ def test_lockstep_through_a_delaying_lossy_duplicating_reordering_link_equals_th
         time.sleep(1.0)
         rc, obj, err = _up(a, tmp_path)
     assert rc == 0, (obj, err)
-    local = run(load_scenario(SCENARIO[0], [SCENARIO[2]]), record=False)
-    for ax, m in obj["metrics"].items():
-        k = ("x", "y", "z", "phi", "theta", "psi").index(ax)
-        for name, v in m.items():
-            want = float(local.metrics[name][0, k])
-            assert (v is None and want != want) or v == want, (ax, name, v, want)
+    assert_metrics_equal_in_process(obj, SCENARIO[0], [SCENARIO[2]])
     loop = obj["loop"]
     assert loop["latency_p50_us"] > 4000.0  # two crossings of >= 2 ms each
     assert loop["resent_states"] > 0  # lost states or answers were re-sent

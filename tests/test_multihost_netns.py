@@ -20,10 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from inprocess import assert_metrics_equal_in_process
 from netns import NetnsUnavailable, Pair, veth_pair
-
-from scenarios.model import load_scenario
-from sides.runner import run
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = [sys.executable, "-m", "bench.cli"]
@@ -86,12 +84,7 @@ def test_lockstep_across_two_namespaces_over_mutual_tls_equals_the_in_process_ru
     assert rc == 0, (obj, err)
     # a remote plant's outcome came over the bus and is kept where a local one writes it
     assert json.loads((tmp_path / "run" / "plant_outcome.json").read_text())["exit_reasons"] == ["completed"]
-    local = run(load_scenario(SCENARIO[0], [SCENARIO[2]]), record=False)
-    for ax, m in obj["metrics"].items():
-        k = ("x", "y", "z", "phi", "theta", "psi").index(ax)
-        for name, v in m.items():
-            want = float(local.metrics[name][0, k])
-            assert (v is None and want != want) or v == want, (ax, name, v, want)
+    assert_metrics_equal_in_process(obj, SCENARIO[0], [SCENARIO[2]])
 
 
 @pytest.mark.parametrize(
