@@ -108,6 +108,11 @@ class PlantNodeConfig:
     first_command_s : float
         [s, wall] Lockstep only: timeout for the very first command (the controller may still
         be loading its JIT cache). Engineering choice 10 s.
+    first_command_rt_s : float
+        [s, wall] Realtime: timeout for the first fresh command, counted from the run's start;
+        the plant flies its level hold meanwhile (``hold_s``). Engineering choice 1 s: a
+        controller's first answers on a loaded 2-core machine took over 0.1 s (the watchdog)
+        and ended runs at tick 3 before they began.
     failsafe_grace_s : float
         [s, run time] Level-hold with hover thrust after a watchdog trip, then motors idle.
         Engineering choice 0.5 s (what a multirotor autopilot does briefly before descending).
@@ -148,6 +153,7 @@ class PlantNodeConfig:
     mode: str = "lockstep"
     watchdog_s: float | None = None
     first_command_s: float = 10.0
+    first_command_rt_s: float = 1.0
     failsafe_grace_s: float = 0.5
     deadline_frac: float = 0.8
     resend_s: float = 0.05
@@ -162,7 +168,10 @@ class PlantNodeConfig:
         # a NaN or negative timeout would silently disable the check it sets (issue #14, item 7)
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"PlantNodeConfig.mode={self.mode!r} must be 'lockstep' or 'realtime'")
-        timeouts = ("watchdog_s", "first_command_s", "resend_s", "peer_ready_s", "max_state_age_s", "hold_s")
+        timeouts = (
+            "watchdog_s", "first_command_s", "first_command_rt_s", "resend_s", "peer_ready_s",
+            "max_state_age_s", "hold_s",
+        )  # fmt: skip
         for name in timeouts:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0.0):
@@ -539,7 +548,12 @@ class RemoteControllerSide:
                     self._cmd_applied = True
                     self.stats.stale_commands += 1
             since_ns = self._last_fresh_ns or self._start_ns
-            if (now_ns - since_ns) / 1e9 > self.cfg.watchdog:
+            limit = (
+                self.cfg.watchdog
+                if self._last_fresh_ns
+                else max(self.cfg.watchdog, self.cfg.first_command_rt_s)
+            )
+            if (now_ns - since_ns) / 1e9 > limit:
                 return None
             return self._applied if self._applied is not None else self._hold(k)
 

@@ -168,7 +168,9 @@ def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(t
     # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning.
     # A 0.5 s watchdog: a scheduling stall of the loaded CI machine must not end this run, whose
     # point is the recorder (the watchdog has its own tests).
-    up = ["--set", "duration_s=6", "--watchdog-s", "0.5"]
+    # PID: FNHNTSMC's real-time hover already saturates rotors on a loaded machine (issue #15),
+    # and this test is about the recording.
+    up = ["--set", "duration_s=6", "--watchdog-s", "0.5", "--controller", "pid"]
     rc, obj, err = _up_and_signal(tmp_path, up, "recorder", [(signal.SIGKILL, 0.0)])
     assert rc == 1, (obj, err)
     assert obj["exit_reason"] == "completed", obj  # the vehicle flew on: only the recording suffered
@@ -212,7 +214,8 @@ def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies
 ) -> None:
     # A 0.3 s stall under a 2 s watchdog: holding its last torque that long tilted the vehicle
     # past the envelope (a CI flake), and on resuming it answered a backlog of stale states.
-    up = ["--set", "duration_s=5", "--no-recorder", "--watchdog-s", "2"]
+    # PID: FNHNTSMC's real-time hover already saturates rotors on a loaded machine (issue #15).
+    up = ["--set", "duration_s=5", "--no-recorder", "--watchdog-s", "2", "--controller", "pid"]
     rc, obj, err = _up_and_signal(tmp_path, up, "controller", [(signal.SIGSTOP, 0.3), (signal.SIGCONT, 0.0)])
     assert rc == 0 and obj["exit_reason"] == "completed", (obj, err)
     loop = obj["loop"]
