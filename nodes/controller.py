@@ -72,19 +72,28 @@ _STATE_WINDOW_S = 1.0
 class StateLag:
     """How long a state waited before the law could take it, on any pair of clocks.
 
-    ``lag = (now - stamp) - min(now - stamp)``: the minimum over the run is the link's floor
-    plus the offset between the plant's clock and this one, so the difference is the time the
-    state spent queued behind others (a loaded or stalled controller), even across hosts.
+    ``lag = (now - stamp) - floor``, the floor being the smallest ``now - stamp`` of the last
+    one to two windows: the link's transit plus the offset between the plant's clock and this
+    one, so the difference is the time the state spent queued behind others (a loaded or
+    stalled controller), even across hosts. The floor is windowed, not the run's minimum, so
+    two clocks drifting apart (tens of ppm between hosts) never add up to a false lag.
     """
 
-    def __init__(self) -> None:
-        self._floor: int | None = None
+    def __init__(self, window_ns: int = 1_000_000_000) -> None:
+        self.window_ns = window_ns
+        self._cur: int | None = None  # min of the current window
+        self._prev: int | None = None  # min of the one before
+        self._window_end = 0
 
     def lag_ns(self, stamp_ns: int, now_ns: int) -> int:
+        if now_ns >= self._window_end:
+            self._prev, self._cur = self._cur, None
+            self._window_end = now_ns + self.window_ns
         d = now_ns - stamp_ns
-        if self._floor is None or d < self._floor:
-            self._floor = d
-        return d - self._floor
+        if self._cur is None or d < self._cur:
+            self._cur = d
+        floor = self._cur if self._prev is None else min(self._cur, self._prev)
+        return d - floor
 
 
 class CapabilityMismatch(RuntimeError):

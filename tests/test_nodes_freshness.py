@@ -139,3 +139,20 @@ def test_commands_from_states_older_than_one_period_are_never_flown(free_port: C
     assert loop["stale_commands"] > 0
     assert loop["last_command_tick"] is None  # not one of them was applied
     assert np.isfinite(o.exit_times_s[0])
+
+
+def test_the_state_lag_is_the_queueing_time_on_any_clock_pair_and_ignores_drift() -> None:
+    from nodes.controller import StateLag
+
+    period = 2_000_000  # 500 Hz
+    lag = StateLag()
+    offset = 123_456_789_000  # the plant's clock is 123 s behind this one
+    for k in range(1000):  # 2 s of states arriving 150 us after their stamp
+        assert lag.lag_ns(k * period, k * period + offset + 150_000) == 0
+    t = 1000 * period
+    assert lag.lag_ns(t, t + offset + 150_000 + 30_000_000) == 30_000_000  # 30 ms queued
+    drift = StateLag()  # this clock runs 100 ppm fast: 100 s -> 10 ms apart
+    worst = max(
+        drift.lag_ns(k * period, int(k * period * (1 + 100e-6)) + offset + 150_000) for k in range(50_000)
+    )
+    assert worst < 250_000  # never near one period, so no state is skipped for the drift
