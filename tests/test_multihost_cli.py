@@ -129,3 +129,13 @@ def test_bench_up_says_when_its_remote_plant_vanishes_mid_run_and_never_reports_
     assert up.returncode == 1
     assert "the remote plant vanished" in err and "completed" not in out
     assert not (tmp_path / "run" / "plant_outcome.json").exists()
+
+
+def test_a_remote_plant_with_a_local_emulator_is_refused_with_the_reason(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["up", "seed_5_1_3_1_rig_load", "--target", "rig", "--emulate", "--connect", "tcp/127.0.0.1:7447",
+            "--remote", "plant"]  # fmt: skip
+    assert _rc(argv) == 2
+    err = capsys.readouterr().err
+    assert "the emulator runs next to the plant" in err and "Traceback" not in err
