@@ -182,3 +182,33 @@ def test_a_vanished_rig_ends_the_run_as_link_lost_and_says_the_disarm_was_not_co
     assert rec["exit_reasons"] == ["link_lost"]
     kinds = [e["kind"] for e in rec["events"]]
     assert "link_lost" in kinds and "vehicle_unreachable" in kinds, rec["events"]
+
+
+@pytest.mark.sockets
+@pytest.mark.slow
+def test_a_controller_stall_shorter_than_the_watchdog_is_flown_through_on_the_plants_level_hold(
+    tmp_path: Path,
+) -> None:
+    # the hold limit on a hardware target: the level hold reaches the rig as ordinary commands,
+    # so the rig's own command timeout is never hit and the run goes on after the stall
+    argv = bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=4",
+                    "--watchdog-s", "2", "--controller", "pid")  # fmt: skip
+    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
+        time.sleep(0.5)
+        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
+        assert len(ctl) == 1
+        os.kill(ctl[0], signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(ctl[0], signal.SIGCONT)
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["completed"], (rec["events"][-6:], err[-800:])
+    assert rec["loop"]["level_holds"] >= 1 and rec["loop"]["level_hold_ticks"] >= 100
+    kinds = [e["kind"] for e in rec["events"]]
+    assert "level_hold" in kinds and "motors_cut" not in kinds and "watchdog" not in kinds
