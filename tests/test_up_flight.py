@@ -10,7 +10,17 @@ import time
 from pathlib import Path
 
 import pytest
-from test_up_rig import ENV, ROOT, bench_up, children, cmdline, kill_when_armed, run_report, wait_for_line
+from test_up_rig import (
+    ENV,
+    ROOT,
+    bench_up,
+    children,
+    cmdline,
+    kill_when_armed,
+    run_report,
+    signal_when_armed,
+    wait_for_line,
+)
 
 pytestmark = [pytest.mark.sockets, pytest.mark.slow]
 #: 100 Hz as on the seed's companion computer (§5.2); MAVSDK telemetry arrives at 50 Hz.
@@ -188,3 +198,15 @@ def test_failing_prearm_checks_are_reported_and_nothing_starts(tmp_path: Path) -
     assert r.returncode == 1
     assert "not armable" in r.stderr
     assert not (tmp_path / "plant_outcome.json").exists()
+
+
+def test_a_controller_stall_in_flight_is_flown_through_on_the_plants_level_hold(tmp_path: Path) -> None:
+    # the level hold in rates: on the vehicle it reaches MAVSDK as ordinary set-points, so the
+    # autopilot's offboard timeout is never hit and the flight goes on after the stall
+    flags = ["--set", "duration_s=8", "--set", RATE, "--watchdog-s", "2", "--controller", "pid"]
+    argv = bench_up(tmp_path, "takeoff_hover_land", "--target", "flight", "--emulate", *flags)
+    signal_when_armed(tmp_path, argv, "nodes.controller", 3.0, [(signal.SIGSTOP, 0.3), (signal.SIGCONT, 0.0)])
+    rec = json.loads((tmp_path / "plant_outcome.json").read_text())
+    assert rec["exit_reasons"] == ["completed"], rec["events"][-6:]
+    assert rec["loop"]["level_holds"] >= 1 and rec["loop"]["level_hold_ticks"] >= 20  # 30 ticks at 100 Hz
+    assert "watchdog" not in [e["kind"] for e in rec["events"]]

@@ -61,13 +61,27 @@ def wait_for_line(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_
 def kill_when_armed(tmp_path: Path, argv: list[str], child: str, after_s: float, wait_s: float = 90) -> int:
     """Run ``argv`` (a `bench up`); ``after_s`` after the plant armed, SIGKILL the one child process
     whose command line contains ``child``; return the run's exit code."""
-    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return signal_when_armed(tmp_path, argv, child, after_s, [(signal.SIGKILL, 0.0)], wait_s)
+
+
+def signal_when_armed(
+    tmp_path: Path,
+    argv: list[str],
+    child: str,
+    after_s: float,
+    signals: list[tuple[int, float]],
+    wait_s: float = 90,
+) -> int:
+    """As :func:`kill_when_armed`, sending each ``(signal, then sleep seconds)`` in turn."""
+    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
         time.sleep(after_s)
         pids = [c for c in children(proc.pid) if child in cmdline(c)]
         assert len(pids) == 1, [cmdline(c) for c in children(proc.pid)]
-        os.kill(pids[0], signal.SIGKILL)
+        for sig, pause in signals:
+            os.kill(pids[0], sig)
+            time.sleep(pause)
         return proc.wait(wait_s)
     finally:
         if proc.poll() is None:
@@ -193,22 +207,10 @@ def test_a_controller_stall_shorter_than_the_watchdog_is_flown_through_on_the_pl
     # so the rig's own command timeout is never hit and the run goes on after the stall
     argv = bench_up(tmp_path, "seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--set", "duration_s=4",
                     "--watchdog-s", "2", "--controller", "pid")  # fmt: skip
-    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
-        time.sleep(0.5)
-        ctl = [c for c in children(proc.pid) if "nodes.controller" in cmdline(c)]
-        assert len(ctl) == 1
-        os.kill(ctl[0], signal.SIGSTOP)
-        time.sleep(0.3)
-        os.kill(ctl[0], signal.SIGCONT)
-        out, err = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    stall = [(signal.SIGSTOP, 0.3), (signal.SIGCONT, 0.0)]
+    signal_when_armed(tmp_path, argv, "nodes.controller", 0.5, stall)
     rec = json.loads((tmp_path / "plant_outcome.json").read_text())
-    assert rec["exit_reasons"] == ["completed"], (rec["events"][-6:], err[-800:])
+    assert rec["exit_reasons"] == ["completed"], rec["events"][-6:]
     assert rec["loop"]["level_holds"] >= 1 and rec["loop"]["level_hold_ticks"] >= 100
     kinds = [e["kind"] for e in rec["events"]]
     assert "level_hold" in kinds and "motors_cut" not in kinds and "watchdog" not in kinds
