@@ -155,7 +155,6 @@ class ControllerNode:
         # the law answers (its max_state_age_s), and answering it delays the current one: skip
         self._skip_after_ns = int(1e9 / scenario.rates.controller_hz) if realtime else None
         self._lag = StateLag()
-        self.skipped = 0
         self.rates_mode = self.side.capability is Capability.RATES_THRUST
         self.k_total = int(self.side.t_ticks.shape[0])
         self.control = NodeControl(
@@ -215,8 +214,7 @@ class ControllerNode:
                 return
             if self._skip_after_ns is not None:
                 if self._lag.lag_ns(msg.t_mono_ns, time.monotonic_ns()) > self._skip_after_ns:
-                    self.skipped += 1  # superseded unread: a drop, as the heartbeat counts it
-                    self.counters.dropped += 1
+                    self.counters.dropped += 1  # superseded unread: a drop, as the heartbeat counts it
                     return
             t = float(self.side.t_ticks[k])
             self.t_now = t

@@ -547,22 +547,24 @@ class RemoteControllerSide:
                 else:  # computed from a state too old to fly: hold, the watchdog keeps counting
                     self._cmd_applied = True
                     self.stats.stale_commands += 1
-            since_ns = self._last_fresh_ns or self._start_ns
             limit = (
                 self.cfg.watchdog
                 if self._last_fresh_ns
                 else max(self.cfg.watchdog, self.cfg.first_command_rt_s)
             )
-            if (now_ns - since_ns) / 1e9 > limit:
+            if self._since_fresh_s(now_ns) > limit:
                 return None
             return self._applied if self._applied is not None else self._hold(k)
 
     _start_ns = 0
 
+    def _since_fresh_s(self, now_ns: int) -> float:
+        """[s, wall] Since the last fresh command was taken (since the start before the first)."""
+        return (now_ns - (self._last_fresh_ns or self._start_ns)) / 1e9
+
     def _hold_expired(self, t: float, pm: PlantMeasurement) -> bool:
         """Realtime: no fresh command for ``hold_s``: fly the level hold this tick (True)."""
-        since_ns = self._last_fresh_ns or self._start_ns
-        if (time.monotonic_ns() - since_ns) / 1e9 <= self.hold_s:
+        if self._since_fresh_s(time.monotonic_ns()) <= self.hold_s:
             self._level_holding = False
             return False
         self.stats.level_hold_ticks += 1

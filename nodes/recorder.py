@@ -223,7 +223,8 @@ class Recorder:
         return key[len(self._prefix) :] if key.startswith(self._prefix) else key
 
     def _handle(self, key: str, data: bytes, recv_ns: int) -> None:
-        """One message of a layout with strings (events, heartbeats, outcome) or a refused one."""
+        """One message whose bytes no batch decoder takes: a layout with strings (events,
+        heartbeats, outcome) or a malformed payload (refused here with the codec's reason)."""
         try:
             msg = decode(data)
         except RejectError as exc:
@@ -232,10 +233,6 @@ class Recorder:
         table = TABLES.get(type(msg))
         if table is None:
             self.rejects.reject("wrong_message", detail=f"{key}: {type(msg).__name__}")
-            return
-        dec = batch_decoder(data)
-        if dec is not None:  # a per-tick message: the block path, as one record
-            self._handle_block(key, dec, [data], [recv_ns])
             return
         sub = self._sub_key(key)
         self.counters.ticks += 1
