@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
-from bench.up_args import OPERATOR_VERBS, add_net_parsers, add_node_parser, add_up_parser
+from bench.up_args import OPERATOR_VERBS, add_gains_flag, add_net_parsers, add_node_parser, add_up_parser
 from scenarios.model import Scenario, keys_markdown, list_scenarios
 from scenarios.schema import SchemaError, describe
 from specs.argtypes import positive_seconds
@@ -28,6 +28,7 @@ def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> No
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
     )
+    add_gains_flag(p)
     p.add_argument(
         "--out", help="directory for recordings and reports (default: runs/<scenario>-<controller>)"
     )
@@ -91,9 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=positive_seconds, help="stop the viewer after this many seconds")
 
     p = sub.add_parser("tune", help="re-tune the laws the seed gives no gains for on the tuning scenario")
-    p.add_argument("--only", action="append", help="tune only this controller (repeatable)")
+    p.add_argument(
+        "--only", action="append", help="tune only this controller (repeatable; a plug-in: law.py:Class)"
+    )
     p.add_argument("--budget", type=int, default=48, help="simulations per controller")
     p.add_argument("--seed", type=int, default=20240611, help="search seed")
+    p.add_argument("--out", help="where a plug-in's tuned gains go (default: tuned_<name>.toml here)")
 
     sub.add_parser("doctor", help="check zenoh, mavsdk, pymavlink and rerun on this machine")
     return parser

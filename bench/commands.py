@@ -24,7 +24,8 @@ from bench.output import (
 )
 from bench.tune import main as tune_main
 from controller.bounds import settling_time_bounds
-from controller.registry import CONTROLLERS
+from controller.plugins import PluginError
+from controller.registry import available, resolve
 from metrics.accumulate import AXES
 from scenarios.model import Scenario
 from sides.runner import run
@@ -115,9 +116,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             "finite": int(f.size),
         }
 
+    batched = resolve(name).batched
     result: dict[str, Any] = {
         "scenario": scenario.name,
         "controller": name,
+        # a plug-in law without `batched = True` is one instance per vehicle, stepped in turn
+        "stepping": "batched" if batched else "per vehicle",
         "samples": args.samples,
         "vary": args.vary,
         "completed": int(completed.sum()),
@@ -140,6 +144,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             f"campaign {scenario.name} x{args.samples} ({args.vary}) with {name}: "
             f"{result['completed']} completed, wall {o.wall_s:.1f} s"
         )
+        if not batched:
+            print(f"{name} is not batched: one instance per vehicle, stepped in turn (docs/plugins.md)")
         print(f"exit reasons: {result['exit_reasons']}")
         d = result["convergence_time_s"]
         print(
@@ -161,22 +167,33 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-
-    rows = [
-        {
-            "name": k,
-            "description": v.description,
-            "source": v.source,
-            "gains": v.gains_origin,
-            "supports": sorted(c.value for c in v.cls.supports),
-        }
-        for k, v in sorted(CONTROLLERS.items())
-    ]
+    """Every law: built-in, installed plug-ins (entry points) with where they come from."""
+    rows: list[dict[str, Any]] = []
+    for e in available():
+        if isinstance(e, PluginError):
+            rows.append({"name": None, "error": str(e)})
+            continue
+        rows.append(
+            {
+                "name": e.name,
+                "description": e.description,
+                "source": e.source,
+                "gains": e.gains_origin,
+                "supports": sorted(c.value for c in e.supports),
+                "origin": e.origin,
+                "batched": e.batched,
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
         for r in rows:
+            if r["name"] is None:
+                print(f"{'(broken)':12s} {r['error']}")
+                continue
             print(f"{r['name']:12s} {r['description']}\n{'':12s} source: {r['source']}; gains: {r['gains']}")
+            if r["origin"] != "built-in":
+                print(f"{'':12s} plug-in: {r['origin']}; flies: {', '.join(r['supports'])}")
     return EXIT_OK
 
 
@@ -243,5 +260,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
     argv = ["--budget", str(args.budget), "--seed", str(args.seed)]
     for name in args.only or []:
         argv += ["--only", name]
-    tune_main(argv)
-    return EXIT_OK
+    if args.out:
+        argv += ["--out", args.out]
+    return tune_main(argv)

@@ -34,38 +34,78 @@ def _json_default(o: Any) -> Any:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario named by ``args.scenario`` with ``--set`` overrides and ``--seed`` applied."""
+    """The scenario named by ``args.scenario`` with ``--gains``, ``--set`` and ``--seed`` applied."""
     overrides = list(args.overrides)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    return load_scenario(args.scenario, overrides)
+    return load_scenario(args.scenario, overrides, getattr(args, "gains", None))
 
 
-def controller_name(name: str, where: str = "--controller") -> str:
-    """``name`` if it is a known control law, else a :class:`UsageError` that says where the name
-    came from (``where``: the flag, or the scenario file and key) and lists the known ones."""
+def controller_name(
+    name: str, scenario: Scenario, args: argparse.Namespace, where: str = "--controller"
+) -> str:
+    """The label of the law ``name`` names (a built-in or installed name, or ``law.py:Class``, which
+    is loaded here and known by its label from then on), after checking that it produces the
+    commands the scenario's target needs and that the scenario's gains fit its gains record.
+
+    Raises
+    ------
+    UsageError
+        Saying where the name came from (``where``: the flag, or the scenario file and key) and
+        what is wrong: unknown (the known ones listed), a plug-in that does not load, a target it
+        cannot fly, or a gain it does not have.
+    """
     # lazy: the registry compiles the law kernels (numba, ~0.5 s); `bench --help` never needs it
-    from controller.registry import CONTROLLERS
+    from controller.cascade import UnsupportedCapabilityError
+    from controller.interface import Capability
+    from controller.plugins import PluginError
+    from controller.registry import GainsError, UnknownControllerError, flyable
 
-    if name not in CONTROLLERS:
-        raise UsageError(f"{where}: unknown controller '{name}' (known: {', '.join(sorted(CONTROLLERS))})")
-    return name
+    try:
+        entry = flyable(name, Capability(scenario.capability), scenario.gains)
+    except (UnknownControllerError, PluginError) as exc:
+        raise UsageError(f"{where}: {exc}") from None
+    except UnsupportedCapabilityError as exc:
+        raise UsageError(f"{where}: {exc} (scenario '{scenario.name}', target '{scenario.target}')") from None
+    except GainsError as exc:
+        raise UsageError(f"{gains_sources(args)}: key 'gains.{exc.key}': {exc.problem}") from None
+    return entry.name
+
+
+def law_spec(name: str) -> str:
+    """What loads the law labelled ``name`` in another process (a plug-in file's absolute path)."""
+    from controller.registry import resolve  # lazy: the registry compiles the law kernels
+
+    return resolve(name).spec
+
+
+def gains_sources(args: argparse.Namespace) -> str:
+    """Where a run's gains come from: the scenario file, ``--gains FILE``, ``--set gains.*``."""
+    out = [str(scenario_path(args.scenario))]
+    if getattr(args, "gains", None):
+        out.append(f"--gains {args.gains}")
+    if any(o.startswith("gains.") for o in args.overrides):
+        out.append("--set gains.*")
+    return " / ".join(out)
 
 
 def controller_from_args(args: argparse.Namespace, scenario: Scenario) -> str:
     """``--controller`` if given, else the scenario's ``controller`` key; checked by
     :func:`controller_name` with the flag or the file and key named in the error."""
     if args.controller:
-        return controller_name(args.controller)
-    return controller_name(scenario.controller, f"{scenario_path(args.scenario)}: key 'controller'")
+        return controller_name(args.controller, scenario, args)
+    where = f"{scenario_path(args.scenario)}: key 'controller'"
+    return controller_name(scenario.controller, scenario, args, where)
 
 
 def controllers_from_args(args: argparse.Namespace, scenario: Scenario) -> list[str]:
     """``--controllers a,b`` if given, else the scenario's ``controllers`` key (each checked)."""
     if args.controllers:
-        return [controller_name(c.strip(), "--controllers") for c in args.controllers.split(",")]
+        return [
+            controller_name(c.strip(), scenario, args, "--controllers") for c in args.controllers.split(",")
+        ]
     where = f"{scenario_path(args.scenario)}: key 'controllers'"
-    return [controller_name(c, where) for c in scenario.controllers]
+    return [controller_name(c, scenario, args, where) for c in scenario.controllers]
 
 
 def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, Any]:

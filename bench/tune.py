@@ -23,15 +23,27 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 import tomllib
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
 from controller.interface import Capability
-from controller.registry import TUNABLE, base_knobs, gains_from_knobs, load_tuned, make_controller, space_of
-from controller.tuning import TUNED_PATH, tune
+from controller.plugins import PluginError
+from controller.registry import (
+    TUNABLE,
+    UnknownControllerError,
+    base_knobs,
+    gains_from_knobs,
+    load_tuned,
+    make_controller,
+    resolve,
+    space_of,
+)
+from controller.tuning import TUNED_PATH, TuningResult, tune
 from scenarios.model import Scenario, load_scenario
 from sides.runner import fly
 from sides.sim import build_sides, nominal_model
@@ -80,14 +92,63 @@ def simulate(name: str, knobs: Mapping[str, float], scenario: Scenario | None = 
     return cost_of(out.metrics, bool(out.completed[0]), out.sim_s, sc.duration_s)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Tune the laws of :data:`controller.registry.TUNABLE` and write ``controller/tuned_gains.toml``."""
+def main(argv: list[str] | None = None) -> int:
+    """Tune the laws of :data:`controller.registry.TUNABLE` and write ``controller/tuned_gains.toml``;
+    a plug-in named by ``--only`` gets its ``tune=`` knobs tuned into a gains file (``--out``)."""
     ap = argparse.ArgumentParser(prog="python -m bench.tune", description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=TUNABLE, action="append", help="tune only this law (repeatable)")
+    ap.add_argument("--only", action="append", help="tune only this law (repeatable; a plug-in too)")
     ap.add_argument("--budget", type=int, default=BUDGET)
     ap.add_argument("--seed", type=int, default=SEED)
+    ap.add_argument("--out", help="a plug-in's tuned gains file (default: tuned_<name>.toml here)")
     args = ap.parse_args(argv)
     sc = load_scenario(SCENARIO)
+    plugins = [o for o in args.only or [] if o not in TUNABLE]
+    for spec in plugins:
+        problem = _plugin_problem(spec)
+        if problem:
+            print(f"bench tune: error: --only {spec}: {problem}", file=sys.stderr)
+            return 2
+    for spec in plugins:
+        name = resolve(spec).name
+        res, base = _tune_one(name, sc, args.budget, args.seed)
+        out = Path(args.out) if args.out else Path(f"tuned_{name}.toml")
+        lines = [
+            f"# `bench tune --only {spec}` on scenarios/shipped/{SCENARIO}.toml, budget {args.budget},",
+            f"# seed {args.seed}: cost {res.cost:.6g} (defaults {base:.6g}). Fly with --gains {out}",
+        ]
+        out.write_text("\n".join(lines + [f"{k} = {v:.6g}" for k, v in res.knobs.items()]) + "\n")
+        print(f"wrote {out}")
+    builtins = [o for o in args.only or [] if o in TUNABLE]
+    if plugins and not builtins:
+        return 0
+    _tune_builtins(sc, builtins, args.budget, args.seed)
+    return 0
+
+
+def _plugin_problem(spec: str) -> str | None:
+    try:
+        entry = resolve(spec)
+    except (UnknownControllerError, PluginError) as exc:
+        return str(exc)
+    if entry.plugin is None:
+        return f"{entry.name} is a built-in law whose gains are not tuned (tuned: {', '.join(TUNABLE)})"
+    if entry.tuning_space is None:
+        return f"{entry.name} declares no knobs (param(..., tune=(low, high)) on its gains; docs/plugins.md)"
+    return None
+
+
+def _tune_one(name: str, sc: Scenario, budget: int, seed: int) -> tuple[TuningResult, float]:
+    """The tuning result of law ``name`` and the cost of its base point."""
+    t0 = time.perf_counter()
+    base_k = base_knobs(name)
+    res = tune(lambda k: simulate(name, k, sc), budget=budget, seed=seed, space=space_of(name), base=base_k)
+    base = simulate(name, base_k, sc)
+    dt = time.perf_counter() - t0
+    print(f"{name}: knobs {res.knobs} cost {res.cost:.4g} (base {base:.4g}) in {dt:.0f} s", flush=True)
+    return res, base
+
+
+def _tune_builtins(sc: Scenario, only: list[str], budget: int, seed: int) -> None:
     old = load_tuned()
     old_raw: dict[str, dict[str, float]] = {}
     if TUNED_PATH.exists():
@@ -95,28 +156,19 @@ def main(argv: list[str] | None = None) -> None:
             old_raw = {k: {kk: float(vv) for kk, vv in v.items()} for k, v in tomllib.load(fh).items()}
     results: dict[str, dict[str, float]] = {}
     for name in TUNABLE:
-        if args.only and name not in args.only:
+        if only and name not in only:
             if name in old:  # keep the knobs and the recorded costs of the laws not re-tuned
                 results[name] = {
                     **old[name],
                     **{k: v for k, v in old_raw[name].items() if k not in old[name]},
                 }
             continue
-        t0 = time.perf_counter()
-        res = tune(
-            lambda k, nm=name: simulate(nm, k, sc),  # type: ignore[misc]
-            budget=args.budget,
-            seed=args.seed,
-            space=space_of(name),
-        )
-        base = simulate(name, base_knobs(name), sc)
+        res, base = _tune_one(name, sc, budget, seed)
         results[name] = {**res.knobs, "cost": res.cost, "base_cost": base}
-        dt = time.perf_counter() - t0
-        print(f"{name}: knobs {res.knobs} cost {res.cost:.4g} (base {base:.4g}) in {dt:.0f} s", flush=True)
     lines = [
         "# Generated by `python -m bench.tune` (procedure: bench/tune.py) on the 6-DoF plant (plant/).",
-        f"# scenario = scenarios/shipped/{SCENARIO}.toml (tuning only), budget = {args.budget} runs per law,",
-        f"# seed = {args.seed}; cost = ISE_pos + {W_ATT} ISE_att + {W_IADU} IADU(thrust),",
+        f"# scenario = scenarios/shipped/{SCENARIO}.toml (tuning only), budget = {budget} runs per law,",
+        f"# seed = {seed}; cost = ISE_pos + {W_ATT} ISE_att + {W_IADU} IADU(thrust),",
         f"# {FAIL_COST:g} if the run does not complete.",
         "# Knobs: pos / att = loop bandwidth multipliers, robust = switching-gain multiplier;",
         "# fnhntsmc: obs_c / obs_d = attitude-EFESO time scale / d_bar multipliers (the only",
@@ -132,4 +184,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -45,6 +45,7 @@ from bench.output import (
     UsageError,
     controller_from_args,
     emit_json,
+    law_spec,
     outcome_json,
     print_summary,
     scenario_from_args,
@@ -275,6 +276,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         return ["--zenoh", f"{_free_port()}:{hub}"]
 
     common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
+    if args.gains:
+        common += ["--gains", str(Path(args.gains).resolve())]
     for ov in args.overrides:
         common += ["--set", ov]
     if args.seed is not None:
@@ -325,7 +328,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             *common,
             *link(),
             "--controller",
-            name,
+            law_spec(name),  # a plug-in file's absolute path: the node loads the same law
         ],
     }
     if not args.no_recorder:

@@ -25,6 +25,7 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
     )
+    add_gains_flag(p)
     p.add_argument(
         "--out", help="directory for the recording and node logs (default: runs/<scenario>-<controller>-up)"
     )
@@ -140,3 +141,13 @@ def add_net_parsers(sub: Any) -> None:
         p.add_argument("--vehicle", default="uav1", type=name_arg)
         p.add_argument("--node", default="plant", type=name_arg, help="the node to ask")
         p.add_argument("--timeout-s", type=positive_seconds, default=5.0, help="[s] wait for the reply")
+
+
+def add_gains_flag(p: argparse.ArgumentParser) -> None:
+    """``--gains FILE``: the law's gains from a TOML file (docs/plugins.md "Gains")."""
+    p.add_argument(
+        "--gains",
+        metavar="FILE",
+        help="TOML file of NAME = value gains of the flown law (checked by its gains record); "
+        "--set gains.NAME=VALUE wins over it",
+    )

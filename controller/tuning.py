@@ -70,6 +70,7 @@ def tune(
     budget: int = BUDGET,
     seed: int = SEED,
     space: Mapping[str, tuple[float, float]] | None = None,
+    base: Mapping[str, float] | None = None,
 ) -> TuningResult:
     """Minimise ``simulate(knobs)`` with the documented random + local search.
 
@@ -83,6 +84,9 @@ def tune(
         RNG seed (``numpy.random.default_rng``).
     space : mapping or None
         Knob -> (low, high) log-uniform range (default :data:`BANDWIDTH_SPACE`).
+    base : mapping or None
+        The first point evaluated (a plug-in's default gains); default knob 1.0 (the base gains
+        of a built-in law) where the range holds it, else the range's geometric middle.
 
     Examples
     --------
@@ -101,7 +105,8 @@ def tune(
         c = simulate({k: math.exp(v) for k, v in logk.items()})
         return c if math.isfinite(c) else math.inf
 
-    best = {k: 0.0 if lo[k] <= 0.0 <= hi[k] else 0.5 * (lo[k] + hi[k]) for k in sp}
+    start = {k: math.log(base[k]) if base is not None else 0.0 for k in sp}
+    best = {k: start[k] if lo[k] <= start[k] <= hi[k] else 0.5 * (lo[k] + hi[k]) for k in sp}
     best_c = ev(best)
     n_rand = budget // 2
     for i in range(1, budget):

@@ -39,7 +39,10 @@ from bus import (
     encode,
 )
 from bus.errors import BusError, EncodeError, FieldError, RejectError
+from controller.cascade import UnsupportedCapabilityError
 from controller.interface import Capability, Measurement
+from controller.plugins import PluginError
+from controller.registry import GainsError, UnknownControllerError, flyable
 from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
 from nodes.realtime import enter_realtime
 from nodes.transport import (
@@ -327,6 +330,19 @@ def main(
             cn.close()
 
 
+def node_law(spec: str, scenario: Scenario, prog: str) -> str:
+    """The label of the law ``spec`` names (a plug-in file is loaded here), checked to fly this
+    scenario with its gains; anything wrong prints one line and exits 2, as ``bench`` does."""
+    try:
+        return flyable(spec, Capability(scenario.capability), scenario.gains).name
+    except (UnknownControllerError, PluginError, UnsupportedCapabilityError) as exc:
+        problem = str(exc)
+    except GainsError as exc:
+        problem = f"key 'gains.{exc.key}': {exc.problem}"
+    print(f"{prog}: error: --controller {spec}: {problem}", file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
 def build_arg_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m nodes.controller", description="a control law as a Zenoh node"
@@ -346,6 +362,7 @@ def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node controller")
+    args.controller = node_law(args.controller or scenario.controller, scenario, "bench node controller")
     # the law runs on a Zenoh thread, never made FIFO: one that busy-waits would starve its CPU
     # (a FIFO receive thread here failed every real-time test of the suite under load)
     why = "lockstep (no deadline to keep)" if args.mode != "realtime" else "--no-rt"

@@ -451,6 +451,7 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
     """Arguments every node takes (``python -m nodes.plant -h``)."""
     p.add_argument("--scenario", required=True, help="a shipped scenario's name or a path to a .toml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--gains", metavar="FILE", help="TOML file of the law's gains (as `bench run --gains`)")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
     p.add_argument(
@@ -499,13 +500,13 @@ def run_node(prog: str, body: Callable[[], int]) -> int:
 
 
 def node_scenario(args: argparse.Namespace, prog: str) -> Scenario:
-    """The node's ``--scenario`` with its ``--set`` / ``--seed`` overrides; a bad file or key prints
-    one line naming them and exits 2 (as ``bench``), never a traceback."""
+    """The node's ``--scenario`` with its ``--gains``, ``--set`` and ``--seed`` overrides; a bad file
+    or key prints one line naming them and exits 2 (as ``bench``), never a traceback."""
     ov = list(args.overrides)
     if args.seed is not None:
         ov.append(f"seed={args.seed}")
     try:
-        return load_scenario(args.scenario, ov)
+        return load_scenario(args.scenario, ov, args.gains)
     except SchemaError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None

@@ -254,6 +254,11 @@ class Scenario:
     controller: str = param("fnhntsmc", doc="controller used by `bench run` (see `bench controllers`)")
     controllers: tuple[str, ...] = param((), doc="controllers compared by `bench compare` by default")
     seed_table: str = param("", doc="the seed table this scenario reproduces (e.g. 'table5'), for reports")
+    gains: dict[str, Any] = param(
+        default_factory=dict,
+        doc="gains of the flown law that differ from its defaults, checked by the law's own gains "
+        "record (`--gains FILE`, `--set gains.NAME=VALUE`; docs/plugins.md)",
+    )
     rates: Rates = field(default_factory=Rates)
     vehicle: Vehicle = field(default_factory=Vehicle)
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
@@ -294,23 +299,29 @@ def scenario_path(name_or_path: str) -> Path:
     return cand
 
 
-def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """Read, apply ``--set`` overrides, validate. Raises SchemaError on any problem."""
+def load_scenario(
+    name_or_path: str, overrides: list[str] | tuple[str, ...] = (), gains_file: str | None = None
+) -> Scenario:
+    """Read, apply ``--gains FILE`` then ``--set`` overrides, validate. Raises SchemaError on any problem.
+
+    ``gains_file`` is a TOML file of ``NAME = value`` lines (tables for nested gain records):
+    its gains replace the scenario's ``[gains]`` of the same name; ``--set gains.NAME=...`` wins over both.
+    """
     path = scenario_path(name_or_path)
-    try:
-        data: dict[str, Any] = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise SchemaError(
-            str(path), "<file>", f"not UTF-8 text (byte {exc.start}): not a TOML file"
-        ) from None
-    except OSError as exc:
-        raise SchemaError(str(path), "<file>", f"cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(str(path), "<syntax>", str(exc)) from exc
+    data = _read_toml(path)
+    if gains_file is not None:
+        gpath = Path(gains_file)
+        if not gpath.is_file():
+            raise SchemaError(gains_file, "<file>", "no such gains file (--gains)")
+        table = data.setdefault("gains", {})
+        if not isinstance(table, dict):
+            raise SchemaError(str(path), "gains", f"expected a table, got {table!r}")
+        table.update(_read_toml(gpath))
     for ov in overrides:
         keys, value = parse_override(ov)
         apply_override(data, keys, value)
-    source = str(path) + (f" (with --set {' '.join(overrides)})" if overrides else "")
+    source = str(path) + (f" (with --gains {gains_file})" if gains_file else "")
+    source += f" (with --set {' '.join(overrides)})" if overrides else ""
     scenario = load(Scenario, data, source)
     _check_reference_keys(scenario, data.get("reference", {}), source)
     for key, sc in (("vehicle", replace(scenario, uncertainty=Uncertainty())), ("uncertainty", scenario)):
@@ -319,6 +330,19 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
         except ValueError as exc:  # each override in range, but the vehicle they make cannot fly
             raise SchemaError(source, key, str(exc)) from None
     return scenario
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SchemaError(
+            str(path), "<file>", f"not UTF-8 text (byte {exc.start}): not a TOML file"
+        ) from None
+    except OSError as exc:
+        raise SchemaError(str(path), "<file>", f"cannot read: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(str(path), "<syntax>", str(exc)) from exc
 
 
 def scenario_digest(scenario: Scenario) -> str:

@@ -56,6 +56,8 @@ def _type_name(tp: Any) -> str:
         return f"[{', '.join(_type_name(a) for a in args)}]"
     if origin is list:
         return f"list of {_type_name(get_args(tp)[0])}"
+    if origin is dict:
+        return "table (free-form)"
     if tp is type(None):
         return "none"
     if dataclasses.is_dataclass(tp):
@@ -106,6 +108,10 @@ def _convert(tp: Any, value: Any, source: str, key: str, f: Field[Any] | None) -
         if not isinstance(value, dict):
             raise SchemaError(source, key, f"expected a table, got {type(value).__name__} {value!r}")
         return load(tp, value, source, prefix=key)  # type: ignore[arg-type]
+    if origin is dict:  # a free-form table: its owner checks the keys (the law's gains: controller.registry)
+        if not isinstance(value, dict):
+            raise SchemaError(source, key, f"expected a table, got {type(value).__name__} {value!r}")
+        return {k: _free_value(v, source, f"{key}.{k}") for k, v in value.items()}
     if tp is bool:
         if not isinstance(value, bool):
             raise SchemaError(source, key, f"expected true/false, got {value!r}")
@@ -127,6 +133,19 @@ def _convert(tp: Any, value: Any, source: str, key: str, f: Field[Any] | None) -
             raise SchemaError(source, key, f"expected a string, got {value!r}")
         return value
     raise TypeError(f"schema type {tp!r} not supported (key {key})")
+
+
+def _free_value(value: Any, source: str, key: str) -> Any:
+    """A value of a free-form table: finite numbers, true/false, strings, lists and tables of them."""
+    if isinstance(value, dict):
+        return {k: _free_value(v, source, f"{key}.{k}") for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_free_value(v, source, f"{key}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SchemaError(source, key, f"must be finite, got {value!r}")
+    if isinstance(value, bool | int | float | str):
+        return value
+    raise SchemaError(source, key, f"expected a number, true/false, a string or a list, got {value!r}")
 
 
 def load(cls: type[T], data: dict[str, Any], source: str, prefix: str = "") -> T:

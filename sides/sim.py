@@ -267,7 +267,9 @@ class LawControllerSide:
         k_total = int(math.floor(scenario.duration_s * scenario.rates.controller_hz + 1e-9)) + 1
         self.t_ticks: F = np.arange(k_total, dtype=np.float64) * self.dt
         self.ref: ReferenceSamples = sample_reference(scenario.reference, self.t_ticks)
-        self.controller = make_controller(controller, nominal_model(scenario), self.capability, n=n)
+        self.controller = make_controller(
+            controller, nominal_model(scenario), self.capability, n=n, gains=scenario.gains or None
+        )
         self.events: list[Event] = []
         self.prefilter: Any = None
         self._nominal = nominal_model(scenario)

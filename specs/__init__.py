@@ -27,12 +27,15 @@ def param(
     open_min: bool = False,
     open_max: bool = False,
     default_factory: Any = MISSING,
+    tune: tuple[float, float] | None = None,
 ) -> Any:
     """Declare a dataclass field with its documentation, unit, range and source.
 
     The range is ``[min, max]``; ``open_min`` / ``open_max`` exclude an end (a gain that must be
     strictly positive: ``min=0, open_min=True``). ``source`` names the seed equation / table, a
-    reference, or says "bench choice".
+    reference, or says "bench choice". ``tune=(low, high)`` makes a scalar gain a knob of the one
+    tuning procedure (``bench tune``), searched log-uniformly in ``[low, high]`` (``0 < low < high``,
+    in the field's unit); a plug-in law's gains declare their knobs this way (docs/plugins.md).
 
     Examples
     --------
@@ -43,8 +46,14 @@ def param(
     ...                             source="seed Table 1")
     >>> check_ranges(Arm(0.3))
     """
+    if tune is not None:
+        lo_t, hi_t = (float(v) for v in tune)
+        if not (0.0 < lo_t < hi_t and math.isfinite(hi_t)):
+            raise ValueError(f"tune={tune!r}: a log-uniform range needs 0 < low < high")
+        tune = (lo_t, hi_t)
     md = {
         "doc": doc,
+        "tune": tune,
         "unit": unit,
         "min": min,
         "max": max,

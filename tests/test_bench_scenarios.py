@@ -49,7 +49,9 @@ def test_one_of_everything_sets_every_key() -> None:
         "reference.offset_ned_m", "reference.attitude_amplitude_deg", "reference.attitude_frequency_hz",
         "reference.attitude_wave", "reference.attitude_hold_deg",
     }  # fmt: skip
-    missing = [k for k in leaves if not has(data, k) and k not in ref_keys_of_other_kinds]
+    # the gains table belongs to a law, and this scenario flies two (its keys: tests/test_plugins.py)
+    law_keys = {"gains"}
+    missing = [k for k in leaves if not has(data, k) and k not in ref_keys_of_other_kinds | law_keys]
     assert missing == []
 
 

@@ -15,7 +15,7 @@ from controller.gains import EfesoGains, HomogeneousLoopGains
 from controller.interface import Capability, Measurement, NominalModel, Reference
 from controller.laws.fnhntsmc import FnhntsmcGains
 from controller.prefilter import PositionPrefilter, PrefilterNoise
-from controller.registry import CONTROLLERS, UnknownControllerError, make_controller
+from controller.registry import CONTROLLERS, GainsError, UnknownControllerError, make_controller
 from controller.simmodel import RigidBodyModel, RigidBodyParams, fly, hover_reference
 
 NOM = NominalModel()
@@ -276,7 +276,7 @@ def test_registry_errors_are_narrow() -> None:
     with pytest.raises(KeyError, match="fnhntsmc") as ei:
         make_controller("nope", NOM, Capability.TORQUE_THRUST)
     assert isinstance(ei.value, UnknownControllerError)
-    with pytest.raises(TypeError, match="bogus"):
+    with pytest.raises(GainsError, match="bogus"):
         make_controller("fnhntsmc", NOM, Capability.TORQUE_THRUST, gains={"bogus": 1.0})
     c = make_controller("fnhntsmc", NOM, Capability.TORQUE_THRUST, gains={"alpha": 1.3})
     assert c.gains.alpha == 1.3
