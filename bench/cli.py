@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
 from bench.up_args import OPERATOR_VERBS, add_gains_flag, add_net_parsers, add_node_parser, add_up_parser
-from scenarios.model import Scenario, keys_markdown, list_scenarios
+from scenarios.model import Scenario, keys_markdown, list_scenarios, load_scenario, scenario_digest
 from scenarios.schema import SchemaError, describe
 from specs.argtypes import positive_seconds
 
@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--keys", action="store_true", help="print every scenario key with type, unit, range, doc")
     p.add_argument("--markdown", action="store_true", help="with --keys: Markdown (docs/scenarios.md)")
+    p.add_argument(
+        "--digest",
+        metavar="SCENARIO",
+        help="print the fingerprint a remote node announces for SCENARIO with these --set/--seed/--gains "
+        "(a controller written against the wire schema passes it on: docs/plugins.md)",
+    )
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--seed", type=int)
+    add_gains_flag(p)
 
     p = sub.add_parser("bounds", help="explicit fixed-time settling bounds (seed Theorems 1-3, eq. 88)")
     p.add_argument("--controller", default="fnhntsmc")
@@ -117,6 +126,10 @@ def _cmd_doctor(_: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
+    if args.digest:
+        overrides = args.overrides + ([f"seed={args.seed}"] if args.seed is not None else [])
+        print(scenario_digest(load_scenario(args.digest, overrides, args.gains)))
+        return EXIT_OK
 
     if args.keys:
         rows = describe(Scenario)

@@ -26,6 +26,7 @@ import contextlib
 import ctypes
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -227,12 +228,29 @@ def _control(session: Any, vehicle: str, node: str, verb: Any) -> tuple[bool, st
     return rep.accepted, rep.message
 
 
+def remote_label(args: argparse.Namespace, scenario: Any) -> str:
+    """The name a remote controller's runs are reported under: ``--controller`` (or the scenario's),
+    a label only: the law is loaded, or written in another language, on the controller's host."""
+    label = str(args.controller or scenario.controller)
+    if not re.fullmatch(r"[a-z0-9][a-z0-9_.-]{0,39}", label):
+        raise UsageError(
+            f"--controller {label!r}: with --remote controller it is the law's label in the reports "
+            "(1-40 of a-z, 0-9, '_', '.', '-'); the law itself is loaded on the controller's host"
+        )
+    return label
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     """Launch, run and tear down one scenario over Zenoh (see the module docstring)."""
 
     try:
         scenario = scenario_from_args(args)
-        name = controller_from_args(args, scenario)
+        # a remote controller's law runs (and is checked) on its own host, maybe not in Python
+        name = (
+            remote_label(args, scenario)
+            if "controller" in args.remote
+            else controller_from_args(args, scenario)
+        )
     except (SchemaError, UsageError) as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -328,7 +346,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             *common,
             *link(),
             "--controller",
-            law_spec(name),  # a plug-in file's absolute path: the node loads the same law
+            # a plug-in file's absolute path: the node loads the same law (a remote one: its own)
+            name if "controller" in args.remote else law_spec(name),
         ],
     }
     if not args.no_recorder:
