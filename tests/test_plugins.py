@@ -212,6 +212,20 @@ def test_an_installed_entry_point_is_listed_and_flies_run_and_up_alike(tmp_path:
     )
     assert up.returncode == 0, up.stderr[-2000:]
     assert json.loads(up.stdout.strip().splitlines()[-1])["metrics"] == json.loads(ran.stdout)["metrics"]
+    cmp = _bench(
+        ["compare", "hover_smoke", "--controllers", "pid,ep_pd", *SHORT, "--out", "cmp", "--json"],
+        tmp_path,
+        env,
+    )
+    assert cmp.returncode == 0, cmp.stderr
+    assert json.loads(cmp.stdout)["runs"][1]["metrics"] == json.loads(ran.stdout)["metrics"]
+    camp = _bench(
+        ["campaign", "hover_smoke", "--controller", "ep_pd", "--samples", "8", "--vary", "params", *SHORT,
+         "--no-progress", "--json"],
+        tmp_path, env,
+    )  # fmt: skip
+    assert camp.returncode == 0, camp.stderr
+    assert json.loads(camp.stdout)["completed"] == 8 and json.loads(camp.stdout)["stepping"] == "per vehicle"
 
 
 def test_gains_come_from_a_file_and_from_set_and_are_checked_by_the_law(
