@@ -49,6 +49,20 @@ class ControllerInputError(ValueError):
     """A measurement/reference has the wrong shape, or a reference is non-finite, or dt is bad."""
 
 
+def check_build(name: str, supports: frozenset[Capability], capability: Capability, n: int) -> None:
+    """What every law checks when it is built: it produces ``capability``'s commands, ``n >= 1``.
+
+    Raises
+    ------
+    UnsupportedCapabilityError, ValueError
+    """
+    if capability not in supports:
+        have = ", ".join(sorted(c.value for c in supports))
+        raise UnsupportedCapabilityError(f"{name} produces {have}; this run needs {capability.value}")
+    if not (isinstance(n, int) and n >= 1):
+        raise ValueError(f"n={n!r} must be a positive int")
+
+
 @dataclass(frozen=True, slots=True)
 class LawInfo:
     """What ``bench controllers`` says of a law."""
@@ -230,10 +244,7 @@ class CascadeController:
         limits: CascadeLimits | None = None,
         held_thrust_n: float | None = None,
     ) -> None:
-        if capability not in self.supports:
-            raise UnsupportedCapabilityError(f"{self.name} does not support {capability.value}")
-        if not (isinstance(n, int) and n >= 1):
-            raise ValueError(f"n={n!r} must be a positive int")
+        check_build(self.name, self.supports, capability, n)
         if gains is None:
             gains = self.gains_type()
         if not isinstance(gains, self.gains_type):

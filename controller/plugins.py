@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.cascade import UnsupportedCapabilityError
+from controller.cascade import check_build
 from controller.gains import CascadeLimits
 from controller.interface import Capability, Command, FloatArray, Measurement, NominalModel, Reference
 from specs import check_ranges
@@ -279,13 +279,7 @@ class PluginLaw:
         limits: CascadeLimits | None = None,
         held_thrust_n: float | None = None,
     ) -> None:
-        if capability not in decl.supports:
-            have = ", ".join(sorted(c.value for c in decl.supports))
-            raise UnsupportedCapabilityError(
-                f"{decl.name} produces {have}; this target needs {capability.value}"
-            )
-        if not (isinstance(n, int) and n >= 1):
-            raise ValueError(f"n={n!r} must be a positive int")
+        check_build(decl.name, decl.supports, capability, n)
         self.decl = decl
         self.name = decl.name
         self.capability = capability

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from controller import plugins
-from controller.cascade import CascadeController, UnsupportedCapabilityError
+from controller.cascade import CascadeController, check_build
 from controller.gains import CascadeLimits
 from controller.interface import Capability, NominalModel
 from controller.laws import LAWS
@@ -166,9 +166,7 @@ def flyable(spec: str, capability: Capability, gains: Mapping[str, Any]) -> Entr
         ``gains`` has a gain the law does not have, or one of the wrong type or range.
     """
     entry = resolve(spec)
-    if capability not in entry.supports:
-        have = ", ".join(sorted(c.value for c in entry.supports))
-        raise UnsupportedCapabilityError(f"{entry.name} produces {have}; this run needs {capability.value}")
+    check_build(entry.name, entry.supports, capability, 1)
     if gains:
         gains_record(entry.name, gains)
     return entry
