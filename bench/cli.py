@@ -12,26 +12,31 @@ from collections.abc import Callable, Sequence
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
-from bench.up_args import OPERATOR_VERBS, add_gains_flag, add_net_parsers, add_node_parser, add_up_parser
+from bench.up_args import (
+    OPERATOR_VERBS,
+    add_gains_flag,
+    add_net_parsers,
+    add_node_parser,
+    add_set_flag,
+    add_up_parser,
+)
 from scenarios.model import Scenario, keys_markdown, list_scenarios, load_scenario, scenario_digest
 from scenarios.schema import SchemaError, describe
 from specs.argtypes import positive_seconds
 
 
-def _add_run_flags(p: argparse.ArgumentParser, *, controller: bool = True) -> None:
+def _add_run_flags(
+    p: argparse.ArgumentParser, *, controller: bool = True, out: str = "runs/<scenario>-<controller>"
+) -> None:
     p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
     if controller:
         p.add_argument(
             "--controller", help="controller name (see `bench controllers`); default: the scenario's"
         )
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
-    )
+    add_set_flag(p)
     add_gains_flag(p)
-    p.add_argument(
-        "--out", help="directory for recordings and reports (default: runs/<scenario>-<controller>)"
-    )
+    p.add_argument("--out", help=f"directory for recordings and reports (default: {out})")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of a summary")
 
 
@@ -47,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "compare", help="fly one scenario with several controllers; seed-style table and plots"
     )
-    _add_run_flags(p, controller=False)
+    _add_run_flags(p, controller=False, out="runs/<scenario>-compare")
     p.add_argument("--controllers", help="comma-separated names (default: the scenario's list)")
 
     p = sub.add_parser("campaign", help="batched Monte-Carlo of one scenario; distributions of the metrics")
@@ -57,15 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--vary",
         default="seed",
         choices=("ic", "params", "wind", "seed"),
-        help="what differs between samples",
+        help="what differs between samples (default: seed)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     p = sub.add_parser("controllers", help="list the control laws with a one-line description")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="one JSON list on stdout")
 
     p = sub.add_parser("scenarios", help="list shipped scenarios (name, description, path)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="one JSON list on stdout")
     p.add_argument("--keys", action="store_true", help="print every scenario key with type, unit, range, doc")
     p.add_argument("--markdown", action="store_true", help="with --keys: Markdown (docs/scenarios.md)")
     p.add_argument(
@@ -74,17 +79,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the fingerprint a remote node announces for SCENARIO with these --set/--seed/--gains "
         "(a controller written against the wire schema passes it on: docs/plugins.md)",
     )
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--seed", type=int)
+    add_set_flag(p)
+    p.add_argument("--seed", type=int, help="with --digest: the scenario's random seed")
     add_gains_flag(p)
 
     p = sub.add_parser("bounds", help="explicit fixed-time settling bounds (seed Theorems 1-3, eq. 88)")
-    p.add_argument("--controller", default="fnhntsmc")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--controller", default="fnhntsmc", help="the law (only fnhntsmc has explicit bounds)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
     p = sub.add_parser("session", help="the default full bench session on the simulated plant (README)")
     p.add_argument("--out", default="runs/session", help="output directory")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout (as bench up --json)")
 
     add_up_parser(sub)
     add_node_parser(sub)
@@ -100,13 +105,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="web viewer port (default: a free one)")
     p.add_argument("--timeout", type=positive_seconds, help="stop the viewer after this many seconds")
 
-    p = sub.add_parser("tune", help="re-tune the laws the seed gives no gains for on the tuning scenario")
+    p = sub.add_parser(
+        "tune",
+        help="re-tune the laws the seed gives no gains for on the tuning scenario (writes runs/tune/; "
+        "--write applies it)",
+    )
     p.add_argument(
         "--only", action="append", help="tune only this controller (repeatable; a plug-in: law.py:Class)"
     )
     p.add_argument("--budget", type=int, default=48, help="simulations per controller")
     p.add_argument("--seed", type=int, default=20240611, help="search seed")
-    p.add_argument("--out", help="where a plug-in's tuned gains go (default: tuned_<name>.toml here)")
+    p.add_argument(
+        "--out",
+        help="where the results go (default: runs/tune/tuned_gains.toml; a plug-in: tuned_<name>.toml)",
+    )
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help="also rewrite the tracked controller/tuned_gains.toml, which every run of those laws reads "
+        "(a law keeps its stored knobs unless the new cost is lower)",
+    )
 
     sub.add_parser("doctor", help="check zenoh, mavsdk, pymavlink and rerun on this machine")
     return parser

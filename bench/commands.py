@@ -206,12 +206,21 @@ def cmd_bounds(args: argparse.Namespace) -> int:
         emit_json(out)
     else:
         for loop in ("attitude", "position"):
-            print(f"[{loop} loop]  (per axis, seconds)")
+            axes = "phi / theta / psi" if loop == "attitude" else "x / y / z"
+            print(f"[{loop} loop]  seconds, per axis {axes}")
             for k, v in out[loop].items():
-                print(f"  {k:10s} {v}")
-        print(f"observer constants (c1, c2): {out['observer_c']}")
+                print(f"  {k:10s} {_fmt_bound(v)}")
+        obs = out["observer_c"]
+        print("observer constants (c1, c2): " + ", ".join(f"{k} {_fmt_bound(v)}" for k, v in obs.items()))
         print(f"Lyapunov Q: {out['q']}")
     return EXIT_OK
+
+
+def _fmt_bound(v: Any) -> str:
+    """A bound or a per-axis tuple of them, 4 significant digits."""
+    if isinstance(v, tuple | list):
+        return " / ".join(_fmt_bound(x) for x in v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def cmd_session(args: argparse.Namespace) -> int:
@@ -242,7 +251,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise UsageError(f"no such recording: {', '.join(missing)}")
     if args.compare and len(paths) < 2:
         raise UsageError("--compare needs two or more recordings")
-    handle = view(paths, mode=args.mode, compare=args.compare, port=args.port, block=False)
+    try:
+        handle = view(paths, mode=args.mode, compare=args.compare, port=args.port, block=False)
+    except FileNotFoundError as exc:  # a directory without a recording
+        raise UsageError(f"{exc} (a run directory holds run.rrd, a bench up one recorder/run.rrd)") from None
     where = handle.url or "(native window)"
     print(f"viewer ({handle.mode}): {where}", flush=True)
     try:
@@ -255,11 +267,13 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    """Re-run the one tuning procedure (bench/tune.py) and rewrite controller/tuned_gains.toml."""
+    """The one tuning procedure (bench/tune.py); ``--write`` applies it to controller/tuned_gains.toml."""
 
     argv = ["--budget", str(args.budget), "--seed", str(args.seed)]
     for name in args.only or []:
         argv += ["--only", name]
     if args.out:
         argv += ["--out", args.out]
+    if args.write:
+        argv += ["--write"]
     return tune_main(argv)

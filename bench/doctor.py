@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -100,7 +103,76 @@ def check_rerun() -> Check:
         return Check("rerun viewer", False, f"{type(exc).__name__}: {exc}", "pip install rerun-sdk")
 
 
-CHECKS: tuple[Callable[[], Check], ...] = (check_zenoh, check_mavsdk, check_pymavlink, check_rerun)
+def check_dependencies(dist: str = "multirotor-bench") -> Check:
+    """Every runtime dependency the package declares is installed, at a version it accepts, and
+    imports (the CLI imports all of them somewhere)."""
+    name = "runtime dependencies"
+    fix = "reinstall: ./test.sh (recreates .venv from constraints.txt)"
+    try:
+        requires = importlib.metadata.requires(dist) or []
+    except importlib.metadata.PackageNotFoundError:
+        return Check(name, False, f"{dist} is not installed", fix)
+    modules = importlib.metadata.packages_distributions()
+    by_dist: dict[str, list[str]] = {}
+    for module, dists in modules.items():
+        for d in dists:
+            by_dist.setdefault(_canon(d), []).append(module)
+    problems, ok = [], []
+    for req in requires:
+        spec, _, marker = req.partition(";")
+        if "extra" in marker:
+            continue
+        dname = re.split(r"[<>=!~ \[]", spec.strip(), maxsplit=1)[0]
+        try:
+            version = importlib.metadata.version(dname)
+        except importlib.metadata.PackageNotFoundError:
+            problems.append(f"{dname} missing")
+            continue
+        bad = _unmet(spec.strip()[len(dname) :], version)
+        if bad:
+            problems.append(f"{dname} {version} does not meet {bad}")
+            continue
+        mods = sorted(m for m in by_dist.get(_canon(dname), []) if not m.startswith("_"))
+        for m in mods[:1]:
+            try:
+                importlib.import_module(m)
+            except Exception as exc:  # noqa: BLE001 - doctor reports every failure
+                problems.append(f"{dname}: import {m} failed ({type(exc).__name__}: {exc})")
+                break
+        else:
+            ok.append(f"{dname} {version}")
+    if problems:
+        return Check(name, False, "; ".join(problems), fix)
+    return Check(name, True, ", ".join(ok), "")
+
+
+def _canon(dist: str) -> str:
+    return re.sub(r"[-_.]+", "-", dist).lower()
+
+
+def _unmet(constraint: str, version: str) -> str:
+    """The clauses of ``>=a,<b`` that ``version`` does not meet ("" if all met; numeric parts only)."""
+
+    def key(v: str) -> tuple[int, ...]:
+        return tuple(int(x) for x in re.findall(r"\d+", v)[:4])
+
+    ops = {">=": lambda a, b: a >= b, ">": lambda a, b: a > b, "<=": lambda a, b: a <= b,
+           "<": lambda a, b: a < b, "==": lambda a, b: a == b, "!=": lambda a, b: a != b}  # fmt: skip
+    bad = []
+    for clause in filter(None, (c.strip() for c in constraint.split(","))):
+        m = re.match(r"(>=|<=|==|!=|>|<)\s*(\S+)", clause)
+        if m and not ops[m.group(1)](key(version), key(m.group(2))):
+            bad.append(clause)
+    return ",".join(bad)
+
+
+CHECKS: tuple[Callable[[], Check], ...] = (
+    check_dependencies,
+    check_zenoh,
+    check_mavsdk,
+    check_pymavlink,
+    check_rerun,
+)
 
 
 def run_doctor() -> list[Check]:

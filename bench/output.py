@@ -129,6 +129,18 @@ def fmt_value(v: float | None, spec: str = ".4g") -> str:
     return "-" if v is None else format(v, spec)
 
 
+def metric_units(axis: str, rates_mode: bool) -> str:
+    """The units of one axis's RMSE, ISE and IADU (and which input the IADU is of: sides/runner.py)."""
+    pos = axis in ("x", "y", "z")
+    err = "m" if pos else "rad"
+    iadu = {
+        "x": "pitch set-point [rad]",
+        "y": "roll set-point [rad]",
+        "z": "thrust [N]",
+    }.get(axis, "body-rate set-point [rad/s]" if rates_mode else "torque [N m]")
+    return f"{err}; {err}^2 s; {iadu}"
+
+
 def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
     s = o.scenario
     print(f"scenario   {s.name}: {s.description}")
@@ -139,13 +151,15 @@ def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
     )
     m = o.metrics_for(0)
     axes = AXES[3:] if s.attitude_only else AXES
-    print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle[s]':>10s}")
+    rates = s.capability == "rates_thrust"
+    print(f"{'axis':6s} {'RMSE':>10s} {'ISE':>10s} {'IADU':>10s} {'settle':>8s}   units (RMSE; ISE; IADU of)")
     for ax in axes:
         r = m[ax]
         print(
             f"{ax:6s} {fmt_value(r['rmse']):>10s} {fmt_value(r['ise']):>10s} {fmt_value(r['iadu']):>10s} "
-            f"{fmt_value(r['settling_time'], '.3f'):>10s}"
+            f"{fmt_value(r['settling_time'], '.3f'):>8s}   {metric_units(ax, rates)}"
         )
+    print("settle: settling time [s] into the scenario's band ('-': never settled)")
     if o.rejected_commands:
         print(f"rejected commands (non-finite / negative thrust, never applied): {o.rejected_commands}")
     for kind, path in (recording or {}).items():

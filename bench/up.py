@@ -434,7 +434,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             for node in ("controller", "recorder"):
                 if node in procs and procs[node].alive():
                     ok, why = _control(session, args.vehicle, node, ControlVerb.STOP)
-                    if not ok:
+                    # nobody listening: the node saw the exit event and is finishing on its own
+                    if not ok and not why.endswith("nobody listening"):
                         notes.append(f"stop {why}")
             time.sleep(0.0)
             if prompts is not None:

@@ -22,9 +22,7 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("scenario", help="a shipped scenario's name (see `bench scenarios`) or a path to a .toml")
     p.add_argument("--controller", help="controller name (see `bench controllers`); default: the scenario's")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override one field"
-    )
+    add_set_flag(p)
     add_gains_flag(p)
     p.add_argument(
         "--out", help="directory for the recording and node logs (default: runs/<scenario>-<controller>-up)"
@@ -138,9 +136,21 @@ def add_net_parsers(sub: Any) -> None:
         p = sub.add_parser(verb, help=f"as the operator, ask the plant node to {verb} (multi-host bench)")
         p.add_argument("--connect", required=True, metavar="ENDPOINT", help="the router's endpoint")
         p.add_argument("--secure", metavar="DIR", help="the operator's identity from `bench secure init DIR`")
-        p.add_argument("--vehicle", default="uav1", type=name_arg)
+        p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
         p.add_argument("--node", default="plant", type=name_arg, help="the node to ask")
         p.add_argument("--timeout-s", type=positive_seconds, default=5.0, help="[s] wait for the reply")
+
+
+#: The help of every ``--set`` (run, compare, campaign, up, node, scenarios --digest).
+SET_HELP = (
+    "override one scenario key, the value in TOML syntax (repeatable): "
+    "--set duration_s=10 --set rates.controller_hz=250 --set 'initial.position_ned_m=[1, 0, -2]'"
+)
+
+
+def add_set_flag(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable), validated like the scenario file."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
 
 
 def add_gains_flag(p: argparse.ArgumentParser) -> None:

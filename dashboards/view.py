@@ -384,7 +384,8 @@ def view(
         shutil.rmtree(tmpdir, ignore_errors=True)
         raise
     handle = ViewerHandle(url=url, mode=mode, process=proc, files=files, log_path=log_path, _tmpdir=tmpdir)
-    print(f"[view] {mode} viewer: {url}", file=sys.stderr, flush=True)
+    if block:  # a caller that does not block prints the handle's URL itself (bench view)
+        print(f"[view] {mode} viewer: {url}", file=sys.stderr, flush=True)
     if mode == "web" and open_browser:
         webbrowser.open(url)
     if block:

@@ -344,9 +344,7 @@ def node_law(spec: str, scenario: Scenario, prog: str) -> str:
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m nodes.controller", description="a control law as a Zenoh node"
-    )
+    p = argparse.ArgumentParser(prog="bench node controller", description="a control law as a Zenoh node")
     add_common_args(p, default_node="controller")
     p.add_argument("--controller", help="law name (default: the scenario's)")
     p.add_argument("--plant", default="plant", help="name of the plant node (capability check)")

@@ -254,7 +254,7 @@ def cmd_link(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m nodes.link")
+    parser = argparse.ArgumentParser(prog="bench link")
     sub = parser.add_subparsers(dest="command", required=True)
     add_link_parser(sub)
     return cmd_link(parser.parse_args(argv))

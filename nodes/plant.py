@@ -874,9 +874,7 @@ outcome_loop: dict[int, dict[str, Any]] = {}
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m nodes.plant", description="the simulated plant as a Zenoh node"
-    )
+    p = argparse.ArgumentParser(prog="bench node plant", description="the simulated plant as a Zenoh node")
     add_common_args(p, default_node="plant")
     p.add_argument("--controller", help="controller name (label of the outcome; default: the scenario's)")
     p.add_argument(

@@ -459,9 +459,7 @@ def lower_priority(increment: int) -> int:
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m nodes.recorder", description="record every topic of a vehicle"
-    )
+    p = argparse.ArgumentParser(prog="bench node recorder", description="record every topic of a vehicle")
     add_common_args(p, default_node="recorder")
     p.add_argument("--controller", help="controller name (recording metadata)")
     p.add_argument("--out", required=True, help="output directory")

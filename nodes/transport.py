@@ -450,7 +450,10 @@ def session_config(spec: str) -> zenoh.Config:
 def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
     """Arguments every node takes (``python -m nodes.plant -h``)."""
     p.add_argument("--scenario", required=True, help="a shipped scenario's name or a path to a .toml")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override one scenario key, TOML value (repeatable; the same as the other nodes')",
+    )  # fmt: skip
     p.add_argument("--gains", metavar="FILE", help="TOML file of the law's gains (as `bench run --gains`)")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
