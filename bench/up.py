@@ -374,6 +374,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     procs: dict[str, NodeProcess] = {}
     emulator: NodeProcess | None = None
     failed_early = False
+    interrupted = False
     health: dict[str, HealthMsg] = {}
     notes: list[str] = []
 
@@ -443,20 +444,50 @@ def cmd_up(args: argparse.Namespace) -> int:
             del sub
     except KeyboardInterrupt:
         print("bench up: interrupted; stopping the nodes", file=sys.stderr)
-        if "plant" in procs and procs["plant"].alive():
-            # the plant node's SIGTERM handler disarms / takes the vehicle back before it exits
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(procs["plant"].proc.pid, signal.SIGTERM)
+        interrupted = True
+        # every node at once: the plant's SIGTERM handler disarms / takes the vehicle back, the
+        # recorder's closes its recording (and its viewer) before it exits
+        for p in procs.values():
+            if p.alive():
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.proc.pid, signal.SIGTERM)
         return 130
     finally:
+        t_stop = time.monotonic()
         for p in procs.values():
-            p.stop(grace_s=0.5 if failed_early else _STOP_GRACE_S.get((p.name, hardware), 10.0))
+            p.stop(
+                grace_s=_grace_s(p.name, hardware, failed_early, interrupted, t_stop),
+                term_s=1.0 if interrupted else 3.0,
+            )
             p.close()
         if emulator is not None:  # last: the plant's disarm must reach it
             emulator.stop(grace_s=0.0)
             emulator.close()
         signal.signal(signal.SIGTERM, old_term)
-    return _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
+    rc = _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
+    if args.view and not args.json:
+        _view_after_the_run(out / "recorder", args.view)
+    return rc
+
+
+def _view_after_the_run(recording: Path, mode: str) -> None:
+    """The live viewer went with the recorder: at a terminal, serve the finished recording until
+    Ctrl-C so the dashboard can still be looked at; elsewhere say how to open it again."""
+    again = f"bench view {recording}"
+    if not (sys.stdin.isatty() and (recording / "run.rrd").exists()):
+        print(f"the live view ended with the run; look at it again with `{again}`", flush=True)
+        return
+    # lazy: the viewer (rerun) only when there is a recording to serve
+    from dashboards.view import view
+
+    handle = view([recording], mode="web" if mode == "web" else "native", block=False)
+    print(f"the run is over; its recording is served at {handle.url or '(native window)'} (Ctrl-C to stop)")
+    try:
+        handle.wait(None)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        handle.stop()
 
 
 #: [s, wall] How long a node may take to finish after the run before it is terminated. The
@@ -464,6 +495,20 @@ def cmd_up(args: argparse.Namespace) -> int:
 #: Rerun flush alone may take up to 30 s on a loaded machine: terminating it earlier loses data.
 #: A hardware plant lands and disarms first.
 _STOP_GRACE_S = {("recorder", False): 60.0, ("recorder", True): 60.0, ("plant", True): 30.0}
+
+
+#: [s, wall] After Ctrl-C, how long the simulation's nodes together get to close (they were
+#: sent SIGTERM at once; the recorder closes its recording and viewer): then SIGTERM, SIGKILL.
+_INTERRUPT_GRACE_S = 3.0
+
+
+def _grace_s(node: str, hardware: bool, failed_early: bool, interrupted: bool, t_stop: float) -> float:
+    """How long ``node`` may take to finish on its own before it is terminated."""
+    if failed_early:
+        return 0.5  # nothing ran: no clean shutdown to wait for
+    if interrupted and not (hardware and node == "plant"):  # a hardware plant lands and disarms first
+        return max(0.0, t_stop + _INTERRUPT_GRACE_S - time.monotonic())
+    return _STOP_GRACE_S.get((node, hardware), 10.0)
 
 
 def _raise_interrupt(*_: object) -> None:

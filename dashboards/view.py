@@ -10,6 +10,8 @@ prefixed by the run label and ships the comparison blueprint next to it.
 from __future__ import annotations
 
 import atexit
+import contextlib
+import ctypes
 import os
 import shutil
 import signal
@@ -258,6 +260,13 @@ def merge_for_compare(
     return merged, blueprint_path, list(labels)
 
 
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    # the viewer goes when the process that started it goes, even on SIGKILL (never an orphan
+    # still serving under PID 1)
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def start_viewer_process(
     cmd: list[str], ports: Sequence[int], log_path: Path, startup_timeout_s: float
 ) -> subprocess.Popen[bytes]:
@@ -276,6 +285,7 @@ def start_viewer_process(
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            preexec_fn=_die_with_parent,
         )
     deadline = time.monotonic() + startup_timeout_s
     while time.monotonic() < deadline:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import sys
 import threading
 import time
@@ -67,6 +66,7 @@ from nodes.transport import (
     NodeControl,
     PeerWatch,
     add_common_args,
+    interrupt_on_signals,
     node_scenario,
     node_session,
     publish_outcome,
@@ -937,7 +937,7 @@ def _cli(argv: list[str] | None) -> int:
             emulated=args.emulated,
             failsafe_land=args.failsafe_land,
         )
-        _install_sigterm()
+        interrupt_on_signals()  # the hardware side's ``finally`` disarms / takes the vehicle back
     watchdog_s = args.watchdog_s
     if watchdog_s is None and args.mode == "realtime":
         watchdog_s = entry.realtime_watchdog_s
@@ -993,17 +993,6 @@ def _exit_code(o: RunOutcome) -> int:
     """0 only for a run that flew to its end (as ``bench run``): a watchdog, ground or envelope exit
     is 1, so a script driving ``bench node plant`` sees the failure."""
     return 0 if o.exit_reasons[0] == ExitReason.COMPLETED.value else 1
-
-
-def _install_sigterm() -> None:
-    """SIGTERM (bench up's teardown, Ctrl-C there) raises KeyboardInterrupt in the main thread, so
-    the hardware side's ``finally`` disarms / takes the vehicle back."""
-
-    def _raise(*_: object) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _raise)
-    signal.signal(signal.SIGINT, _raise)
 
 
 if TYPE_CHECKING:  # mypy checks that the node's sides satisfy the runner's Protocols

@@ -61,6 +61,7 @@ from nodes.transport import (
     Heartbeat,
     NodeControl,
     add_common_args,
+    interrupt_on_signals,
     node_scenario,
     node_session,
     ready_message,
@@ -489,18 +490,23 @@ def _cli(argv: list[str] | None) -> int:
     setup_logging(args.log_level)
     lower_priority(RECORDER_NICE)
     scenario = node_scenario(args, "bench node recorder")
-    s = main(
-        node_session(args),
-        scenario,
-        Path(args.out),
-        vehicle=args.vehicle,
-        node=args.node,
-        controller=args.controller,
-        view=args.view,
-        wall_time=args.mode == "realtime",
-        max_s=args.max_s,
-        rrd=not args.no_rrd,
-    )
+    interrupt_on_signals()  # a teardown closes the recording and its viewer, never leaves them half-done
+    try:
+        s = main(
+            node_session(args),
+            scenario,
+            Path(args.out),
+            vehicle=args.vehicle,
+            node=args.node,
+            controller=args.controller,
+            view=args.view,
+            wall_time=args.mode == "realtime",
+            max_s=args.max_s,
+            rrd=not args.no_rrd,
+        )
+    except KeyboardInterrupt:
+        print("[recorder] interrupted: the recording is closed where it stopped (partial)", flush=True)
+        return 1
     print(
         f"[recorder] {sum(s['rows'].values())} messages, {s['total_gaps']} gaps, {s['rejected']} rejected",
         flush=True,

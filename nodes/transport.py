@@ -489,6 +489,18 @@ def node_session(args: argparse.Namespace) -> zenoh.Config:
     return session_config(args.zenoh)
 
 
+def interrupt_on_signals() -> None:
+    """SIGTERM (``bench up``'s teardown, Ctrl-C there) and SIGINT raise KeyboardInterrupt in the main
+    thread, so a node's ``finally`` blocks run: the hardware plant disarms, the recorder closes its
+    recording and its viewer."""
+
+    def _raise(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)
+    signal.signal(signal.SIGINT, _raise)
+
+
 def run_node(prog: str, body: Callable[[], int]) -> int:
     """Run a node's ``body``; a session that cannot open (no router, refused credentials, a bad
     config) is one line naming the cause and exit 1 (2 for a bad config), never a traceback."""

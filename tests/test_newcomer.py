@@ -5,11 +5,13 @@ from __future__ import annotations
 import importlib.metadata
 import re
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from test_up_rig import children, cmdline
 
 from bench import doctor
 from bench.cli import build_parser, main
@@ -120,3 +122,55 @@ def test_bench_up_ends_without_a_note_about_nodes_that_already_stopped(
     assert rc == 0
     captured = capsys.readouterr()
     assert "nobody listening" not in captured.out + captured.err
+
+
+def _descendants(pid: int) -> list[int]:
+    out, stack = [], [pid]
+    while stack:
+        for kid in children(stack.pop()):
+            out.append(kid)
+            stack.append(kid)
+    return out
+
+
+@pytest.mark.sockets
+@pytest.mark.slow
+def test_ctrl_c_on_bench_up_with_the_live_view_stops_every_child_and_closes_the_recording(
+    tmp_path: Path,
+) -> None:
+    argv = [sys.executable, "-m", "bench.cli", "up", "hover_smoke", "--realtime", "--view", "web",
+            "--set", "duration_s=60", "--controller", "pid", "--out", str(tmp_path)]  # fmt: skip
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "live view:" in line:
+                break
+        kids = _descendants(proc.pid)
+        assert any("rerun" in cmdline(k) for k in kids)  # the viewer, in its own session
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=60)[0]  # a guard against a hang, not a speed claim
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "interrupted" in rest
+    assert [k for k in kids if Path(f"/proc/{k}").exists() and "zombie" not in _status(k)] == []
+    assert (tmp_path / "recorder" / "recorder_summary.json").exists()  # closed, not cut off
+    assert "interrupted: the recording is closed" in (tmp_path / "logs" / "recorder.log").read_text()
+
+
+def _status(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/status").read_text().lower()
+    except OSError:
+        return "zombie"
+
+
+@pytest.mark.sockets
+def test_after_a_run_with_the_live_view_bench_up_says_how_to_look_at_it_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["up", "hover_smoke", "--view", "web", "--set", "duration_s=0.5", "--controller", "pid",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    assert f"look at it again with `bench view {tmp_path / 'recorder'}`" in capsys.readouterr().out
