@@ -1,7 +1,7 @@
 """Write a run to disk: a columnar Parquet table (analysis) and a Rerun .rrd (dashboards).
 
-Parquet columns are the :class:`~metrics.runlog.RunLog` arrays flattened per component
-(``position_ned_m_x`` ...); run metadata and events go into the schema metadata.
+The Parquet file is the run table of :mod:`metrics.run_table` (the same columns the recorder of
+``bench up`` writes; docs/recordings.md); run metadata and events go into the schema metadata.
 """
 
 from __future__ import annotations
@@ -11,37 +11,25 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dashboards.record import VehicleGeometry, write_rrd
+from metrics.run_table import run_arrays, run_table
 from metrics.runlog import Event, RunLog
 from plant.params import RigParams, nominal
 
 if TYPE_CHECKING:
     from dashboards.record import VehicleGeometry
 
-_SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
 _META = ("scenario", "controller", "seed", "target", "exit_reason")
 
 
 def to_table(log: RunLog) -> pa.Table:
-    cols: dict[str, np.ndarray] = {}
-    for f in fields(log):
-        v = getattr(log, f.name)
-        if not isinstance(v, np.ndarray):
-            continue
-        if v.ndim == 1:
-            cols[f.name] = v
-        else:
-            names = _SUFFIX.get(v.shape[1], tuple(str(i) for i in range(v.shape[1])))
-            for j, s in enumerate(names):
-                cols[f"{f.name}_{s}"] = v[:, j]
+    """The run table (metrics/run_table.py) of ``log``; run facts and events in the schema metadata."""
     meta = {k: str(getattr(log, k)) for k in _META}
     meta["events"] = json.dumps([asdict(e) for e in log.events])
-    table = pa.table(cols)
-    return table.replace_schema_metadata({k.encode(): v.encode() for k, v in meta.items()})
+    return run_table({f.name: getattr(log, f.name) for f in fields(log)}, meta)
 
 
 def write_parquet(log: RunLog, path: Path) -> Path:
@@ -54,17 +42,8 @@ def read_parquet(path: Path) -> RunLog:
     """Inverse of :func:`write_parquet` (tests and offline reports)."""
     table = pq.read_table(path)
     md = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
-    data = {name: table.column(name).to_numpy() for name in table.column_names}
-    kwargs: dict[str, object] = {}
-    for f in fields(RunLog):
-        if f.name in _META or f.name == "events":
-            continue
-        if f.name in data:
-            kwargs[f.name] = data[f.name]
-        else:
-            parts = sorted((c for c in data if c.startswith(f.name + "_")), key=lambda c: c)
-            order = [f"{f.name}_{s}" for s in _SUFFIX[4 if f.name == "rotor_speed_rad_s" else 3]]
-            kwargs[f.name] = np.stack([data[c] for c in order], axis=1) if parts else None
+    arrays = run_arrays(table)
+    kwargs = {f.name: arrays[f.name] for f in fields(RunLog) if f.name in arrays}
     events = [Event(**e) for e in json.loads(md.get("events", "[]"))]
     return RunLog(
         scenario=md["scenario"],
@@ -73,7 +52,7 @@ def read_parquet(path: Path) -> RunLog:
         target=md["target"],
         events=events,
         exit_reason=md["exit_reason"],
-        **kwargs,  # type: ignore[arg-type]
+        **kwargs,
     )
 
 

@@ -26,6 +26,7 @@ import pyarrow.parquet as pq
 
 from bus import ObserverMsg, RateCommandMsg, ReferenceMsg, StateMsg, TorqueCommandMsg, TruthState
 from bus.batch import BatchDecoder
+from bus.schema import unit_of
 
 _TRUTH_TEMPLATE = TruthState(
     position_ned_m=(math.nan,) * 3,
@@ -136,15 +137,22 @@ def _arrow_type(name: str, v: Any) -> pa.DataType:
     return pa.string()
 
 
+def _unit(column: str) -> str:
+    """The unit a raw message column's name declares (a vector component: its field's)."""
+    base, _, comp = column.rpartition("_")
+    return unit_of(column) or (unit_of(base) if comp in ("x", "y", "z", "1", "2", "3", "4") else "")
+
+
 class PartTable:
     """Rows and column blocks of one message type, written as one Parquet part per flush (in
     arrival order: ``recv_mono_ns``)."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, schema: pa.Schema | None = None) -> None:
         self.dir = directory
         self.rows: list[dict[str, Any]] = []
         self.blocks: list[dict[str, np.ndarray]] = []
-        self.schema: pa.Schema | None = None
+        #: None: typed from the first row or block, units from the field names (``unit_of``)
+        self.schema = schema
         self.parts = 0
         self.rows_written = 0
 
@@ -159,7 +167,9 @@ class PartTable:
             return
         if self.schema is None:
             first = self.blocks[0] if self.blocks else self.rows[0]
-            self.schema = pa.schema([pa.field(k, _arrow_type(k, v)) for k, v in first.items()])
+            self.schema = pa.schema(
+                [pa.field(k, _arrow_type(k, v), metadata={"unit": _unit(k)}) for k, v in first.items()]
+            )
         tables = []
         if self.rows:
             tables.append(pa.Table.from_pylist(self.rows, schema=self.schema))
@@ -217,6 +227,10 @@ _STATE_TRUE = (
     ("euler_rad", "truth_euler_rad"),
     ("body_rates_rad_s", "truth_body_rates_rad_s"),
     ("rotor_speed_rad_s", "truth_rotor_speed_rad_s"),
+)
+#: What happened *during* the physics step after a tick's command (wind, injected disturbance,
+#: saturation) travels with the next state: it belongs to the tick before (as `bench run` logs it).
+_STEP_TRUE = (
     ("wind_ned_m_s", "truth_wind_ned_m_s"),
     ("disturbance_true_position", "truth_disturbance_position_m_s2"),
     ("disturbance_true_attitude", "truth_disturbance_attitude_rad_s2"),
@@ -255,7 +269,12 @@ class TickJoiner:
             pairs_true = _STATE_TRUE if dec.with_truth else _STATE_MEASURED
             cols.update({name: rec[src] for name, src in pairs_true})
             if dec.with_truth:
-                cols["rotor_saturated"] = rec["truth_rotor_saturated"].astype(np.bool_)
+                step = {name: rec[src] for name, src in _STEP_TRUE}
+                step["rotor_saturated"] = rec["truth_rotor_saturated"].astype(np.bool_)
+                prev = k - 1
+                ok = (prev > self.emitted_k) & (prev >= 0)
+                if ok.any():
+                    self._chunks.append((prev[ok], {n: v[ok] for n, v in step.items()}))
         keep = k > self.emitted_k
         if not keep.all():
             k, cols = k[keep], {n: v[keep] for n, v in cols.items()}

@@ -54,6 +54,7 @@ from bus.errors import RejectError
 from bus.validate import MAX_ANSWER_FRAMES
 from dashboards.live import start_live_view
 from dashboards.record import HealthSeries, RrdStream
+from metrics.run_table import run_columns, run_schema
 from metrics.runlog import Event
 from nodes.record_columns import PartTable, TickJoiner, columns_of, row_of
 from nodes.transport import (
@@ -162,6 +163,7 @@ class Recorder:
         self.exit_seen_mono: float | None = None
         self.exit_reason: str | None = None
         self.joiner = TickJoiner()
+        self._run = PartTable(self.out / "run", schema=run_schema())
         self.view_url: str | None = None
         self._viewer: Any = None
         self._health_missed: dict[str, int] = {}
@@ -293,12 +295,11 @@ class Recorder:
         cols["key"] = np.full(n, sub, dtype=object)
         cols["recv_mono_ns"] = recv
         self._part(table).add_columns(cols)
-        if self.stream is not None:
-            wall = None
-            if self.wall_time and dec.cls is StateMsg:
-                now_wall, now_ns = time.time(), time.monotonic_ns()
-                wall = now_wall - (now_ns - rec["t_mono_ns"].astype(np.float64)) / 1e9
-            self.joiner.add_block(dec, rec, wall)
+        wall = None
+        if self.wall_time and dec.cls is StateMsg:
+            now_wall, now_ns = time.time(), time.monotonic_ns()
+            wall = now_wall - (now_ns - rec["t_mono_ns"].astype(np.float64)) / 1e9
+        self.joiner.add_block(dec, rec, wall)
 
     def _drain(self) -> int:
         """Handle every sample waiting in the channel; return how many were not heartbeats.
@@ -340,12 +341,14 @@ class Recorder:
                 return n
 
     def _flush(self, final: bool = False) -> None:
-        if self.stream is not None:
-            block = self.joiner.take(final)
-            if block is not None:
+        block = self.joiner.take(final)
+        if block is not None:
+            if self.stream is not None:
                 self.stream.append_block(block)
+            self._run.add_columns(run_columns(block))  # the run table, as `bench run` writes it
         for t in self.tables.values():
             t.flush()
+        self._run.flush()
 
     def run(self, max_s: float | None = None, quiet_after_exit_s: float = 0.5) -> None:
         """Record until STOP/KILL, or ``quiet_after_exit_s`` of silence after the exit event."""
@@ -390,6 +393,7 @@ class Recorder:
             "tables": {k: str(t.dir) for k, t in sorted(self.tables.items())},
             "rows": {k: t.rows_written for k, t in sorted(self.tables.items())},
             "rrd": str(self.out / "run.rrd") if self.stream is not None else None,
+            "run_table": {"dir": str(self._run.dir), "rows": self._run.rows_written},
             "view_url": self.view_url,
         }
 
@@ -398,6 +402,7 @@ class Recorder:
             undeclare(self._sub)
         except Exception:
             pass
+        self._flush(final=True)  # after an interrupt too: what arrived is written (no-op if done)
         if self.stream is not None:
             self.stream.close(exit_reason=exit_reason)
         if self._viewer is not None:

@@ -20,7 +20,9 @@ def test_parquet_round_trip_preserves_every_array_and_the_events(tmp_path: Path)
     back = read_parquet(Path(paths["parquet"]))
     for f in fields(log):
         a, b = getattr(log, f.name), getattr(back, f.name)
-        if isinstance(a, np.ndarray):
+        if f.name == "t_s":  # stamped in whole microseconds, as on the bus (metrics/run_table.py)
+            np.testing.assert_allclose(a, b, rtol=0, atol=5e-7)
+        elif isinstance(a, np.ndarray):
             np.testing.assert_array_equal(a, b, err_msg=f.name)
         else:
             assert a == b, f.name

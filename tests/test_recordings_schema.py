@@ -1,0 +1,51 @@
+"""One run table for every writer: `bench run`'s run.parquet and `bench up`'s recorder/run/ have the
+same columns, types, units and (in lockstep) the same values (docs/recordings.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bench.cli import main
+from metrics.run_table import markdown, run_schema
+
+ROOT = Path(__file__).resolve().parents[1]
+#: What happened during the step after a tick's command travels with the next state, which the
+#: last tick never has over the bus (docs/recordings.md).
+STEP_FIELDS = ("truth_rotor_saturated", "truth_wind_", "truth_disturbance_")
+
+
+@pytest.mark.sockets
+def test_bench_run_and_bench_up_write_the_same_run_table(tmp_path: Path) -> None:
+    sc = ["hover_smoke", "--set", "duration_s=1"]
+    assert main(["run", *sc, "--out", str(tmp_path / "run")]) == 0
+    assert main(["up", *sc, "--out", str(tmp_path / "up")]) == 0
+    a = pq.read_table(tmp_path / "run" / "run.parquet")
+    b = pq.read_table(tmp_path / "up" / "recorder" / "run")
+    want = run_schema()
+    for t in (a, b):
+        assert t.schema.remove_metadata().equals(want.remove_metadata(), check_metadata=True)
+    assert a.num_rows == b.num_rows == 501
+    for name in a.schema.names:
+        x, y = a.column(name).to_numpy(), b.column(name).to_numpy()
+        if name.startswith(STEP_FIELDS):
+            x, y = x[:-1], y[:-1]
+        if x.dtype == np.bool_:
+            assert (x == y).all(), name
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=name)  # NaN == NaN here
+
+
+def test_every_run_column_declares_its_unit_and_meaning() -> None:
+    for f in run_schema():
+        md = {k.decode(): v.decode() for k, v in (f.metadata or {}).items()}
+        assert "unit" in md and md["doc"], f.name
+        assert md["unit"] or f.type == "bool", f"{f.name}: no unit"
+
+
+def test_docs_recordings_md_holds_the_generated_column_reference() -> None:
+    doc = (ROOT / "docs" / "recordings.md").read_text()
+    assert markdown() in doc, "regenerate the table in docs/recordings.md: python -m metrics.run_table"
