@@ -1,6 +1,7 @@
 """`bench`: run, compare and campaign flight-controller experiments (see README.md).
 
-Exit codes: 0 completed, 1 the run ended badly (diverged, crashed, ...), 2 bad input.
+Exit codes: 0 completed, 1 the run ended badly (diverged, crashed, ...), 2 bad input, 3 an internal
+error (a bug, or a broken installation: `bench doctor`).
 """
 
 from __future__ import annotations
@@ -8,10 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 
 from bench._version import __version__
-from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK, UsageError
+from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_INTERNAL, EXIT_OK, UsageError
 from bench.up_args import (
     OPERATOR_VERBS,
     add_gains_flag,
@@ -205,6 +207,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SchemaError, UsageError) as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - a bug, or a broken install: never "the run ended badly"
+        traceback.print_exc()
+        print(
+            f"bench {args.command}: internal error ({type(exc).__name__}: {exc}); exit {EXIT_INTERNAL}. "
+            "`bench doctor` checks the installation; otherwise this is a bug in the bench.",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -54,8 +54,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     # lazy: rerun and matplotlib (~1 s) only for compare's recordings and figures
+    from bench.figures import write_figures
     from bench.recording import write_run
-    from bench.report import comparison_table, write_figures
+    from bench.report import comparison_table
+    from sides.sim import nominal_model
 
     scenario = scenario_from_args(args)
     names = controllers_from_args(args, scenario)
@@ -72,7 +74,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         outcomes.append(o)
         print(f"  flew {n:12s} exit {o.exit_reasons[0]:10s} in {o.wall_s:.1f} s wall", file=sys.stderr)
     table = comparison_table(scenario, outcomes)
-    figures = write_figures(scenario, [o.log for o in outcomes if o.log is not None], out)
+    figures = write_figures(
+        scenario, [o.log for o in outcomes if o.log is not None], out, nominal_model(scenario)
+    )
     (out / "report.md").write_text(table["markdown"] + "\n")
     if args.json:
         emit_json(
@@ -256,8 +260,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     except FileNotFoundError as exc:  # a directory without a recording
         raise UsageError(f"{exc} (a run directory holds run.rrd, a bench up one recorder/run.rrd)") from None
     where = handle.url or "(native window)"
-    print(f"viewer ({handle.mode}): {where}", flush=True)
-    try:
+    try:  # a Ctrl-C right as the URL appears is the user's stop too
+        print(f"viewer ({handle.mode}): {where}", flush=True)
         handle.wait(args.timeout)
     except KeyboardInterrupt:
         pass

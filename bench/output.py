@@ -16,7 +16,7 @@ from scenarios.model import Scenario, load_scenario, scenario_path
 if TYPE_CHECKING:
     from sides.runner import RunOutcome
 
-EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_BAD_RUN, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 
 class UsageError(Exception):

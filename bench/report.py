@@ -7,14 +7,12 @@ the table says so (the ``agrees`` column compares orderings, not values).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from bench import seed_tables
 from metrics.accumulate import AXES
-from metrics.runlog import RunLog
 from scenarios.model import Scenario
 from sides.runner import RunOutcome
 
@@ -111,88 +109,3 @@ def _ordering_note(table: str, rows: list[dict[str, Any]], axes: list[str]) -> s
     seed = [r["controller"] for r in sorted(both, key=lambda r: r[seed_key])]
     verdict = "agrees with" if ours == seed else "DISAGREES with"
     return f"Ordering by {key} (best first): ours {ours} {verdict} the seed's {seed}."
-
-
-def write_figures(scenario: Scenario, logs: list[RunLog], out: Path) -> list[Path]:
-    """PNG figures like the seed's: tracking errors, path, control inputs, disturbance estimates."""
-    # lazy: matplotlib (~0.4 s) only when figures are written; Agg is chosen before pyplot
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # lazy: pyplot after the backend is chosen
-
-    out.mkdir(parents=True, exist_ok=True)
-    paths: list[Path] = []
-    att = scenario.attitude_only
-    # tracking errors (seed Fig. 17 / Fig. 33)
-    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for log in logs:
-        if att:
-            err = np.degrees(_wrap(log.euler_rad - log.euler_sp_rad))
-            labels = ("e_phi [deg]", "e_theta [deg]", "e_psi [deg]")
-        else:
-            err = log.position_ned_m - log.ref_position_ned_m
-            err[:, 2] *= -1  # altitude error, as the seed plots z up
-            labels = ("e_x [m]", "e_y [m]", "e_z (altitude) [m]")
-        for i in range(3):
-            axs[i].plot(log.t_s, err[:, i], label=log.controller, lw=1)
-            axs[i].set_ylabel(labels[i])
-    axs[0].legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{scenario.name}: tracking errors")
-    paths.append(_save(fig, out / "tracking_errors.png"))
-    # 3-D path (seed Fig. 14) or attitude responses (Fig. 32)
-    if not att:
-        fig = plt.figure(figsize=(7, 6))
-        ax = fig.add_subplot(projection="3d")
-        ref = logs[0].ref_position_ned_m
-        ax.plot(ref[:, 0], ref[:, 1], -ref[:, 2], "k--", lw=1, label="reference")
-        for log in logs:
-            p = log.position_ned_m
-            ax.plot(p[:, 0], p[:, 1], -p[:, 2], lw=1, label=log.controller)
-        ax.set_xlabel("x north [m]")
-        ax.set_ylabel("y east [m]")
-        ax.set_zlabel("altitude [m]")
-        ax.legend(fontsize=8)
-        paths.append(_save(fig, out / "path_3d.png"))
-    # control inputs (seed Fig. 34 / Figs. 24-25)
-    fig, axs = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-    for log in logs:
-        axs[0].plot(log.t_s, log.thrust_n, lw=1, label=log.controller)
-        for i in range(3):
-            axs[i + 1].plot(log.t_s, log.torque_nm[:, i], lw=1)
-    for a, lab in zip(axs, ("u_z [N]", "u_phi [N m]", "u_theta [N m]", "u_psi [N m]"), strict=True):
-        a.set_ylabel(lab)
-    axs[0].legend(fontsize=8)
-    axs[-1].set_xlabel("t [s]")
-    paths.append(_save(fig, out / "control_inputs.png"))
-    # disturbance estimates vs truth (seed Figs. 21-22, 35)
-    fig, axs = plt.subplots(2, 3, figsize=(11, 6), sharex=True)
-    for log in logs:
-        for i in range(3):
-            axs[0, i].plot(log.t_s, log.disturbance_est_position[:, i], lw=1, label=log.controller)
-            axs[1, i].plot(log.t_s, log.disturbance_est_attitude[:, i], lw=1)
-    for i in range(3):
-        axs[0, i].plot(
-            logs[0].t_s, logs[0].disturbance_true_position[:, i], "k:", lw=1, label="injected (truth)"
-        )
-        axs[1, i].plot(logs[0].t_s, logs[0].disturbance_true_attitude[:, i], "k:", lw=1)
-        axs[0, i].set_title(f"d_hat {'xyz'[i]} [m/s^2]", fontsize=9)
-        axs[1, i].set_title(f"d_hat {('phi', 'theta', 'psi')[i]} [rad/s^2]", fontsize=9)
-    axs[0, 0].legend(fontsize=7)
-    paths.append(_save(fig, out / "disturbance_estimates.png"))
-    return paths
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    # lazy: matplotlib only when figures are written
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path

@@ -481,8 +481,10 @@ def _view_after_the_run(recording: Path, mode: str) -> None:
     from dashboards.view import view
 
     handle = view([recording], mode="web" if mode == "web" else "native", block=False)
-    print(f"the run is over; its recording is served at {handle.url or '(native window)'} (Ctrl-C to stop)")
     try:
+        print(
+            f"the run is over; its recording is served at {handle.url or '(native window)'} (Ctrl-C to stop)"
+        )
         handle.wait(None)
     except KeyboardInterrupt:
         pass

@@ -70,6 +70,28 @@ def viewer_env() -> dict[str, str]:
     return env
 
 
+def optimize_rrd(path: Path, timeout_s: float = 60.0) -> bool:
+    """Compact a finished recording's chunks in place (``rerun rrd optimize``).
+
+    A live recording is written block by block, in many small chunks; optimized, it loads like an
+    in-process one. Returns False, the file untouched, if rerun fails or times out.
+    """
+    tmp = path.with_name(f".{path.name}.optimized")
+    try:
+        r = subprocess.run(
+            [rerun_binary(), "rrd", "optimize", str(path), "-o", str(tmp)],
+            env=viewer_env(), capture_output=True, timeout=timeout_s, check=False,
+        )  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired):
+        tmp.unlink(missing_ok=True)
+        return False
+    if r.returncode != 0 or not tmp.exists():
+        tmp.unlink(missing_ok=True)
+        return False
+    os.replace(tmp, path)
+    return True
+
+
 def free_port() -> int:
     """A TCP port free on 127.0.0.1 right now (the OS picks it)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

@@ -40,14 +40,28 @@ _TRUTH_TEMPLATE = TruthState(
     disturbance_attitude_rad_s2=(math.nan,) * 3,
 )
 _SUFFIX = {3: ("x", "y", "z"), 4: ("1", "2", "3", "4")}
+#: The column prefix of a message's vector fields, as in the run table (metrics/run_table.py):
+#: a state carries what the controller is given, a reference message the scenario's reference.
+_PREFIX = {"StateMsg": "meas_", "ReferenceMsg": "ref_"}
 #: Integer columns whatever their first value (the rest are typed from it).
 _UINT64 = frozenset(
     "seq t_mono_ns tick state_seq ticks missed_deadlines dropped rejected recv_mono_ns".split()
 )
 
 
-def _suffixes(n: int) -> tuple[str, ...]:
+def _suffixes(n: int, name: str = "") -> tuple[str, ...]:
+    """Component names of vector field ``name``: Euler / attitude ones phi theta psi, body rates
+    p q r, rotors 1..4, the rest x y z (as in the run table)."""
+    if n == 3 and ("euler" in name or "attitude" in name):
+        return ("phi", "theta", "psi")
+    if n == 3 and ("body_rates" in name or "rates_sp" in name):
+        return ("p", "q", "r")
     return _SUFFIX.get(n, tuple(str(i) for i in range(n)))
+
+
+def _column(cls: type[Any], field: str, vector: bool) -> str:
+    """A message field's column name (vectors get the message's prefix; the truth block has its own)."""
+    return _PREFIX.get(cls.__name__, "") + field if vector else field
 
 
 # ----------------------------------------------------------------------------- rows
@@ -70,11 +84,15 @@ def _compile_row_builder(sample: Any) -> Callable[[Any], dict[str, Any]]:
         for f in dataclasses.fields(obj):
             v = getattr(obj, f.name)
             name, e = prefix + f.name, f"{expr}.{f.name}"
+            if f.name == "t_sim_us":
+                items.append(f"'t_s': {e} / 1e6")
             if f.name == "truth":
                 items.append(f"'has_truth': {e} is not None")
                 walk(_TRUTH_TEMPLATE, "t", "truth_")
             elif isinstance(v, tuple):
-                items.extend(f"'{name}_{sfx}': float({e}[{i}])" for i, sfx in enumerate(_suffixes(len(v))))
+                col = name if prefix else _column(type(obj), f.name, True)
+                sfx = _suffixes(len(v), f.name)
+                items.extend(f"'{col}_{c}': float({e}[{i}])" for i, c in enumerate(sfx))
             elif isinstance(v, enum.IntEnum):
                 items.append(f"'{name}': int({e})")
             else:
@@ -97,10 +115,10 @@ def columns_of(dec: BatchDecoder, rec: np.ndarray) -> dict[str, np.ndarray]:
     n = rec.shape[0]
     out: dict[str, np.ndarray] = {}
 
-    def put(name: str, col: np.ndarray | None, shape: tuple[int, ...], is_bool: bool) -> None:
+    def put(name: str, col: np.ndarray | None, shape: tuple[int, ...], is_bool: bool, base: str = "") -> None:
         if shape:  # a vector: one column per component
-            for i, sfx in enumerate(_suffixes(shape[0])):
-                out[f"{name}_{sfx}"] = col[:, i].copy() if col is not None else np.full(n, math.nan)
+            for i, sfx in enumerate(_suffixes(shape[0], name)):
+                out[f"{base or name}_{sfx}"] = col[:, i].copy() if col is not None else np.full(n, math.nan)
         elif is_bool:  # booleans travel as u1
             out[name] = col.astype(np.bool_) if col is not None else np.zeros(n, dtype=np.bool_)
         else:
@@ -108,9 +126,11 @@ def columns_of(dec: BatchDecoder, rec: np.ndarray) -> dict[str, np.ndarray]:
             out[name] = col.copy()
 
     for f in dataclasses.fields(dec.cls):
+        if f.name == "t_sim_us":
+            out["t_s"] = rec["t_sim_us"] / 1e6
         if f.name != "truth":
             dt = rec.dtype[f.name]
-            put(f.name, rec[f.name], dt.shape, dt.base == np.uint8)
+            put(f.name, rec[f.name], dt.shape, dt.base == np.uint8, _column(dec.cls, f.name, bool(dt.shape)))
             continue
         out["has_truth"] = np.full(n, dec.with_truth)
         for tf in dataclasses.fields(_TRUTH_TEMPLATE):
@@ -137,10 +157,13 @@ def _arrow_type(name: str, v: Any) -> pa.DataType:
     return pa.string()
 
 
+_COMPONENTS = frozenset("x y z phi theta psi p q r 1 2 3 4".split())
+
+
 def _unit(column: str) -> str:
     """The unit a raw message column's name declares (a vector component: its field's)."""
     base, _, comp = column.rpartition("_")
-    return unit_of(column) or (unit_of(base) if comp in ("x", "y", "z", "1", "2", "3", "4") else "")
+    return unit_of(column) or (unit_of(base) if comp in _COMPONENTS else "")
 
 
 class PartTable:

@@ -54,6 +54,7 @@ from bus.errors import RejectError
 from bus.validate import MAX_ANSWER_FRAMES
 from dashboards.live import start_live_view
 from dashboards.record import HealthSeries, RrdStream
+from dashboards.view import optimize_rrd
 from metrics.run_table import run_columns, run_schema
 from metrics.runlog import Event
 from nodes.record_columns import PartTable, TickJoiner, columns_of, row_of
@@ -407,6 +408,8 @@ class Recorder:
             self.stream.close(exit_reason=exit_reason)
         if self._viewer is not None:
             self._viewer.stop()
+        if self.stream is not None and not optimize_rrd(self.out / "run.rrd"):
+            _LOG.warning("could not optimize %s (kept as written)", self.out / "run.rrd")
         self.heartbeat.close()
         self.control.close()
         s = self.summary()

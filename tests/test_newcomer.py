@@ -174,3 +174,17 @@ def test_after_a_run_with_the_live_view_bench_up_says_how_to_look_at_it_again(
             "--out", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     assert f"look at it again with `bench view {tmp_path / 'recorder'}`" in capsys.readouterr().out
+
+
+def test_an_internal_error_is_exit_3_never_the_bad_run_code(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import bench.commands
+
+    def broken(_args: object) -> int:
+        raise ModuleNotFoundError("No module named 'tqdm'")  # what a missing dependency looked like
+
+    monkeypatch.setattr(bench.commands, "cmd_bounds", broken)
+    assert main(["bounds"]) == 3
+    err = capsys.readouterr().err
+    assert "internal error (ModuleNotFoundError" in err and "bench doctor" in err

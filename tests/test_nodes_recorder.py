@@ -237,7 +237,18 @@ def test_a_row_splits_vectors_and_always_has_the_truth_columns() -> None:
     a, b = row_of(plain), row_of(with_truth)
     assert a.keys() == b.keys()  # one schema, truth or not
     assert a["has_truth"] is False and b["has_truth"] is True
-    assert (a["position_ned_m_x"], a["position_ned_m_y"], a["position_ned_m_z"]) == plain.position_ned_m
+    # the run table's names (metrics/run_table.py): the state is what the controller was given
+    assert (
+        a["meas_position_ned_m_x"],
+        a["meas_position_ned_m_y"],
+        a["meas_position_ned_m_z"],
+    ) == plain.position_ned_m
+    assert (a["meas_euler_rad_phi"], a["meas_body_rates_rad_s_r"]) == (
+        plain.euler_rad[0],
+        plain.body_rates_rad_s[2],
+    )
+    assert b["truth_euler_rad_psi"] == with_truth.truth.euler_rad[2]  # type: ignore[union-attr]
+    assert a["t_s"] == plain.t_sim_us / 1e6
     assert math.isnan(a["truth_rotor_speed_rad_s_4"])
     assert b["truth_rotor_speed_rad_s_4"] == with_truth.truth.rotor_speed_rad_s[3]  # type: ignore[union-attr]
     c = torque()

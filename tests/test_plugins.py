@@ -402,11 +402,12 @@ def test_declaration_errors_name_the_class_and_the_attribute() -> None:
 @pytest.mark.slow
 def test_a_file_plugin_flies_the_emulated_rig_through_bench_up(user_dir: Path) -> None:
     r = _bench(
+        # about the plug-in on the rig path, not the deadline: a 1 s watchdog rides out a loaded CI host
         ["up", "seed_5_1_2_rig_case1", "--target", "rig", "--emulate", "--controller", "pd.py:Pd",
-         "--no-recorder", "--out", "rig", "--json"],
+         "--no-recorder", "--out", "rig", "--json", "--watchdog-s", "1"],
         user_dir,
     )  # fmt: skip
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     flown = json.loads(r.stdout.strip().splitlines()[-1])
     assert flown["controller"] == "userpd" and flown["exit_reason"] == "completed"
     assert flown["metrics"]["phi"]["rmse"] < 0.1

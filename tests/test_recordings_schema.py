@@ -3,6 +3,8 @@ same columns, types, units and (in lockstep) the same values (docs/recordings.md
 
 from __future__ import annotations
 
+import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +31,19 @@ def test_bench_run_and_bench_up_write_the_same_run_table(tmp_path: Path) -> None
     for t in (a, b):
         assert t.schema.remove_metadata().equals(want.remove_metadata(), check_metadata=True)
     assert a.num_rows == b.num_rows == 501
+    # the raw message tables use the same names for the same things
+    state = pq.read_table(tmp_path / "up" / "recorder" / "state")
+    ref = pq.read_table(tmp_path / "up" / "recorder" / "reference")
+    for raw, prefix in ((state, "meas_"), (state, "truth_"), (ref, "ref_")):
+        shared = {n for n in raw.schema.names if n.startswith(prefix)} & set(a.schema.names)
+        assert shared, prefix
+        for n in shared:
+            assert raw.schema.field(n).metadata[b"unit"] == a.schema.field(n).metadata[b"unit"], n
+    np.testing.assert_array_equal(state["meas_euler_rad_phi"].to_numpy(), a["meas_euler_rad_phi"].to_numpy())
+    np.testing.assert_array_equal(state["t_s"].to_numpy(), a["t_s"].to_numpy())
+    # the live recording is compacted on close: about as few chunks as the in-process file
+    chunks = {w: _rrd_chunks(p) for w, p in (("run", tmp_path / "run"), ("up", tmp_path / "up" / "recorder"))}
+    assert chunks["up"] <= 1.2 * chunks["run"], chunks
     for name in a.schema.names:
         x, y = a.column(name).to_numpy(), b.column(name).to_numpy()
         if name.startswith(STEP_FIELDS):
@@ -37,6 +52,18 @@ def test_bench_run_and_bench_up_write_the_same_run_table(tmp_path: Path) -> None
             assert (x == y).all(), name
         else:
             np.testing.assert_array_equal(x, y, err_msg=name)  # NaN == NaN here
+
+
+def _rrd_chunks(run_dir: Path) -> int:
+    from dashboards.view import rerun_binary, viewer_env
+
+    r = subprocess.run(
+        [rerun_binary(), "rrd", "stats", str(run_dir / "run.rrd")],
+        env=viewer_env(), capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    m = re.search(r"num_chunks = ([\d ]+)", r.stdout + r.stderr)
+    assert m is not None, r.stdout
+    return int(m.group(1).replace(" ", ""))
 
 
 def test_every_run_column_declares_its_unit_and_meaning() -> None:
