@@ -71,10 +71,6 @@ class Entry:
     tuning_space: dict[str, tuple[float, float]] | None = None
     plugin: Declaration | None = None
 
-    @property
-    def is_plugin(self) -> bool:
-        return self.plugin is not None
-
 
 def _builtin(c: type[CascadeController]) -> Entry:
     return Entry(
