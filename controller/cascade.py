@@ -115,23 +115,44 @@ def obs_row(o: EfesoGains | None) -> FloatArray:
     return r
 
 
-def _limits_row(nominal: NominalModel, lim: CascadeLimits, held_thrust_n: float) -> FloatArray:
+@dataclass(frozen=True, slots=True)
+class CommandBounds:
+    """What any law may command on this vehicle, from :class:`CascadeLimits`: the kernel's limits row
+    and the plug-in guard (controller/plugins.py) read the same numbers."""
+
+    thrust_max_n: float
+    torque_max_nm: FloatArray  # (3,)
+    rates_max_rad_s: FloatArray  # (3,)
+    hover_thrust_n: float
+    hover_normalized: float
+    held_thrust_n: float
+
+    @classmethod
+    def of(cls, nominal: NominalModel, lim: CascadeLimits, held_thrust_n: float | None) -> CommandBounds:
+        mg = nominal.mass_kg * nominal.gravity_m_s2
+        tmax = lim.thrust_to_weight * nominal.mass_kg * nominal.gravity_m_s2  # the kernel's, bit for bit
+        held = mg if held_thrust_n is None else float(held_thrust_n)
+        if not (0.0 <= held <= tmax):
+            raise ValueError(f"held_thrust_n={held_thrust_n} outside [0, {tmax:.3g}] N")
+        tau = np.array([lim.arm_length_m, lim.arm_length_m, lim.yaw_moment_coeff_m]) * tmax / 2.0
+        return cls(
+            tmax, tau, np.asarray(lim.max_rates_rad_s, float), mg, nominal.hover_thrust_normalized, held
+        )
+
+
+def _limits_row(nominal: NominalModel, lim: CascadeLimits, bounds: CommandBounds) -> FloatArray:
     r = np.zeros(K.PW)
     m, g = nominal.mass_kg, nominal.gravity_m_s2
-    tmax = lim.thrust_to_weight * m * g
+    tmax = bounds.thrust_max_n
     r[K.L_MASS] = m
     r[K.L_J : K.L_J + 3] = nominal.inertia_kg_m2
     r[K.L_G] = g
     r[K.L_HOVER] = nominal.hover_thrust_normalized
     r[K.L_TMAX] = tmax
     r[K.L_TILT] = lim.max_tilt_rad
-    r[K.L_TAUMAX : K.L_TAUMAX + 3] = (
-        lim.arm_length_m * tmax / 2.0,
-        lim.arm_length_m * tmax / 2.0,
-        lim.yaw_moment_coeff_m * tmax / 2.0,
-    )
+    r[K.L_TAUMAX : K.L_TAUMAX + 3] = bounds.torque_max_nm
     r[K.L_AMIN] = lim.min_thrust_fraction * tmax / m
-    r[K.L_HELD] = held_thrust_n
+    r[K.L_HELD] = bounds.held_thrust_n
     r[K.L_VTAU] = lim.velocity_derivative_tau_s
     r[K.L_K1R : K.L_K1R + 3] = lim.rate_k1_s
     r[K.L_K2R : K.L_K2R + 3] = lim.rate_k2_s
@@ -254,17 +275,14 @@ class CascadeController:
         self.gains = gains
         self.n = n
         self.limits = limits if limits is not None else CascadeLimits()
-        held = nominal.mass_kg * nominal.gravity_m_s2 if held_thrust_n is None else float(held_thrust_n)
-        tmax = self.limits.thrust_to_weight * nominal.mass_kg * nominal.gravity_m_s2
-        if not (0.0 <= held <= tmax):
-            raise ValueError(f"held_thrust_n={held_thrust_n} outside [0, {tmax:.3g}] N")
+        bounds = CommandBounds.of(nominal, self.limits, held_thrust_n)
         rows = self._rows()
         P = np.zeros((K.P_ROWS, K.PW))
         P[0:3] = rows.pos
         P[3:6] = rows.att
         P[K.ROW_OBS_POS] = obs_row(rows.obs_pos)
         P[K.ROW_OBS_ATT] = obs_row(rows.obs_att)
-        P[K.ROW_LIM] = _limits_row(nominal, self.limits, held)
+        P[K.ROW_LIM] = _limits_row(nominal, self.limits, bounds)
         P[K.ROW_IDS, 0:3] = (rows.law_pos, rows.law_att, _MODE[capability])
         self._P = P
         self._S = np.zeros((n, K.SW))

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.cascade import check_build
+from controller.cascade import CommandBounds, check_build
 from controller.gains import CascadeLimits
 from controller.interface import Capability, Command, FloatArray, Measurement, NominalModel, Reference
 from specs import check_ranges
@@ -240,30 +240,6 @@ def knob_gains(decl: Declaration, knobs: Mapping[str, float]) -> Any:
 
 
 # ----------------------------------------------------------------------------- flying it
-@dataclass(frozen=True, slots=True)
-class _Bounds:
-    """What any law may command on this vehicle (:class:`CascadeLimits`, as the kernel's limits row)."""
-
-    thrust_max_n: float
-    torque_max_nm: FloatArray  # (3,)
-    rates_max_rad_s: FloatArray  # (3,)
-    hover_thrust_n: float
-    hover_normalized: float
-    held_thrust_n: float
-
-    @classmethod
-    def of(cls, nominal: NominalModel, lim: CascadeLimits, held_thrust_n: float | None) -> _Bounds:
-        mg = nominal.mass_kg * nominal.gravity_m_s2
-        tmax = lim.thrust_to_weight * mg
-        held = mg if held_thrust_n is None else float(held_thrust_n)
-        if not (0.0 <= held <= tmax):
-            raise ValueError(f"held_thrust_n={held_thrust_n} outside [0, {tmax:.3g}] N")
-        tau = np.array([lim.arm_length_m, lim.arm_length_m, lim.yaw_moment_coeff_m]) * tmax / 2.0
-        return cls(
-            tmax, tau, np.asarray(lim.max_rates_rad_s, float), mg, nominal.hover_thrust_normalized, held
-        )
-
-
 class PluginLaw:
     """A plug-in law as the bench flies it (module docstring): the user's instance, or one per
     vehicle when it is not batched, behind the output guard."""
@@ -287,7 +263,7 @@ class PluginLaw:
         self.n = n
         self.batched = decl.batched
         self.limits = limits if limits is not None else CascadeLimits()
-        self._bounds = _Bounds.of(nominal, self.limits, held_thrust_n)
+        self._bounds = CommandBounds.of(nominal, self.limits, held_thrust_n)
         per = (n,) if decl.batched else (1,) * n
         self._laws = [decl.cls(nominal, capability, self.gains, k) for k in per]
         #: Vehicles given the safe reaction so far (their law's command came out non-finite).
