@@ -106,3 +106,30 @@ def test_turbulence_needs_a_generator() -> None:
         Disturbances(dryden=DrydenConfig())
     with pytest.raises(ValueError, match="wind_speed_20ft_m_s"):
         DrydenConfig(wind_speed_20ft_m_s=-1.0)
+
+
+@pytest.mark.parametrize("time_constant_s", [0.05, 0.5, 3.0, 25.0, 200.0])
+@pytest.mark.parametrize("dt", [1e-4, 1e-3, 0.02])
+def test_the_closed_form_discretisation_matches_van_loan_with_expm(time_constant_s: float, dt: float) -> None:
+    # the reference: Van Loan's matrix exponential and a Lyapunov solve (LAPACK; the bench no
+    # longer uses them, since their CPU-specific kernels change the wind's last bits per machine)
+    import scipy.linalg
+
+    from plant.disturbances.dryden import _second_order
+
+    t = time_constant_s
+    a = np.array([[0.0, 1.0], [-1.0 / t**2, -2.0 / t]])
+    bb = np.array([[0.0, 0.0], [0.0, 1.0]])
+    m = np.zeros((4, 4))
+    m[:2, :2], m[:2, 2:], m[2:, 2:] = -a, bb, a.T
+    e = scipy.linalg.expm(m * dt)
+    phi_ref = e[2:, 2:].T
+    qd_ref = phi_ref @ e[:2, 2:]
+    phi, lq, c, lp = _second_order(t, 1.7, dt)
+    np.testing.assert_allclose(phi, phi_ref, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(lq @ lq.T, 0.5 * (qd_ref + qd_ref.T), rtol=1e-10, atol=0)
+    # P_inf is exactly stationary: A P + P A^T + B B^T = 0, and Phi P Phi^T + Qd = P
+    p = lp @ lp.T
+    np.testing.assert_allclose(a @ p + p @ a.T + bb, 0.0, atol=1e-12 * max(1.0, t**3))
+    np.testing.assert_allclose(phi @ p @ phi.T + lq @ lq.T, p, rtol=1e-10, atol=1e-12 * np.abs(p).max())
+    assert c[1] / c[0] == pytest.approx(np.sqrt(3.0) * t)

@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from plant import _kernels as K
 from plant.disturbances.base import SEED_REFERENCE_ALTITUDE_M, FloatArray
@@ -204,18 +203,54 @@ def _second_order(T: float, sigma: float, dt: float) -> tuple[FloatArray, FloatA
     Driven by unit-intensity white noise the output has variance sigma^2 and the Dryden
     lateral autocorrelation sigma^2 (1 - tau / (2 T)) exp(-tau / T). Returns (Phi, chol(Qd),
     C, chol(P_inf)).
+
+    Closed forms of the double pole -w = -1/T (x' = A x + B n, A = [[0, 1], [-w^2, -2 w]],
+    B = [0, 1]^T), in scalar floating point only: a BLAS/LAPACK call (scipy's expm, a Lyapunov
+    solve) takes a CPU-specific kernel and changes the last bits of the wind between machines,
+    so a campaign's rows would depend on the worker it ran on. ``e^{As} B = e^{-ws} [s, 1 - ws]^T``
+    gives
+
+    * Phi = e^{-w h} [[1 + w h, h], [-w^2 h, 1 - w h]];
+    * Qd = int_0^h e^{As} B B^T e^{A^T s} ds from J_n = int_0^h s^n e^{-2ws} ds (n = 0, 1, 2):
+      Qd11 = J2, Qd12 = J1 - w J2, Qd22 = J0 - 2 w J1 + w^2 J2;
+    * P_inf = diag(T^3 / 4, T / 4) (the same integrals to infinity).
     """
-    A = np.array([[0.0, 1.0], [-1.0 / T**2, -2.0 / T]])
-    B = np.array([[0.0], [1.0]])
+    w = 1.0 / T
+    h = dt
+    e = math.exp(-w * h)
+    phi = np.array([[e * (1.0 + w * h), e * h], [-e * w * w * h, e * (1.0 - w * h)]])
+    j0, j1, j2 = (h ** (n + 1) * _moment(n, 2.0 * w * h) for n in range(3))
+    q11 = j2
+    q12 = j1 - w * j2
+    q22 = j0 - 2.0 * w * j1 + w * w * j2
     C = sigma * math.sqrt(T) / T**2 * np.array([1.0, math.sqrt(3.0) * T])
-    # Van Loan: expm([[-A, BB^T], [0, A^T]] dt) = [[., Phi^-1 Qd], [0, Phi^T]]
-    M = np.zeros((4, 4))
-    M[:2, :2] = -A
-    M[:2, 2:] = B @ B.T
-    M[2:, 2:] = A.T
-    E = scipy.linalg.expm(M * dt)
-    phi = E[2:, 2:].T
-    qd = phi @ E[:2, 2:]
-    qd = 0.5 * (qd + qd.T)
-    pinf = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
-    return phi, np.linalg.cholesky(qd), C, np.linalg.cholesky(0.5 * (pinf + pinf.T))
+    return phi, _cholesky2(q11, q12, q22), C, _cholesky2(T**3 / 4.0, 0.0, T / 4.0)
+
+
+def _moment(n: int, x: float) -> float:
+    """int_0^1 u^n e^{-x u} du for n in 0, 1, 2 and x >= 0, accurate for every x: the alternating
+    series sum_k (-x)^k / (k! (n + k + 1)) below x = 1 (where the closed form cancels), else the
+    closed form with expm1."""
+    if x < 1.0:
+        total, term, k = 0.0, 1.0, 0
+        while True:
+            add = term / (n + k + 1)
+            total += add
+            if abs(add) < 1e-17 * abs(total):
+                return total
+            k += 1
+            term *= -x / k
+    em = -math.expm1(-x)  # 1 - e^{-x}
+    ex = math.exp(-x)
+    if n == 0:
+        return em / x
+    if n == 1:
+        return (em - x * ex) / x**2
+    return (2.0 * em - ex * (2.0 * x + x * x)) / x**3
+
+
+def _cholesky2(a: float, b: float, c: float) -> FloatArray:
+    """Lower Cholesky factor of [[a, b], [b, c]] (positive definite)."""
+    l00 = math.sqrt(a)
+    l10 = b / l00
+    return np.array([[l00, 0.0], [l10, math.sqrt(c - l10 * l10)]])
