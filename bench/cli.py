@@ -57,16 +57,36 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p, controller=False, out="runs/<scenario>-compare")
     p.add_argument("--controllers", help="comma-separated names (default: the scenario's list)")
 
-    p = sub.add_parser("campaign", help="batched Monte-Carlo of one scenario; distributions of the metrics")
-    _add_run_flags(p)
-    p.add_argument("--samples", type=int, required=True, help="number of vehicles flown in one batch")
+    p = sub.add_parser(
+        "campaign", help="Monte-Carlo of one scenario, sharded and resumable; distributions of the metrics"
+    )
+    _add_run_flags(p, out="none: rows are kept only with --out")
+    p.add_argument("--samples", type=int, required=True, help="number of flights (samples 0 .. N-1)")
     p.add_argument(
         "--vary",
         default="seed",
         choices=("ic", "params", "wind", "seed"),
         help="what differs between samples (default: seed)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--engine",
+        default="local",
+        choices=("local", "dask"),
+        help="where shards fly: local (this machine, no services) or dask (default: local)",
+    )
+    p.add_argument("--address", help="with --engine dask: the scheduler, e.g. tcp://10.0.0.5:8786")
+    p.add_argument(
+        "--workers", type=int, help="local worker processes, or a local Dask cluster's (default: the cores)"
+    )
+    p.add_argument("--shard-size", type=int, help="samples per shard (default: about 8 shards per worker)")
+    p.add_argument(
+        "--keep-traces",
+        type=int,
+        default=0,
+        metavar="K",
+        help="with --out: re-fly the K worst samples alone and keep every tick (traces/)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress on stderr")
 
     p = sub.add_parser("controllers", help="list the control laws with a one-line description")
     p.add_argument("--json", action="store_true", help="one JSON list on stdout")

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from bench.campaign_run import cmd_campaign as run_campaign
 from bench.output import (
     EXIT_BAD_RUN,
     EXIT_OK,
@@ -17,7 +16,7 @@ from bench.output import (
     controller_from_args,
     controllers_from_args,
     emit_json,
-    fmt_value,
+    law_spec,
     outcome_json,
     print_summary,
     scenario_from_args,
@@ -26,7 +25,6 @@ from bench.tune import main as tune_main
 from controller.bounds import settling_time_bounds
 from controller.plugins import PluginError
 from controller.registry import available, resolve
-from metrics.accumulate import AXES
 from scenarios.model import Scenario
 from sides.runner import run
 
@@ -96,78 +94,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-
+    """Monte-Carlo of one scenario, sharded over an engine (bench/campaign_run.py)."""
     scenario = scenario_from_args(args)
     name = controller_from_args(args, scenario)
-    if args.samples < 1:
-        raise UsageError("--samples must be >= 1")
-    o = run(scenario, name, n=args.samples, vary=args.vary, record=False, progress=not args.no_progress)
-    completed = np.asarray([r == "completed" for r in o.exit_reasons])
-    axes = AXES[3:] if scenario.attitude_only else AXES[:3]
-    cols = [AXES.index(a) for a in axes]
-    st = o.metrics["settling_time"][:, cols]
-    rm = o.metrics["rmse"][:, cols]
-    conv = np.nanmax(np.where(np.isnan(st), np.inf, st), axis=1)  # convergence time of the slowest axis
-
-    def dist(x: np.ndarray) -> dict[str, float | None]:
-        f = x[np.isfinite(x)]
-        if f.size == 0:
-            return {"median": None, "p95": None, "worst": None, "finite": 0}
-        return {
-            "median": float(np.median(f)),
-            "p95": float(np.percentile(f, 95)),
-            "worst": float(np.max(f)),
-            "finite": int(f.size),
-        }
-
-    batched = resolve(name).batched
-    result: dict[str, Any] = {
-        "scenario": scenario.name,
-        "controller": name,
+    if not resolve(name).batched:
         # a plug-in law without `batched = True` is one instance per vehicle, stepped in turn
-        "stepping": "batched" if batched else "per vehicle",
-        "samples": args.samples,
-        "vary": args.vary,
-        "completed": int(completed.sum()),
-        "exit_reasons": {r: o.exit_reasons.count(r) for r in sorted(set(o.exit_reasons))},
-        "convergence_time_s": dist(conv),
-        "settling_time_s": {a: dist(st[:, j]) for j, a in enumerate(axes)},
-        "rmse": {a: dist(rm[:, j]) for j, a in enumerate(axes)},
-        "wall_s": round(o.wall_s, 3),
-    }
-    if name == "fnhntsmc":
-        b = settling_time_bounds()
-        loop = b.attitude if scenario.attitude_only else b.position
-        bound = float(max(loop.total))
-        result["bound_s"] = bound
-        result["within_bound_fraction"] = float(np.mean(conv <= bound))
-    if args.json:
-        emit_json(result)
-    else:
         print(
-            f"campaign {scenario.name} x{args.samples} ({args.vary}) with {name}: "
-            f"{result['completed']} completed, wall {o.wall_s:.1f} s"
+            f"{name} is not batched: one instance per vehicle, stepped in turn (docs/plugins.md)",
+            file=sys.stderr,
         )
-        if not batched:
-            print(f"{name} is not batched: one instance per vehicle, stepped in turn (docs/plugins.md)")
-        print(f"exit reasons: {result['exit_reasons']}")
-        d = result["convergence_time_s"]
-        print(
-            f"convergence time [s]: median {fmt_value(d['median'])}  p95 {fmt_value(d['p95'])}  "
-            f"worst {fmt_value(d['worst'])}"
-        )
-        for a in axes:
-            r = result["rmse"][a]
-            print(
-                f"  RMSE {a:5s}: median {fmt_value(r['median'])}  p95 {fmt_value(r['p95'])}  "
-                f"worst {fmt_value(r['worst'])}"
-            )
-        if "bound_s" in result:
-            print(
-                f"fixed-time bound {result['bound_s']:.3f} s: "
-                f"{100 * result['within_bound_fraction']:.1f} % within"
-            )
-    return EXIT_OK if completed.all() else EXIT_BAD_RUN
+    return run_campaign(args, scenario, name, law_spec(name))
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:

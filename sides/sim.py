@@ -35,12 +35,13 @@ from scenarios.references import ReferenceSamples
 from scenarios.references import sample as sample_reference
 from sides.envelope import ReferencePath, envelope_of
 from sides.protocol import ControllerSide, ExitCheck, PlantMeasurement, PlantSide, Truth
+from sides.variation import VARY, Variation, draw, sample_rngs
 from specs.px4 import MPC_THR_HOVER
 
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
-VARY = ("ic", "params", "wind", "seed")
+__all__ = ["VARY", "LawControllerSide", "SimPlantSide", "build_sides", "nominal_model"]
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:
@@ -49,19 +50,11 @@ def nominal_model(scenario: Scenario) -> NominalModel:
     return NominalModel(mass_kg=p.mass_kg, inertia_kg_m2=p.inertia_kg_m2, gravity_m_s2=p.gravity_m_s2)
 
 
-def _vehicle_rngs(seed: int, n: int, same: bool) -> list[np.random.Generator]:
-    """One Generator per vehicle; ``same`` gives every vehicle the identical stream."""
-    if same:
-        return [np.random.default_rng(seed).spawn(1)[0] for _ in range(n)]
-    return list(np.random.default_rng(seed).spawn(n))
-
-
 class SimPlantSide:
     """The simulated plant side: the truth (plant, disturbances), sensors, command validation, exit checks."""
 
-    def __init__(self, scenario: Scenario, n: int = 1, *, vary: str | None = None) -> None:
-        if vary is not None and vary not in VARY:
-            raise ValueError(f"vary must be one of {VARY}, got {vary!r}")
+    def __init__(self, scenario: Scenario, n: int = 1, *, vary: str | None = None, first: int = 0) -> None:
+        """Vehicle ``j`` flies sample ``first + j`` of a campaign varying ``vary`` (sides/variation.py)."""
         self.scenario = scenario
         self.n = n
         self.capability = Capability(scenario.capability)
@@ -70,17 +63,27 @@ class SimPlantSide:
         self.events: list[Event] = []
         self.rejected_commands = 0
         seed = scenario.seed
-        # Streams: what does not vary gets the identical stream on every vehicle.
-        noise_rngs = _vehicle_rngs(seed, n, same=vary not in (None, "seed"))
-        wind_rngs = _vehicle_rngs(seed + 1, n, same=vary not in (None, "seed", "wind"))
-        var_rng = np.random.default_rng([seed, 7])
+        ic = scenario.initial
+        ground = scenario.limits.ground and not target_capability(scenario.target).sim_model == "gimbal_rig"
+        # never start below the ground plane (NED z = 0) when the scenario has one
+        down = max(0.0, -float(ic.position_ned_m[2])) if ground else float("inf")
         quad = true_params(scenario)
+        if vary == "params":  # the uncertainty box replaces the one corner [uncertainty] flies
+            quad = true_params(replace(scenario, uncertainty=replace(scenario.uncertainty, enabled=False)))
+        self.variation: Variation = draw(
+            seed, vary, first, n, max_down_offset_m=down, inertia_kg_m2=quad.inertia_kg_m2
+        )
+        v = self.variation
+        # Streams: what does not vary gets the identical stream on every vehicle.
+        noise_rngs = sample_rngs(seed, first, n, same=vary not in (None, "seed"))
+        wind_rngs = sample_rngs(seed + 1, first, n, same=vary not in (None, "seed", "wind"))
         quads = [quad] * n
         if vary == "params":
-            fracs = [(float(var_rng.uniform(-0.2, 0.2)), var_rng.uniform(-0.3, 0.3, 3)) for _ in range(n)]
             quads = [
-                pp.with_uncertainty(quad, mass_frac=m, inertia_frac=(float(f[0]), float(f[1]), float(f[2])))
-                for m, f in fracs
+                pp.with_uncertainty(
+                    quad, mass_frac=float(m), inertia_frac=(float(f[0]), float(f[1]), float(f[2]))
+                )
+                for m, f in zip(v.mass_frac, v.inertia_frac, strict=True)
             ]
         self.quads = quads
         d = scenario.disturbances
@@ -107,12 +110,8 @@ class SimPlantSide:
             position_xy_rate_hz=scenario.rates.position_xy_hz,
             position_z_rate_hz=scenario.rates.position_z_hz,
         )
-        ic = scenario.initial
-        pos = np.tile(np.asarray(ic.position_ned_m, dtype=np.float64), (n, 1))
-        euler = np.tile(np.radians(ic.euler_deg), (n, 1))
-        if vary == "ic":
-            pos = pos + var_rng.uniform(-5.0, 5.0, (n, 3))
-            euler = euler + np.radians(var_rng.uniform(-10.0, 10.0, (n, 3)))
+        pos = np.tile(np.asarray(ic.position_ned_m, dtype=np.float64), (n, 1)) + v.position_offset_m
+        euler = np.tile(np.radians(ic.euler_deg), (n, 1)) + v.euler_offset_rad
         if self.rig:
             pos[:] = 0.0
         x0 = make_state(
@@ -332,9 +331,10 @@ class LawControllerSide:
 
 
 def build_sides(
-    scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None
+    scenario: Scenario, controller: str, *, n: int = 1, vary: str | None = None, first: int = 0
 ) -> tuple[SimPlantSide, LawControllerSide]:
-    return SimPlantSide(scenario, n, vary=vary), LawControllerSide(scenario, controller, n)
+    """The two sides of ``n`` vehicles flying samples ``first .. first + n - 1``."""
+    return SimPlantSide(scenario, n, vary=vary, first=first), LawControllerSide(scenario, controller, n)
 
 
 if TYPE_CHECKING:  # mypy checks that the simulated sides satisfy the runner's Protocols
