@@ -80,6 +80,8 @@ def main() -> None:
         try:
             for controller in args.controllers.split(","):
                 for n in sizes:
+                    if name == "local1" and n > 1000:
+                        continue  # one process: the baseline at 10^3 is enough (10^4 takes ~10 min)
                     wall, done = campaign(engine, controller, n)
                     key = f"{name}/{controller}/{n}"
                     rates[key] = round(n / wall, 1)
