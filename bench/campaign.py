@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from controller.bounds import settling_time_bounds
 from controller.registry import resolve
-from metrics.accumulate import AXES
+from metrics.accumulate import AXES, tracked_axes
 from plant.state import POS, QUAT, euler_from_quat
 from scenarios.model import Scenario
 from sides.runner import fly
@@ -65,11 +65,6 @@ class ShardJob:
     threads: int | None = None  # numba threads in the worker (None: leave as is)
 
 
-def tracked_axes(scenario: Scenario) -> tuple[str, ...]:
-    """The axes a campaign reports: attitude on attitude-only targets, else position."""
-    return AXES[3:] if scenario.capability == "attitude_only" else AXES[:3]
-
-
 def fly_shard(job: ShardJob) -> Columns:
     """Fly one shard as a batch; its rows as columns (:data:`ROW_COLUMNS`)."""
     if job.threads is not None:
@@ -85,7 +80,9 @@ def fly_shard(job: ShardJob) -> Columns:
         "seed": np.full(job.count, job.scenario.seed, dtype=np.int64),
         "exit_reason": np.asarray(o.exit_reasons, dtype=object),
         "exit_time_s": o.exit_times_s.copy(),
-        "convergence_time_s": convergence_time(o.metrics["settling_time"], tracked_axes(job.scenario)),
+        "convergence_time_s": convergence_time(
+            o.metrics["settling_time"], tracked_axes(job.scenario.attitude_only)
+        ),
         "mass_kg": np.asarray([q.mass_kg for q in plant.quads]),
         "jxx_kg_m2": np.asarray([q.inertia_kg_m2[0] for q in plant.quads]),
         "jyy_kg_m2": np.asarray([q.inertia_kg_m2[1] for q in plant.quads]),
@@ -154,7 +151,7 @@ def distribution(x: F) -> dict[str, float | int | None]:
 def summarize(cols: Columns, scenario: Scenario, controller: str, vary: str) -> dict[str, Any]:
     """The campaign's summary (``--json``, summary.json and the printed table say the same)."""
     reasons = [str(r) for r in cols["exit_reason"]]
-    axes = tracked_axes(scenario)
+    axes = tracked_axes(scenario.attitude_only)
     conv = np.asarray(cols["convergence_time_s"], dtype=np.float64)
     result: dict[str, Any] = {
         "scenario": scenario.name,

@@ -18,13 +18,13 @@ from bench.campaign import (
     default_shard_size,
     plan_shards,
     summarize,
-    tracked_axes,
 )
 from bench.campaign_store import CampaignStore
 from bench.engines import default_workers, make_engine
 from bench.output import EXIT_BAD_RUN, EXIT_OK, UsageError, emit_json, fmt_value
 from bench.recording import write_parquet
 from controller.registry import resolve
+from metrics.accumulate import tracked_axes
 from scenarios.model import Scenario, scenario_digest
 from sides.runner import fly
 from sides.sim import build_sides
@@ -200,7 +200,7 @@ def print_summary(result: dict[str, Any], scenario: Scenario) -> None:
     )
     for metric, per_axis in result["metrics"].items():
         label = "settling [s]" if metric == "settling_time" else metric
-        for a in tracked_axes(scenario):
+        for a in tracked_axes(scenario.attitude_only):
             d = per_axis[a]
             print(
                 f"{label:16s} {a:5s} {fmt_value(d['median']):>10s} {fmt_value(d['p95']):>10s} "

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from bench import seed_tables
-from metrics.accumulate import AXES
+from metrics.accumulate import tracked_axes
 from scenarios.model import Scenario
 from sides.runner import RunOutcome
 
@@ -48,7 +48,7 @@ def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, Any
 
 def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str, Any]:
     """Rows (one per controller) and a Markdown rendering in the seed's table layout."""
-    axes = list(AXES[3:]) if scenario.attitude_only else list(AXES[:3])
+    axes = list(tracked_axes(scenario.attitude_only))
     table = scenario.seed_table
     rows: list[dict[str, Any]] = []
     for o in outcomes:

@@ -15,6 +15,11 @@ F = NDArray[np.float64]
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 
 
+def tracked_axes(attitude_only: bool) -> tuple[str, ...]:
+    """The axes a run is judged on: attitude on attitude-only targets, else position."""
+    return AXES[3:] if attitude_only else AXES[:3]
+
+
 class MetricAccumulator:
     """ISE (trapezoid), RMSE, IADU (total variation) and settling time per vehicle and axis.
 

@@ -15,13 +15,11 @@ so a node that carries them over Zenoh reproduces this run bit for bit.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from tqdm import tqdm
 
 from bus.exit import ExitReason
 from controller.angles import wrap_angle
@@ -95,12 +93,11 @@ def run(
     n: int = 1,
     vary: str | None = None,
     record: bool = True,
-    progress: bool = False,
 ) -> RunOutcome:
     """Fly ``scenario`` with ``controller`` for ``n`` vehicles in lockstep, in this process."""
     name = controller or scenario.controller
     plant, ctrl = build_sides(scenario, name, n=n, vary=vary)
-    return fly(scenario, name, plant, ctrl, record=record, progress=progress)
+    return fly(scenario, name, plant, ctrl, record=record)
 
 
 def fly(
@@ -110,7 +107,6 @@ def fly(
     ctrl: ControllerSide,
     *,
     record: bool = True,
-    progress: bool = False,
     block: int = 256,
 ) -> RunOutcome:
     """Run the lockstep loop. Per-tick work is the measurement, the command and the physics;
@@ -127,7 +123,6 @@ def fly(
     exit_reason = [ExitReason.COMPLETED.value] * n
     exit_t = np.full(n, t_ticks[-1])
     alive = np.ones(n, dtype=bool)
-    bar = _progress(k_total) if progress else None
     metrics_start = scenario.metrics.start_s
     rates_mode = scenario.capability == "rates_thrust"
     k_last = k_total - 1
@@ -169,13 +164,9 @@ def fly(
                 exit_t[i] = t
             alive &= ~newly
             plant.freeze(newly)
-        if bar is not None:
-            bar.update(1)
         if not alive.any():
             break
     flush()
-    if bar is not None:
-        bar.close()
     events = plant.events + ctrl.events
     if exit_reason[0] != ExitReason.COMPLETED.value:
         events.append(Event(float(exit_t[0]), "exit", f"vehicle 0: {plant.exit_message(exit_reason[0])}"))
@@ -279,11 +270,6 @@ _LOG3 = (
     "disturbance_true_position",
     "disturbance_true_attitude",
 )
-
-
-def _progress(total: int):  # type: ignore[no-untyped-def]
-
-    return tqdm(total=total, unit="tick", file=sys.stderr, mininterval=0.5)
 
 
 class LogBuilder:

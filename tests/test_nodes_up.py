@@ -199,8 +199,10 @@ def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_pat
 @pytest.mark.slow
 def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_path: Path) -> None:
     # issue #14 item 7: SIGSTOP/SIGCONT of the controller flooded its log with tracebacks; the
-    # 1.5 s stop is well past the 0.1 s watchdog: the plant fails safe meanwhile
-    up = ["--set", "duration_s=5", "--no-recorder"]
+    # 1.5 s stop is well past the 0.1 s watchdog: the plant fails safe meanwhile. PID: FNHNTSMC's
+    # real-time hover can tilt past the envelope on a loaded machine before the stop (issue #15;
+    # a fresh-clone CI flake, exit tilt_too_high)
+    up = ["--set", "duration_s=5", "--no-recorder", "--controller", "pid"]
     stop_cont = [(signal.SIGSTOP, 1.5), (signal.SIGCONT, 0.0)]
     _, obj, err = _up_and_signal(tmp_path, up, "controller", stop_cont)
     assert obj["exit_reason"] == "watchdog", (obj, err)
