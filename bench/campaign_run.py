@@ -111,19 +111,17 @@ def cmd_campaign(args: argparse.Namespace, scenario: Scenario, name: str, law: s
     parts = []
     progress = Progress(args.samples, args.samples - int(missing.size), enabled=not args.no_progress)
     wall0 = time.perf_counter()
+    finished = False
     try:
-        if engine is not None:
-            for _job, cols in engine.run(jobs):
-                if store is not None:
-                    store.write_shard(cols)
-                else:
-                    parts.append(cols)
-                progress.update(len(cols["sample"]))
-            engine.close()
+        for cols in engine.run(jobs) if engine is not None else ():
+            if store is not None:
+                store.write_shard(cols)
+            else:
+                parts.append(cols)
+            progress.update(len(cols["sample"]))
+        finished = True
     except KeyboardInterrupt:
         progress.close()
-        if engine is not None:
-            engine.close(cancel=True)
         kept = (
             f"{progress.done} of {args.samples} samples are kept in {store.root}: the same command resumes"
             if store is not None
@@ -131,6 +129,9 @@ def cmd_campaign(args: argparse.Namespace, scenario: Scenario, name: str, law: s
         )
         print(f"bench campaign: interrupted; {kept}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:  # an interrupt or a failed shard stops the workers; a finished run lets them exit
+        if engine is not None:
+            engine.close(cancel=not finished)
     progress.close()
     wall = time.perf_counter() - wall0
     cols = store.read(args.samples) if store is not None else concat(parts)

@@ -36,24 +36,19 @@ def default_workers() -> int:
 class LocalEngine:
     """This process (``workers == 1``) or a pool of ``workers`` spawned processes."""
 
-    name = "local"
-
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self._pool: Any = None
 
-    def run(self, jobs: list[ShardJob]) -> Iterator[tuple[ShardJob, Columns]]:
+    def run(self, jobs: list[ShardJob]) -> Iterator[Columns]:
         if self.workers == 1 or len(jobs) <= 1:
             for job in jobs:
-                yield job, fly_shard(job)
+                yield fly_shard(job)
             return
         ctx = multiprocessing.get_context("spawn")  # numba's threads do not survive a fork
         self._pool = ctx.Pool(min(self.workers, len(jobs)), initializer=_ignore_sigint)
-        jobs = [replace(j, threads=1) for j in jobs]
-        yield from self._pool.imap_unordered(_fly_with_job, jobs)
-        self._pool.close()
-        self._pool.join()
-        self._pool = None
+        yield from self._pool.imap_unordered(_fly_on_one_thread, jobs)
+        self.close()  # every shard is in: let the workers exit
 
     def close(self, *, cancel: bool = False) -> None:
         if self._pool is not None:
@@ -67,8 +62,6 @@ class LocalEngine:
 
 class DaskEngine:
     """A Dask distributed cluster at ``address``, or a LocalCluster of ``workers`` processes."""
-
-    name = "dask"
 
     def __init__(self, address: str | None, workers: int) -> None:
         try:  # lazy: distributed (tornado, dask) takes ~1 s to import; only --engine dask needs it
@@ -98,17 +91,20 @@ class DaskEngine:
                 raise UsageError(f"--address {address}: no Dask scheduler answers ({exc})") from None
         self.workers = len(self.client.scheduler_info().get("workers", {})) or workers
         self._futures: list[Any] = []
+        self._closed = False
 
-    def run(self, jobs: list[ShardJob]) -> Iterator[tuple[ShardJob, Columns]]:
+    def run(self, jobs: list[ShardJob]) -> Iterator[Columns]:
         from distributed import as_completed  # lazy: as above
 
-        jobs = [replace(j, threads=1) for j in jobs]
-        self._futures = [self.client.submit(_fly_with_job, j, pure=False) for j in jobs]
+        self._futures = [self.client.submit(_fly_on_one_thread, j, pure=False) for j in jobs]
         for _fut, result in as_completed(self._futures, with_results=True):
             yield result
         self._futures = []
 
     def close(self, *, cancel: bool = False) -> None:
+        if self._closed:
+            return
+        self._closed = True
         if cancel and self._futures:
             self.client.cancel(self._futures)
         self.client.close()
@@ -142,8 +138,9 @@ def plain_tcp_off_loopback(address: str) -> bool:
         return True  # a host name: it may be anywhere
 
 
-def _fly_with_job(job: ShardJob) -> tuple[ShardJob, Columns]:
-    return job, fly_shard(job)
+def _fly_on_one_thread(job: ShardJob) -> Columns:
+    """A shard in a worker process: one numba thread, so the workers do not oversubscribe the cores."""
+    return fly_shard(replace(job, threads=1))
 
 
 def _ignore_sigint() -> None:

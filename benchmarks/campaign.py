@@ -32,7 +32,7 @@ def campaign(engine: LocalEngine | DaskEngine, controller: str, n: int) -> tuple
     size = default_shard_size(n, engine.workers)
     jobs = [ShardJob(scenario, controller, "ic", f, c) for f, c in plan_shards(np.arange(n), size)]
     t0 = time.perf_counter()
-    cols = concat([c for _j, c in engine.run(jobs)])
+    cols = concat(list(engine.run(jobs)))
     wall = time.perf_counter() - t0
     return wall, int(sum(r == "completed" for r in cols["exit_reason"]))
 
