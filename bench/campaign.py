@@ -40,6 +40,7 @@ ROW_COLUMNS = (
     ("exit_reason", "completed, or why the flight ended (bus/exit.py)"),
     ("exit_time_s", "time the flight ended [s]"),
     ("convergence_time_s", "settling time of the slowest tracked axis [s] (inf: never settled)"),
+    ("tilt_limited_s", "time the controller's tilt limit (control_limits.max_tilt_deg) bound [s]"),
     ("mass_kg", "true mass flown [kg]"),
     ("jxx_kg_m2", "true inertia Jxx [kg m^2]"),
     ("jyy_kg_m2", "true inertia Jyy [kg m^2]"),
@@ -83,6 +84,7 @@ def fly_shard(job: ShardJob) -> Columns:
         "convergence_time_s": convergence_time(
             o.metrics["settling_time"], tracked_axes(job.scenario.attitude_only)
         ),
+        "tilt_limited_s": np.zeros(job.count) if o.tilt_limited_s is None else o.tilt_limited_s.copy(),
         "mass_kg": np.asarray([q.mass_kg for q in plant.quads]),
         "jxx_kg_m2": np.asarray([q.inertia_kg_m2[0] for q in plant.quads]),
         "jyy_kg_m2": np.asarray([q.inertia_kg_m2[1] for q in plant.quads]),
@@ -165,6 +167,8 @@ def summarize(cols: Columns, scenario: Scenario, controller: str, vary: str) -> 
         "settling_time_s": {a: distribution(cols[f"settling_time_{a}"]) for a in axes},
         "rmse": {a: distribution(cols[f"rmse_{a}"]) for a in axes},
         "metrics": {m: {a: distribution(cols[f"{m}_{a}"]) for a in axes} for m in METRICS},
+        "tilt_limited_samples": int(np.count_nonzero(np.asarray(cols["tilt_limited_s"]) > 0.0)),
+        "tilt_limited_s": distribution(cols["tilt_limited_s"]),
     }
     if controller == "fnhntsmc":
         b = settling_time_bounds()

@@ -75,7 +75,7 @@ class Progress:
 
 def manifest_of(scenario: Scenario, controller: str, vary: str, samples: int) -> dict[str, Any]:
     return {
-        "format": 1,
+        "format": 2,  # 2: the tilt_limited_s column
         "scenario": scenario.name,
         "scenario_digest": scenario_digest(scenario),
         "controller": controller,
@@ -207,6 +207,13 @@ def print_summary(result: dict[str, Any], scenario: Scenario) -> None:
                 f"{label:16s} {a:5s} {fmt_value(d['median']):>10s} {fmt_value(d['p95']):>10s} "
                 f"{fmt_value(d['worst']):>10s} {d['finite']:7d}"
             )
+    if result["tilt_limited_samples"]:
+        t = result["tilt_limited_s"]
+        print(
+            f"\nthe controller's {scenario.control_limits.max_tilt_deg:g} deg tilt limit bound in "
+            f"{result['tilt_limited_samples']} of {n} samples (median {fmt_value(t['median'])} s, "
+            f"worst {fmt_value(t['worst'])} s)"
+        )
     if "bound_s" in result:
         within = 100 * result["within_bound_fraction"]
         print(f"\nfixed-time bound {result['bound_s']:.4g} s: {within:.1f} % within")

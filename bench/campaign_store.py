@@ -29,7 +29,7 @@ from bench.output import UsageError
 
 _SHARD = re.compile(r"^samples-(\d{8})-(\d{8})\.parquet$")
 #: The keys that say two campaigns are the same experiment (``samples`` may grow).
-IDENTITY = ("scenario", "controller", "vary", "seed", "scenario_digest", "bench_version")
+IDENTITY = ("format", "scenario", "controller", "vary", "seed", "scenario_digest", "bench_version")
 
 
 class CampaignStore:

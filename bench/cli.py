@@ -168,7 +168,7 @@ def _cmd_doctor(_: argparse.Namespace) -> int:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     if args.digest:
         overrides = args.overrides + ([f"seed={args.seed}"] if args.seed is not None else [])
-        print(scenario_digest(load_scenario(args.digest, overrides, args.gains)))
+        print(scenario_digest(load_scenario(args.digest, overrides, args.gains, args.overlays)))
         return EXIT_OK
 
     if args.keys:

@@ -34,11 +34,13 @@ def _json_default(o: Any) -> Any:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario named by ``args.scenario`` with ``--gains``, ``--set`` and ``--seed`` applied."""
+    """The scenario named by ``args.scenario`` with ``--overlay``, ``--gains``, ``--set`` and ``--seed``."""
     overrides = list(args.overrides)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    return load_scenario(args.scenario, overrides, getattr(args, "gains", None))
+    return load_scenario(
+        args.scenario, overrides, getattr(args, "gains", None), getattr(args, "overlays", ())
+    )
 
 
 def controller_name(
@@ -121,6 +123,7 @@ def outcome_json(o: RunOutcome, recording: dict[str, str] | None) -> dict[str, A
         "sim_s": round(o.sim_s, 6),
         "wall_s": round(o.wall_s, 3),
         "rejected_commands": o.rejected_commands,
+        "tilt_limited_s": None if o.tilt_limited_s is None else round(float(o.tilt_limited_s[0]), 6),
         "events": [{"t_s": e.t_s, "kind": e.kind, "message": e.message} for e in o.events],
     }
 
@@ -139,6 +142,17 @@ def metric_units(axis: str, rates_mode: bool) -> str:
         "z": "thrust [N]",
     }.get(axis, "body-rate set-point [rad/s]" if rates_mode else "torque [N m]")
     return f"{err}; {err}^2 s; {iadu}"
+
+
+def tilt_limit_note(o: RunOutcome, i: int = 0) -> str:
+    """One line when the controller's tilt limit bound during the run ("" when it never did)."""
+    if o.tilt_limited_s is None or not o.tilt_limited_s[i] > 0.0:
+        return ""
+    lim = o.scenario.control_limits.max_tilt_deg
+    return (
+        f"tilt limit   the controller's {lim:g} deg limit bound for {o.tilt_limited_s[i]:.2f} s of "
+        f"{o.sim_s:.2f} s (control_limits.max_tilt_deg): the law did not fly its own demand then"
+    )
 
 
 def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
@@ -160,6 +174,9 @@ def print_summary(o: RunOutcome, recording: dict[str, str] | None) -> None:
             f"{fmt_value(r['settling_time'], '.3f'):>8s}   {metric_units(ax, rates)}"
         )
     print("settle: settling time [s] into the scenario's band ('-': never settled)")
+    tilt_note = tilt_limit_note(o)
+    if tilt_note:
+        print(tilt_note)
     if o.rejected_commands:
         print(f"rejected commands (non-finite / negative thrust, never applied): {o.rejected_commands}")
     for kind, path in (recording or {}).items():

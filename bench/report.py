@@ -46,6 +46,73 @@ def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, Any
     return {}
 
 
+def conditions(s: Scenario) -> list[tuple[str, str, str]]:
+    """What the controller flew under, each as (what, value, where it comes from): the seed's
+    §4 conditions, or "bench choice" where the seed is silent or the scenario departs from it."""
+    r, sen, lim = s.rates, s.sensors, s.control_limits
+    lag = s.vehicle.motor_time_constant_s
+    lag = 0.03 if lag is None else lag  # the plant's default (plant/params.py)
+    rows = [("control rate", f"{r.controller_hz:g} Hz", "bench choice (the seed gives none for §4)")]
+    if not s.attitude_only:
+        if r.position_held:
+            pre = {"kalman": "EKF2-like pre-filter", "hold": "raw held samples"}[s.prefilter.kind]
+            rows.append(
+                (
+                    "position sensing",
+                    f"GPS {r.sampled_xy_hz:g} Hz, z {r.sampled_z_hz:g} Hz, {pre}",
+                    "bench choice (the seed's PIL sees the model's states every period)",
+                )
+            )
+        else:
+            rows.append(
+                ("position sensing", "every control tick", "seed §4 (PIL against the Simulink model)")
+            )
+    if not sen.noise:
+        rows.append(("sensor noise", "none", "seed §4.1.1 / §4.1.3 (nominal)"))
+    elif sen.distribution == "seed_uniform" and sen.attitude_noise_rad == 0.0:
+        rows.append(
+            (
+                "sensor noise",
+                f"seed b.1-b.2 models (GPS xi_e {sen.position_noise_xy_m:g} m)",
+                "seed §4.1.2(b); values bench choice (the text gives none)",
+            )
+        )
+    else:
+        rows.append(
+            (
+                "sensor noise",
+                f"{sen.distribution}, GPS {sen.position_noise_xy_m:g} m, "
+                f"attitude {sen.attitude_noise_rad:g} rad",
+                "bench choice",
+            )
+        )
+    rows.append(
+        (
+            "motors",
+            "ideal (speed = command)" if lag == 0.0 else f"{lag * 1e3:g} ms first-order lag",
+            "seed model (7)-(9)" if lag == 0.0 else "bench choice (the seed's model has none)",
+        )
+    )
+    rows.append(
+        (
+            "controller tilt limit",
+            f"{lim.max_tilt_deg:g} deg",
+            "bench choice: a safety bound (the seed states none)"
+            if lim.max_tilt_deg >= 80.0
+            else "bench choice (PX4 MPC_TILTMAX_AIR = 45 deg; the seed states none)",
+        )
+    )
+    rows.append(
+        ("thrust / weight", f"{lim.thrust_to_weight:g}", "bench choice (the seed gives no motor limits)")
+    )
+    return rows  # fmt: skip
+
+
+def conditions_markdown(s: Scenario) -> list[str]:
+    """The conditions as a Markdown list, for the header of a report."""
+    return ["Conditions:"] + [f"- {what}: {value} — {src}" for what, value, src in conditions(s)]
+
+
 def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str, Any]:
     """Rows (one per controller) and a Markdown rendering in the seed's table layout."""
     axes = list(tracked_axes(scenario.attitude_only))
@@ -54,6 +121,7 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
     for o in outcomes:
         m = o.metrics_for(0)
         row: dict[str, Any] = {"controller": o.controller, "exit": o.exit_reasons[0]}
+        row["tilt_limited_s"] = None if o.tilt_limited_s is None else float(o.tilt_limited_s[0])
         for a in axes:
             row[f"rmse_{a}"] = m[a]["rmse"]
             row[f"ise_{a}"] = m[a]["ise"]
@@ -75,7 +143,7 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
             for a in axes:
                 base = ref[f"ise_{a}"] if ref else None
                 r[f"rpd_ise_{a}_vs_pid"] = (base - r[f"ise_{a}"]) / base * 100 if base else None
-    lines = [f"## {scenario.name}: {scenario.description}", ""]
+    lines = [f"## {scenario.name}: {scenario.description}", "", *conditions_markdown(scenario), ""]
     if table in ("table2", "table3"):
         head = ["controller", "exit", "settling [s] (ours)", "seed"] + [f"settle {a}" for a in axes]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -95,6 +163,10 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
                     seed = r.get(f"seed_{k}_{a}")
                     cells.append(ours if seed is None else f"{ours} (seed {_g(seed)})")
             lines.append("| " + " | ".join(cells) + " |")
+    bound = [f"{r['controller']} {r['tilt_limited_s']:.2f} s" for r in rows if r["tilt_limited_s"]]
+    if bound:
+        lines += ["", f"The controller tilt limit bound ({scenario.control_limits.max_tilt_deg:g} deg): "
+                  + ", ".join(bound) + "."]  # fmt: skip
     lines += ["", _ordering_note(table, rows, axes)]
     return {"rows": rows, "markdown": "\n".join(lines)}
 

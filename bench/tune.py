@@ -87,7 +87,12 @@ def simulate(name: str, knobs: Mapping[str, float], scenario: Scenario | None = 
     sc = scenario if scenario is not None else load_scenario(SCENARIO)
     plant, ctrl = build_sides(sc, name)
     ctrl.controller = make_controller(
-        name, nominal_model(sc), Capability(sc.capability), n=1, gains=gains_from_knobs(name, knobs)
+        name,
+        nominal_model(sc),
+        Capability(sc.capability),
+        n=1,
+        gains=gains_from_knobs(name, knobs),
+        limits=sc.control_limits,
     )
     out = fly(sc, name, plant, ctrl, record=False)
     return cost_of(out.metrics, bool(out.completed[0]), out.sim_s, sc.duration_s)

@@ -296,6 +296,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
     if args.gains:
         common += ["--gains", str(Path(args.gains).resolve())]
+    for name in args.overlays:
+        common += ["--overlay", str(Path(name).resolve()) if name.endswith(".toml") else name]
     for ov in args.overrides:
         common += ["--set", ov]
     if args.seed is not None:
@@ -326,6 +328,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             assert entry.emulator_url is not None
             url = entry.emulator_url(udp)
             emulator_argv = ["-m", "targets.emulate", "--scenario", args.scenario]
+            emulator_argv += [a for name in args.overlays for a in ("--overlay", name)]
             emulator_argv += [a for ov in args.overrides for a in ("--set", ov)]
             if args.seed is not None:
                 emulator_argv += ["--seed", str(args.seed)]

@@ -149,7 +149,16 @@ SET_HELP = (
 
 
 def add_set_flag(p: argparse.ArgumentParser) -> None:
-    """``--set KEY=VALUE`` (repeatable), validated like the scenario file."""
+    """``--overlay NAME`` and ``--set KEY=VALUE`` (both repeatable), validated like the scenario file."""
+    p.add_argument(
+        "--overlay",
+        dest="overlays",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="apply a partial scenario over the file, before --set (repeatable): a name of "
+        "scenarios/overlays/ (seed_conditions, sensing, noise, tilt_limit, motor_lag, realistic) or a path",
+    )
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
 
 

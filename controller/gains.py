@@ -61,15 +61,15 @@ class CascadeLimits:
         open_max=True,
         source="PX4 MPC_THR_MIN = 0.12",
     )
-    max_tilt_rad: float = param(
-        math.radians(45.0),
-        doc="max tilt of the thrust vector",
-        unit="rad",
+    max_tilt_deg: float = param(
+        45.0,
+        doc="max tilt of the thrust vector (the horizontal demand is scaled down to it)",
+        unit="deg",
         min=0,
-        max=math.radians(80.0),
+        max=80.0,
         open_min=True,
-        open_max=True,
-        source="PX4 MPC_TILTMAX_AIR = 45 deg",
+        source="PX4 MPC_TILTMAX_AIR = 45 deg (the seed's §4 simulations state none: seed-condition "
+        "scenarios set 80, a safety bound reported when it binds)",
     )
     arm_length_m: float = param(
         seed_table1.ARM_LENGTH_M,
@@ -87,10 +87,10 @@ class CascadeLimits:
         open_min=True,
         source="bench choice (10-inch props)",
     )
-    max_rates_rad_s: Triple = param(
-        (math.radians(220.0), math.radians(220.0), math.radians(200.0)),
+    max_rates_deg_s: Triple = param(
+        (220.0, 220.0, 200.0),
         doc="body-rate set-point limits",
-        unit="rad/s",
+        unit="deg/s",
         min=0,
         open_min=True,
         source="PX4 MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MC_YAWRATE_MAX = 220/220/200 deg/s",
@@ -170,6 +170,17 @@ class CascadeLimits:
                 f"CascadeLimits.rate_outer_loop={self.rate_outer_loop!r} must be one of {RATE_OUTER_LOOPS}"
             )
         check_open(self, "min_thrust_fraction", 0.0, 1.0 / self.thrust_to_weight)
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """:attr:`max_tilt_deg` in radians (what the kernel uses)."""
+        return math.radians(self.max_tilt_deg)
+
+    @property
+    def max_rates_rad_s(self) -> tuple[float, float, float]:
+        """:attr:`max_rates_deg_s` in radians per second (what the kernel uses)."""
+        r, p, y = self.max_rates_deg_s
+        return (math.radians(r), math.radians(p), math.radians(y))
 
 
 # ----------------------------------------------------------------------------- EFESO

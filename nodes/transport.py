@@ -454,6 +454,10 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override one scenario key, TOML value (repeatable; the same as the other nodes')",
     )  # fmt: skip
+    p.add_argument(
+        "--overlay", dest="overlays", action="append", default=[], metavar="NAME",
+        help="a partial scenario applied over the file, before --set (repeatable; as `bench run --overlay`)",
+    )  # fmt: skip
     p.add_argument("--gains", metavar="FILE", help="TOML file of the law's gains (as `bench run --gains`)")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
@@ -515,13 +519,13 @@ def run_node(prog: str, body: Callable[[], int]) -> int:
 
 
 def node_scenario(args: argparse.Namespace, prog: str) -> Scenario:
-    """The node's ``--scenario`` with its ``--gains``, ``--set`` and ``--seed`` overrides; a bad file
+    """The node's ``--scenario`` with its ``--overlay``, ``--gains``, ``--set`` and ``--seed``; a bad file
     or key prints one line naming them and exits 2 (as ``bench``), never a traceback."""
     ov = list(args.overrides)
     if args.seed is not None:
         ov.append(f"seed={args.seed}")
     try:
-        return load_scenario(args.scenario, ov, args.gains)
+        return load_scenario(args.scenario, ov, args.gains, args.overlays)
     except SchemaError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None

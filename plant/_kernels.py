@@ -39,7 +39,7 @@ C_WS = 47  # Coulomb smoothing rate [rad/s] (rig)
 C_LIM_R = 48  # roll stop [rad] (rig)
 C_LIM_P = 49  # pitch stop [rad] (rig)
 C_IMASS = 50  # 1 / total mass [1/kg]
-C_ITAU = 51  # 1 / motor time constant [1/s]
+C_ITAU = 51  # 1 / motor time constant [1/s]; 0 for ideal motors (tau = 0)
 C_IWS = 52  # 1 / Coulomb smoothing rate [s/rad]
 NP = 53
 
@@ -469,6 +469,11 @@ def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o):  # type: ignore[no-u
     c1 = o[O_CMD + 1]
     c2 = o[O_CMD + 2]
     c3 = o[O_CMD + 3]
+    if p[C_ITAU] == 0.0:  # ideal motors: the rotors run at the command (1/tau = 0 holds them there)
+        xi[13] = c0
+        xi[14] = c1
+        xi[15] = c2
+        xi[16] = c3
     k1 = scr[i, 0]
     k2 = scr[i, 1]
     k3 = scr[i, 2]

@@ -123,11 +123,12 @@ class QuadrotorParams:
     )
     motor_time_constant_s: float = param(
         0.03,
-        doc="first-order motor lag tau_m",
+        doc="first-order motor lag tau_m; 0: ideal motors (rotor speeds follow the command at once, "
+        "no rotor-acceleration reaction torque), the seed's model (7)-(9)",
         unit="s",
-        min=1e-3,
+        min=0.0,
         max=1.0,
-        source="chosen: 30 ms, typical BLDC+ESC+10 in prop",
+        source="chosen: 30 ms, typical BLDC+ESC+10 in prop (the seed's model has no motor dynamics)",
     )
     translational_drag: tuple[float, float, float] = param(
         (0.25, 0.25, 0.30),

@@ -119,7 +119,7 @@ def _set_inertia(row: FloatArray, J: FloatArray) -> None:
     row[K.C_J : K.C_J + 9] = J.ravel()
     row[K.C_JINV : K.C_JINV + 9] = np.linalg.inv(J).ravel()
     row[K.C_IMASS] = 1.0 / row[K.C_MASS]
-    row[K.C_ITAU] = 1.0 / row[K.C_TAU]
+    row[K.C_ITAU] = 1.0 / row[K.C_TAU] if row[K.C_TAU] > 0.0 else 0.0  # 0: ideal motors
     row[K.C_IWS] = 1.0 / row[K.C_WS]
 
 
@@ -189,8 +189,8 @@ class _RigidBodyPlant:
         self._P = rows.copy()
         self._load_on = False
         self._scr = np.zeros((n, K.SCRATCH_ROWS, K.SCRATCH_W))
-        self._tau_min = min(q.motor_time_constant_s for q in quads)
-        self._dt_max = min(self._tau_min, 0.02)
+        lags = [q.motor_time_constant_s for q in quads if q.motor_time_constant_s > 0.0]
+        self._dt_max = min([*lags, 0.02])  # RK4 resolves the motor lag; ideal motors have none
         self._ushape = (n, 4)
         self._kernel = K.step_parallel if n >= PARALLEL_MIN_N else K.step_serial
         self.state: FloatArray = make_state(n, params=quads[0])
@@ -240,7 +240,8 @@ class _RigidBodyPlant:
         t_s : float
             Sim time at the step start [s] (switches disturbances; never the clock).
         dt_s : float
-            Step [s]; 1e-3 by default on the bench; must satisfy 0 < dt <= min(tau_m, 0.02).
+            Step [s]; 1e-3 by default on the bench; must satisfy 0 < dt <= min(tau_m, 0.02) (tau_m = 0, ideal
+            motors, sets no bound).
         u : array_like, shape (n, 4)
             (u_z [N], u_phi, u_theta, u_psi [N m]) per vehicle (seed eqs. (7)-(9)). Non-finite
             rows are not applied: those rotors go to idle and ``invalid_command`` is set.

@@ -11,13 +11,15 @@ Frames: NED world (docs/frames.md). Angles in scenario files are in degrees (``_
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from bus.targets import target_capability
+from controller.gains import CascadeLimits
 from plant import params as pp
 from plant.disturbances import DrydenConfig, FanConfig, LoadConfig
 from plant.params import QuadrotorParams
@@ -26,6 +28,7 @@ from scenarios.schema import SchemaError, apply_override, describe, load, parse_
 from specs import override_of, param
 
 SCENARIO_DIR = Path(__file__).parent / "shipped"
+OVERLAY_DIR = Path(__file__).parent / "overlays"
 
 Vec3 = tuple[float, float, float]
 Target = Literal["sim", "rig", "flight"]
@@ -50,31 +53,51 @@ class Rates:
         source="bench choice (the seed gives no control rate for §4)",
     )
     position_xy_hz: float = param(
-        10.0,
-        doc="GPS x/y sample rate (held between samples)",
+        0.0,
+        doc="GPS x/y sample rate, held between samples; 0: every control tick (a rate below the "
+        "control rate needs an explicit prefilter.kind)",
         unit="Hz",
-        min=0.1,
+        min=0,
         max=5000,
-        source="bench choice: 10 Hz GPS (u-blox M8N class); not in the seed §4 PIL runs (#15)",
+        source="seed §4 PIL: the controller sees the model's states every control period (#15); "
+        "a u-blox M8N GPS gives 5-10 Hz (scenarios/overlays/sensing.toml)",
     )
     position_z_hz: float = param(
-        50.0,
-        doc="lidar/baro z sample rate (held between samples)",
+        0.0,
+        doc="lidar/baro z sample rate, held between samples; 0: every control tick",
         unit="Hz",
-        min=0.1,
+        min=0,
         max=5000,
-        source="bench choice: 50 Hz lidar / baro",
+        source="seed §4 PIL (as position_xy_hz); a lidar / baro gives about 50 Hz",
     )
 
     def __post_init__(self) -> None:
         if self.controller_hz > self.physics_hz:
             raise ValueError("rates.controller_hz must not exceed rates.physics_hz")
+        for key, hz in (("position_xy_hz", self.position_xy_hz), ("position_z_hz", self.position_z_hz)):
+            if 0.0 < hz < 0.1:
+                raise ValueError(f"rates.{key}={hz:g}: 0 (every control tick) or at least 0.1 Hz")
         ratio = self.physics_hz / self.controller_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(
                 f"rates.physics_hz / rates.controller_hz must be an integer, got {ratio:g} "
                 "(the plant takes a whole number of steps per control tick)"
             )
+
+    @property
+    def sampled_xy_hz(self) -> float:
+        """The GPS x/y rate the sensors run at: :attr:`position_xy_hz`, or the control rate for 0."""
+        return self.position_xy_hz or self.controller_hz
+
+    @property
+    def sampled_z_hz(self) -> float:
+        """The z sensor rate: :attr:`position_z_hz`, or the control rate for 0."""
+        return self.position_z_hz or self.controller_hz
+
+    @property
+    def position_held(self) -> bool:
+        """Some position sensor samples slower than the controller (it would see held values)."""
+        return min(self.sampled_xy_hz, self.sampled_z_hz) < self.controller_hz
 
 
 @dataclass(frozen=True)
@@ -160,8 +183,11 @@ class Disturbances:
 
 @dataclass(frozen=True)
 class Prefilter:
-    kind: Literal["none", "kalman"] = param(
-        "none", doc="position pre-filter before the controller (seed §5.2)"
+    kind: Literal["none", "hold", "kalman"] = param(
+        "none",
+        doc="position pre-filter before the controller: 'none' (sensing at the control rate), "
+        "'kalman' (EKF2-like, seed §5.2) or 'hold' (the raw held samples, asked for explicitly)",
+        source="bench choice: a PX4 vehicle never flies on raw held GPS (#15)",
     )
     process_accel_std_m_s2: float = param(
         2.0,
@@ -268,6 +294,7 @@ class Scenario:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     prefilter: Prefilter = field(default_factory=Prefilter)
     limits: Limits = field(default_factory=Limits)
+    control_limits: CascadeLimits = field(default_factory=CascadeLimits)
     metrics: Metrics = field(default_factory=Metrics)
 
     @property
@@ -299,16 +326,90 @@ def scenario_path(name_or_path: str) -> Path:
     return cand
 
 
-def load_scenario(
-    name_or_path: str, overrides: list[str] | tuple[str, ...] = (), gains_file: str | None = None
-) -> Scenario:
-    """Read, apply ``--gains FILE`` then ``--set`` overrides, validate. Raises SchemaError on any problem.
+def overlay_path(name_or_path: str) -> Path:
+    """A shipped overlay's name (``scenarios/overlays/``), or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise SchemaError(str(p), "<file>", "no such overlay file")
+        return p
+    cand = OVERLAY_DIR / f"{name_or_path}.toml"
+    if not cand.exists():
+        known = ", ".join(o.stem for o in sorted(OVERLAY_DIR.glob("*.toml")))
+        raise SchemaError(name_or_path, "<name>", f"no shipped overlay of that name (known: {known})")
+    return cand
 
-    ``gains_file`` is a TOML file of ``NAME = value`` lines (tables for nested gain records):
+
+def _merge(low: dict[str, Any], high: dict[str, Any]) -> dict[str, Any]:
+    """``high`` over ``low``: tables merge key by key, any other value replaces."""
+    out = dict(low)
+    for k, v in high.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _check_keys(cls: Any, data: dict[str, Any], source: str, prefix: str = "") -> None:
+    """Every key of a partial record (an overlay) names a field, so a typo names its own file."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for k, v in data.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if k not in fields:
+            raise SchemaError(source, key, f"unknown key (known: {', '.join(sorted(fields))})")
+        sub = fields[k].default_factory
+        if isinstance(v, dict) and sub is not MISSING and dataclasses.is_dataclass(sub):
+            _check_keys(sub, v, source, key)
+
+
+def _names(path: Path, data: dict[str, Any], key: str) -> list[str]:
+    raw = data.pop(key, [])
+    names = [raw] if key == "base" and isinstance(raw, str) else raw
+    if not isinstance(names, list) or not all(isinstance(x, str) for x in names) or len(names) > 16:
+        want = "a scenario name or path" if key == "base" else "a list of overlay names or paths"
+        raise SchemaError(str(path), key, f"expected {want}, got {raw!r}")
+    return names
+
+
+def _relative(path: Path, name: str) -> str:
+    """A ``.toml`` path in a layer file is relative to that file; a bare name is a shipped one."""
+    return str(path.parent / name) if name.endswith(".toml") and not Path(name).is_absolute() else name
+
+
+def _layered(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The data of scenario or overlay file ``path`` with its layers resolved: its ``base`` scenario,
+    then its ``overlays`` in order, then its own keys (each wins over the one before)."""
+    if path.resolve() in chain:
+        loop = " -> ".join(p.name for p in (*chain, path.resolve()))
+        raise SchemaError(str(path), "base", f"the layers include themselves: {loop}")
+    chain = (*chain, path.resolve())
+    data = _read_toml(path)
+    merged: dict[str, Any] = {}
+    bases, overlays = _names(path, data, "base"), _names(path, data, "overlays")
+    _check_keys(Scenario, data, str(path))
+    for name in bases:
+        merged = _merge(merged, _layered(scenario_path(_relative(path, name)), chain))
+    for name in overlays:
+        merged = _merge(merged, _layered(overlay_path(_relative(path, name)), chain))
+    return _merge(merged, data)
+
+
+def load_scenario(
+    name_or_path: str,
+    overrides: list[str] | tuple[str, ...] = (),
+    gains_file: str | None = None,
+    overlays: list[str] | tuple[str, ...] = (),
+) -> Scenario:
+    """Read, resolve its layers, apply ``--overlay``, ``--gains FILE`` then ``--set``, validate.
+
+    Raises SchemaError on any problem. A scenario file may name a ``base`` scenario and a list of
+    ``overlays`` (partial scenarios under ``scenarios/overlays/``): the base, then each overlay, then
+    the file's own keys, then the ``overlays`` argument (``--overlay``), each winning over the one
+    before. ``gains_file`` is a TOML file of ``NAME = value`` lines (tables for nested gain records):
     its gains replace the scenario's ``[gains]`` of the same name; ``--set gains.NAME=...`` wins over both.
     """
     path = scenario_path(name_or_path)
-    data = _read_toml(path)
+    data = _layered(path)
+    for name in overlays:
+        data = _merge(data, _layered(overlay_path(name)))
     if gains_file is not None:
         gpath = Path(gains_file)
         if not gpath.is_file():
@@ -320,10 +421,12 @@ def load_scenario(
     for ov in overrides:
         keys, value = parse_override(ov)
         apply_override(data, keys, value)
-    source = str(path) + (f" (with --gains {gains_file})" if gains_file else "")
+    source = str(path) + (f" (with --overlay {' '.join(overlays)})" if overlays else "")
+    source += f" (with --gains {gains_file})" if gains_file else ""
     source += f" (with --set {' '.join(overrides)})" if overrides else ""
     scenario = load(Scenario, data, source)
     _check_reference_keys(scenario, data.get("reference", {}), source)
+    _check_sensing(scenario, source)
     for key, sc in (("vehicle", replace(scenario, uncertainty=Uncertainty())), ("uncertainty", scenario)):
         try:
             true_params(sc)
@@ -399,6 +502,20 @@ def _check_reference_keys(s: Scenario, raw: dict[str, Any], source: str) -> None
         )
 
 
+def _check_sensing(s: Scenario, source: str) -> None:
+    """A controller sees held GPS / baro samples only when the scenario says so (issue #15)."""
+    r = s.rates
+    flies_position = not s.attitude_only and target_capability(s.target).measures_position
+    if flies_position and r.position_held and s.prefilter.kind == "none":
+        raise SchemaError(
+            source,
+            "prefilter.kind",
+            f"position sensors sample at {r.sampled_xy_hz:g} Hz (x, y) / {r.sampled_z_hz:g} Hz (z), below "
+            f"the {r.controller_hz:g} Hz control rate: set prefilter.kind = 'kalman' (EKF2-like, as PX4 "
+            "flies) or 'hold' (the controller sees the raw held samples)",
+        )
+
+
 def list_scenarios() -> list[tuple[str, str, Path]]:
     out = []
     for p in sorted(SCENARIO_DIR.glob("*.toml")):
@@ -416,6 +533,11 @@ def keys_markdown() -> str:
         "Generated by `bench scenarios --keys --markdown > docs/scenarios.md` from `scenarios/model.py`",
         "(a test checks this file is current). Tables are TOML tables (`[rates]`,",
         "`[disturbances.dryden]`, ...); any key can be overridden with `--set key=value`.",
+        "",
+        'Two top-level keys are layers, not fields: `base = "NAME"` starts from another scenario and',
+        '`overlays = ["NAME", ...]` applies partial scenarios from `scenarios/overlays/` (`seed_conditions`,',
+        "`sensing`, `noise`, `tilt_limit`, `motor_lag`, `realistic`) in order; the file's own keys win over",
+        "both, and `--overlay NAME` (after the file) and `--set` (last) over everything.",
         "",
         "| key | type | default | unit | range | meaning | source |",
         "|---|---|---|---|---|---|---|",

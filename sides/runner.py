@@ -48,6 +48,9 @@ class RunOutcome:
     log: RunLog | None = None
     rejected_commands: int = 0
     events: list[Event] = field(default_factory=list)
+    #: (n,) simulated time [s] the controller's tilt limit (``control_limits.max_tilt_deg``) bound;
+    #: None where it was not measured (runs whose law ran in another process)
+    tilt_limited_s: F | None = None
 
     @property
     def completed(self) -> NDArray[np.bool_]:
@@ -73,6 +76,15 @@ def tracking_errors(
     e[..., :3] = 0.0 if attitude_only else position_ned_m - ref_position_ned_m
     e[..., 3:] = wrap_angle(euler_rad - euler_sp_rad)
     return e
+
+
+def tilt_limit_binds(euler_sp_rad: F, max_tilt_rad: float) -> NDArray[np.bool_]:
+    """(...,) True where the attitude set-point sits on the controller's tilt limit: the thrust
+    vector's tilt from vertical, ``acos(cos phi_d cos theta_d)``, within 1e-6 rad of it (the cascade
+    scales the horizontal demand onto the limit, ``controller._kernel.extract_thrust_attitude``)."""
+    c = np.cos(euler_sp_rad[..., 0]) * np.cos(euler_sp_rad[..., 1])
+    tilt = np.arccos(np.clip(np.nan_to_num(c, nan=1.0), -1.0, 1.0))
+    return np.asarray(tilt >= max_tilt_rad - 1e-6)
 
 
 def iadu_inputs(thrust_n: F, torque_nm: F, rates_sp: F, euler_sp: F, rates_mode: bool) -> F:
@@ -126,6 +138,8 @@ def fly(
     metrics_start = scenario.metrics.start_s
     rates_mode = scenario.capability == "rates_thrust"
     k_last = k_total - 1
+    tilt_limited = np.zeros(n)
+    dt_tick = 1.0 / scenario.rates.controller_hz
 
     def flush() -> None:
         if buf.size == 0:
@@ -141,6 +155,9 @@ def fly(
             ctrl.attitude_only,
         )
         u = iadu_inputs(b["thrust"], b["torque"], b["rates_sp"], b["euler_sp"], rates_mode)
+        if not ctrl.attitude_only:
+            bound = tilt_limit_binds(b["euler_sp"], scenario.control_limits.max_tilt_rad)
+            tilt_limited[:] += np.sum(bound & b["active"].astype(bool), axis=0) * dt_tick
         keep = b["t"] >= metrics_start - 1e-12
         acc.add_block(b["t"][keep], e[keep], u[keep], b["active"][keep].astype(bool))
         if rec is not None:
@@ -185,6 +202,7 @@ def fly(
         log=log,
         rejected_commands=plant.rejected_commands,
         events=events,
+        tilt_limited_s=tilt_limited,
     )
 
 

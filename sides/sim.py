@@ -107,8 +107,8 @@ class SimPlantSide:
             scenario.sensors,
             n,
             noise_rngs,
-            position_xy_rate_hz=scenario.rates.position_xy_hz,
-            position_z_rate_hz=scenario.rates.position_z_hz,
+            position_xy_rate_hz=scenario.rates.sampled_xy_hz,
+            position_z_rate_hz=scenario.rates.sampled_z_hz,
         )
         pos = np.tile(np.asarray(ic.position_ned_m, dtype=np.float64), (n, 1)) + v.position_offset_m
         euler = np.tile(np.radians(ic.euler_deg), (n, 1)) + v.euler_offset_rad
@@ -267,7 +267,12 @@ class LawControllerSide:
         self.t_ticks: F = np.arange(k_total, dtype=np.float64) * self.dt
         self.ref: ReferenceSamples = sample_reference(scenario.reference, self.t_ticks)
         self.controller = make_controller(
-            controller, nominal_model(scenario), self.capability, n=n, gains=scenario.gains or None
+            controller,
+            nominal_model(scenario),
+            self.capability,
+            n=n,
+            gains=scenario.gains or None,
+            limits=scenario.control_limits,
         )
         self.events: list[Event] = []
         self.prefilter: Any = None

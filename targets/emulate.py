@@ -17,17 +17,18 @@ from targets.registry import target_entry
 
 
 def emulate_cli(argv: list[str] | None = None) -> int:
-    """``python -m targets.emulate --scenario S --port P [--set k=v] [--fault k=text]``."""
+    """``python -m targets.emulate --scenario S --port P [--overlay NAME] [--set k=v] [--fault k=text]``."""
 
     ap = argparse.ArgumentParser(prog="python -m targets.emulate")
     ap.add_argument("--scenario", required=True)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--overlay", dest="overlays", action="append", default=[])
     ap.add_argument("--seed", type=int)
     ap.add_argument("--port", type=int, required=True, help="the adapter's UDP port to send to")
     ap.add_argument("--fault", action="append", default=[], metavar="prearm=TEXT|offboard=TEXT")
     args = ap.parse_args(argv)
     ov = list(args.overrides) + ([f"seed={args.seed}"] if args.seed is not None else [])
-    scenario = load_scenario(args.scenario, ov)
+    scenario = load_scenario(args.scenario, ov, overlays=args.overlays)
     entry = target_entry(scenario.target)
     if entry.emulator is None:
         print(f"emulator: target {scenario.target!r} has no emulator", file=sys.stderr)

@@ -213,7 +213,7 @@ def test_uncertainty_helper_gives_seed_values() -> None:
     [
         ("mass_kg", -1.0),
         ("thrust_coeff", 1.0),
-        ("motor_time_constant_s", 0.0),
+        ("motor_time_constant_s", -0.01),
         ("aero_friction", (0.0, 2.0, 0.0)),
     ],
 )
@@ -245,3 +245,21 @@ def test_wind_pushes_hovering_vehicle_downwind() -> None:
     assert "disturbance_on" not in info.events
     assert quad.state[0, 0] > 0.05
     assert info.disturbance_accel_ned_m_s2[0, 0] > 0.0
+
+
+def test_ideal_motors_apply_the_command_at_once_without_reaction_torque() -> None:
+    """tau_m = 0 (the seed's model (7)-(9)): the first step already flies the commanded rotor speeds,
+    a yaw torque step produces exactly u_psi / J_zz (no rotor-acceleration reaction), and no dt bound."""
+    p = dataclasses.replace(nominal(), motor_time_constant_s=0.0, aero_friction=(0.0, 0.0, 0.0))
+    quad = Quadrotor(p)
+    quad.reset(make_state(1, position_ned_m=(0.0, 0.0, -10.0), params=p))
+    u = np.array([[p.mass_kg * p.gravity_m_s2 * 1.2, 0.05, 0.0, 0.05]])
+    info = quad.step(0.0, 0.02, u)
+    np.testing.assert_allclose(quad.state[0, 13:17], info.rotor_cmd_rad_s[0], rtol=1e-12)
+    rates = quad.state[0, RATES]
+    assert rates[0] == pytest.approx(0.05 / p.inertia_kg_m2[0] * 0.02, rel=1e-3)
+    assert rates[2] == pytest.approx(0.05 / p.inertia_kg_m2[2] * 0.02, rel=1e-3)
+    lagged = Quadrotor(dataclasses.replace(p, motor_time_constant_s=0.03))
+    lagged.reset(make_state(1, position_ned_m=(0.0, 0.0, -10.0), params=p))
+    lagged.step(0.0, 0.02, u)
+    assert lagged.state[0, RATES][0] < 0.6 * rates[0]  # the lag really lags
