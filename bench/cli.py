@@ -55,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="fly one scenario with several controllers; seed-style table and plots"
     )
     _add_run_flags(p, controller=False, out="runs/<scenario>-compare")
+    p.add_argument(
+        "--isolate",
+        action="store_true",
+        help="fly the scenario under its own conditions, then + sensing rates, + noise, + tilt limit, "
+        "+ motor lag, one at a time (the isolation table of docs/results.md; no recordings)",
+    )
     p.add_argument("--controllers", help="comma-separated names (default: the scenario's list)")
 
     p = sub.add_parser(

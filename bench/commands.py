@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.campaign_run import cmd_campaign as run_campaign
+from bench.isolate import isolation
 from bench.output import (
     EXIT_BAD_RUN,
     EXIT_OK,
@@ -64,6 +65,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             "no controllers: pass --controllers a,b or list them in the scenario's `controllers`"
         )
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
+    if args.isolate:
+        return _compare_isolated(args, names, out)
     outcomes = []
     for n in names:
         o = run(scenario, n, record=True)
@@ -91,6 +94,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
         for f in figures:
             print(f"figure {f}")
     return EXIT_OK if all(o.exit_reasons[0] == "completed" for o in outcomes) else EXIT_BAD_RUN
+
+
+def _compare_isolated(args: argparse.Namespace, names: list[str], out: Path) -> int:
+    """``bench compare --isolate``: the realism steps one at a time (bench/isolate.py)."""
+    result = isolation(args, names)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "isolation.md").write_text(result["markdown"] + "\n")
+    if args.json:
+        emit_json(
+            {k: v for k, v in result.items() if k != "markdown"} | {"report": str(out / "isolation.md")}
+        )
+    else:
+        print(result["markdown"])
+        print(f"report {out / 'isolation.md'}")
+    ended = any(e != "completed" for step in result["steps"] for e in step["exits"].values())
+    return EXIT_BAD_RUN if ended else EXIT_OK
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:

@@ -24,7 +24,7 @@ def _g(v: float | None) -> str:
 def _seed_cols(table: str, scenario: Scenario, controller: str) -> dict[str, Any]:
     if table in ("table2", "table3"):
         src = seed_tables.TABLE2 if table == "table2" else seed_tables.TABLE3
-        return {"seed_settling_s": src.get(controller, {}).get(scenario.name)}
+        return {"seed_settling_s": src.get(controller, {}).get(scenario.seed_case or scenario.name)}
     if table == "table5":
         row = seed_tables.TABLE5.get(controller)
         if not row:

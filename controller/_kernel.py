@@ -128,6 +128,15 @@ def spow(x, a):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
+def lpow(x, a, d):  # type: ignore[no-untyped-def]
+    """sign^a(x) with a linear core of half-width ``d`` >= 0: ``x d^(a-1)`` for |x| < d (continuous at
+    +-d, a finite slope at 0), sign^a(x) outside; ``d = 0`` is sign^a(x) itself, bit for bit."""
+    if d > 0.0 and abs(x) < d:
+        return x * d ** (a - 1.0)
+    return spow(x, a)
+
+
+@njit(cache=True, inline="always")
 def sgn(x):  # type: ignore[no-untyped-def]
     if x > 0.0:
         return 1.0
@@ -147,9 +156,10 @@ def wrap_pi(x):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2):  # type: ignore[no-untyped-def]
-    """nu + omega of (35)-(36) / (65)-(66): the fixed-time homogeneous feedback of (39)."""
-    return k1 * spow(e1, g1) + k2 * spow(e2, g2) + kb1 * spow(e1, gb1) + kb2 * spow(e2, gb2)
+def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2, d1=0.0, d2=0.0):  # type: ignore[no-untyped-def]
+    """nu + omega of (35)-(36) / (65)-(66): the fixed-time homogeneous feedback of (39). ``d1``, ``d2``:
+    linear cores of the gamma_1, gamma_2 < 1 terms (:func:`lpow`; 0, the printed law)."""
+    return k1 * lpow(e1, g1, d1) + k2 * lpow(e2, g2, d2) + kb1 * spow(e1, gb1) + kb2 * spow(e2, gb2)
 
 
 # ---------------------------------------------------------------- EFESO (74)-(76)
@@ -228,10 +238,10 @@ def axis_law(law, e1, e2, acc_ref, dhat, S, i, sb, p, dt, emax):  # type: ignore
     e1 = clip(e1, -emax, emax)
     e2 = clip(e2, -emax, emax)
     if law == LAW_FNHNTSMC:
-        # p: k1 k2 kb1 kb2 g1 g2 gb1 gb2 ks1 ks2 alpha beta int_lim
-        nw = homogeneous_nu_omega(e1, e2, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+        # p: k1 k2 kb1 kb2 g1 g2 gb1 gb2 ks1 ks2 alpha beta int_lim d_e1 d_e2 d_s (linear cores, 0: printed)
+        nw = homogeneous_nu_omega(e1, e2, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[13], p[14])
         s = e2 + S[i, sb]  # (64): s = e2 + int_0^t (nu + omega)
-        ur = -p[8] * spow(s, p[10]) - p[9] * spow(s, p[11])  # reaching law (68)
+        ur = -p[8] * spow(s, p[10]) - p[9] * lpow(s, p[11], p[15])  # reaching law (68)
         v = ur - nw + acc_ref - dhat  # (67) with (71); f^N handled by the caller
         S[i, sb] = clip(S[i, sb] + dt * nw, -p[12], p[12])
         return v, s

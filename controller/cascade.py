@@ -247,6 +247,9 @@ class CascadeController:
     kernel_laws: ClassVar[tuple[int, int]] = (-1, -1)
     #: Knob -> (low, high) log-uniform range of the one tuning procedure; None = not tuned.
     tuning_space: ClassVar[dict[str, tuple[float, float]] | None] = None
+    #: A variant of another law: its tuned knobs (``tuned_gains.toml``) are that law's, so the two
+    #: differ only by what the variant adds ("" = tuned under its own name, if at all).
+    tuned_as: ClassVar[str] = ""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -391,6 +394,8 @@ class CascadeController:
 def homogeneous_rows(
     lg: HomogeneousLoopGains, g1: float, g2: float, gb1: float, gb2: float, alpha: float, beta: float
 ) -> FloatArray:
+    """Kernel rows of a ``LAW_FNHNTSMC`` loop, the printed law: columns 13-15, the linear-core widths
+    of the e1, e2 and s terms (``_kernel.lpow``), stay 0 (``controller/laws/fnhntsmc_lc.py`` sets them)."""
     r = np.zeros((3, K.PW))
     for j in range(3):
         r[j, :13] = (

@@ -89,7 +89,7 @@ def _plugin_entry(d: Declaration) -> Entry:
 CONTROLLERS: dict[str, Entry] = {c.name: _builtin(c) for c in LAWS}
 
 #: Built-in laws whose default gains come from the one tuning procedure (they declare a ``tuning_space``).
-TUNABLE: tuple[str, ...] = tuple(c.name for c in LAWS if c.tuning_space is not None)
+TUNABLE: tuple[str, ...] = tuple(c.name for c in LAWS if c.tuning_space is not None and not c.tuned_as)
 
 #: Plug-ins loaded in this process, by label (a file's law is found again by its label).
 _LOADED: dict[str, Entry] = {}
@@ -242,10 +242,11 @@ def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
 def default_gains(name: str) -> Any:
     """The gains a law runs with when none are given (tuned where the seed gives none)."""
     entry = resolve(name)
-    if name in TUNABLE:
+    key = getattr(entry.cls, "tuned_as", "") or name  # a variant runs with its base law's knobs
+    if key in TUNABLE:
         tuned = load_tuned()
-        if name in tuned:
-            return gains_from_knobs(name, tuned[name])
+        if key in tuned:
+            return gains_from_knobs(name, tuned[key])
     return entry.cls.gains_type()
 
 

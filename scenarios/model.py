@@ -280,6 +280,11 @@ class Scenario:
     controller: str = param("fnhntsmc", doc="controller used by `bench run` (see `bench controllers`)")
     controllers: tuple[str, ...] = param((), doc="controllers compared by `bench compare` by default")
     seed_table: str = param("", doc="the seed table this scenario reproduces (e.g. 'table5'), for reports")
+    seed_case: str = param(
+        "",
+        doc="the row of seed_table this scenario is compared with (a seed scenario's name; empty: this "
+        "scenario's name); a *_realistic sibling inherits it from its base",
+    )
     gains: dict[str, Any] = param(
         default_factory=dict,
         doc="gains of the flown law that differ from its defaults, checked by the law's own gains "

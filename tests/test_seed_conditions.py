@@ -144,3 +144,23 @@ def test_the_comparison_names_each_condition_and_where_it_comes_from() -> None:
     real = dict((w, (v, src)) for w, v, src in conditions(load_scenario("seed_4_1_2_case1_realistic")))
     assert real["position sensing"][0] == "GPS 10 Hz, z 50 Hz, EKF2-like pre-filter"
     assert all(src.startswith("bench choice") for w, (v, src) in real.items() if w != "thrust / weight")
+
+
+def test_isolation_adds_the_realism_overlays_one_at_a_time_up_to_the_realistic_sibling() -> None:
+    import argparse
+
+    from bench.isolate import STEPS, isolation
+
+    args = argparse.Namespace(
+        scenario="seed_4_1_1_case1", overrides=["duration_s=2"], seed=None, gains=None, overlays=[]
+    )
+    result = isolation(args, ["finite_time", "fnhntsmc"])
+    steps = result["steps"]
+    assert [s["step"] for s in steps] == [label for label, _ in STEPS]
+    assert steps[-1]["overlays"] == ["sensing", "noise", "tilt_limit", "motor_lag"]
+    realistic = load_scenario("seed_4_1_1_case1_realistic", ["duration_s=2"])
+    last = dict((w, v) for w, v, _ in (tuple(c) for c in steps[-1]["conditions"]))
+    assert last["motors"] == "30 ms first-order lag" and realistic.vehicle.motor_time_constant_s == 0.03
+    assert result["seed_ordering"] == ["fnhntsmc", "finite_time"]  # Table 2: 10.22 s before 15 s
+    md = result["markdown"]
+    assert md.count("\n| ") == len(STEPS) + 1 and "convergence time [s]" in md

@@ -11,9 +11,19 @@ from controller.laws.backstepping import Ibsmc, Rbssmc
 from controller.laws.cntsmc_ctc import CntsmcCtc
 from controller.laws.finite_time import FiniteTime
 from controller.laws.fnhntsmc import Fnhntsmc
+from controller.laws.fnhntsmc_lc import FnhntsmcLc
 from controller.laws.pid import Pid
 from controller.laws.ranftsmc import Ranftsmc
 
-LAWS: tuple[type[CascadeController], ...] = (Fnhntsmc, FiniteTime, Pid, Ibsmc, CntsmcCtc, Ranftsmc, Rbssmc)
+LAWS: tuple[type[CascadeController], ...] = (
+    Fnhntsmc,
+    FnhntsmcLc,
+    FiniteTime,
+    Pid,
+    Ibsmc,
+    CntsmcCtc,
+    Ranftsmc,
+    Rbssmc,
+)
 
-__all__ = ["LAWS", "CntsmcCtc", "FiniteTime", "Fnhntsmc", "Ibsmc", "Pid", "Ranftsmc", "Rbssmc"]
+__all__ = ["LAWS", "CntsmcCtc", "FiniteTime", "Fnhntsmc", "FnhntsmcLc", "Ibsmc", "Pid", "Ranftsmc", "Rbssmc"]

@@ -164,4 +164,4 @@ class Fnhntsmc(CascadeController):
     @classmethod
     def gains_from_knobs(cls, knobs: Mapping[str, float]) -> Any:
         obs = fnhntsmc_attitude_observer(float(knobs["obs_c"]), float(knobs["obs_d"]))
-        return FnhntsmcGains(observer_attitude=obs)
+        return cls.gains_type(observer_attitude=obs)  # a variant's own gains record (fnhntsmc_lc)
