@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from controller.bounds import settling_time_bounds
 from controller.registry import resolve
 from metrics.accumulate import AXES, tracked_axes
-from plant.state import POS, QUAT, euler_from_quat
+from plant.state import POS, QUAT, RATES, euler_from_quat
 from scenarios.model import Scenario
 from sides.runner import fly
 from sides.sim import build_sides
@@ -51,6 +51,9 @@ ROW_COLUMNS = (
     ("phi0_deg", "initial roll [deg]"),
     ("theta0_deg", "initial pitch [deg]"),
     ("psi0_deg", "initial yaw [deg]"),
+    ("p0_deg_s", "initial roll rate [deg/s]"),
+    ("q0_deg_s", "initial pitch rate [deg/s]"),
+    ("r0_deg_s", "initial yaw rate [deg/s]"),
 ) + tuple((f"{m}_{a}", f"{m} of axis {a}") for m in METRICS for a in AXES)
 
 
@@ -94,6 +97,8 @@ def fly_shard(job: ShardJob) -> Columns:
         cols[key] = x0[:, POS][:, j].copy()
     for j, key in enumerate(("phi0_deg", "theta0_deg", "psi0_deg")):
         cols[key] = euler0[:, j].copy()
+    for j, key in enumerate(("p0_deg_s", "q0_deg_s", "r0_deg_s")):
+        cols[key] = np.degrees(x0[:, RATES][:, j])
     for m in METRICS:
         for j, a in enumerate(AXES):
             cols[f"{m}_{a}"] = o.metrics[m][:, j].copy()
@@ -170,10 +175,19 @@ def summarize(cols: Columns, scenario: Scenario, controller: str, vary: str) -> 
         "tilt_limited_samples": int(np.count_nonzero(np.asarray(cols["tilt_limited_s"]) > 0.0)),
         "tilt_limited_s": distribution(cols["tilt_limited_s"]),
     }
-    if controller == "fnhntsmc":
+    if controller in (
+        "fnhntsmc",
+        "fnhntsmc_lc",
+    ):  # the core variant: the printed law's bound, outside its core
         b = settling_time_bounds()
         loop = b.attitude if scenario.capability == "attitude_only" else b.position
         bound = float(max(loop.total))
         result["bound_s"] = bound
         result["within_bound_fraction"] = float(np.mean(conv <= bound)) if conv.size else 0.0
+        # T_sm + T_r alone: the bound if the observer had converged at t = 0 ((88) makes the total vacuous)
+        law_bound = float(max(a + r for a, r in zip(loop.t_sm_max, loop.t_r_max, strict=True)))
+        result["bound_without_observer_s"] = law_bound
+        result["within_bound_without_observer_fraction"] = (
+            float(np.mean(conv <= law_bound)) if conv.size else 0.0
+        )
     return result

@@ -217,6 +217,11 @@ def print_summary(result: dict[str, Any], scenario: Scenario) -> None:
     if "bound_s" in result:
         within = 100 * result["within_bound_fraction"]
         print(f"\nfixed-time bound {result['bound_s']:.4g} s: {within:.1f} % within")
+        law = 100 * result["within_bound_without_observer_fraction"]
+        print(
+            f"without the observer term (T_sm + T_r) {result['bound_without_observer_s']:.4g} s: "
+            f"{law:.1f} % within"
+        )
     if "out" in result:
         print(f"\nrows: {result['out']['samples']}\nsummary: {result['out']['summary']}")
     for p in result.get("traces", []):

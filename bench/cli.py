@@ -24,6 +24,7 @@ from bench.up_args import (
 )
 from scenarios.model import Scenario, keys_markdown, list_scenarios, load_scenario, scenario_digest
 from scenarios.schema import SchemaError, describe
+from sides.variation import VARY
 from specs.argtypes import positive_seconds
 
 
@@ -71,8 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--vary",
         default="seed",
-        choices=("ic", "params", "wind", "seed"),
-        help="what differs between samples (default: seed)",
+        choices=VARY,
+        help="what differs between samples (default: seed; ic_wide: the fixed-time sweep, docs/campaigns.md)",
     )
     p.add_argument(
         "--engine",

@@ -70,8 +70,20 @@ class SimPlantSide:
         quad = true_params(scenario)
         if vary == "params":  # the uncertainty box replaces the one corner [uncertainty] flies
             quad = true_params(replace(scenario, uncertainty=replace(scenario.uncertainty, enabled=False)))
+        c = sample_reference(scenario.reference, np.zeros(1)).position_ned_m[0] - np.asarray(
+            ic.position_ned_m
+        )
         self.variation: Variation = draw(
-            seed, vary, first, n, max_down_offset_m=down, inertia_kg_m2=quad.inertia_kg_m2
+            seed,
+            vary,
+            first,
+            n,
+            max_down_offset_m=down,
+            inertia_kg_m2=quad.inertia_kg_m2,
+            center_offset_m=(float(c[0]), float(c[1]), float(c[2])),
+            attitude_only=scenario.attitude_only,
+            ic_roll_rad=math.radians(ic.euler_deg[0]),
+            ic_roll_rate_rad_s=math.radians(ic.body_rates_deg_s[0]),
         )
         v = self.variation
         # Streams: what does not vary gets the identical stream on every vehicle.
@@ -120,7 +132,7 @@ class SimPlantSide:
             velocity_ned_m_s=np.tile(np.asarray(ic.velocity_ned_m_s, dtype=np.float64), (n, 1))
             * (0.0 if self.rig else 1.0),
             euler_rad=euler,
-            body_rates_rad_s=np.tile(np.radians(ic.body_rates_deg_s), (n, 1)),
+            body_rates_rad_s=np.tile(np.radians(ic.body_rates_deg_s), (n, 1)) + v.rate_offset_rad_s,
             params=quads[0],
         )
         for i, q in enumerate(quads):
