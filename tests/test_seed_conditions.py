@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from scenarios.model import OVERLAY_DIR, SCENARIO_DIR, load_scenario
@@ -164,3 +165,50 @@ def test_isolation_adds_the_realism_overlays_one_at_a_time_up_to_the_realistic_s
     assert result["seed_ordering"] == ["fnhntsmc", "finite_time"]  # Table 2: 10.22 s before 15 s
     md = result["markdown"]
     assert md.count("\n| ") == len(STEPS) + 1 and "convergence time [s]" in md
+
+
+def test_the_wide_ic_sweep_spans_orders_of_magnitude_per_sample_index() -> None:
+    import numpy as np
+
+    from sides.variation import WIDE_ANGLE_DEG, WIDE_DISTANCE_M, WIDE_RATE_DEG_S, draw
+
+    center = (-20.0, -30.0, 0.0)  # seed_4_1_1_case1: from [20, 30, 0] to the origin
+    v = draw(11, "ic_wide", 0, 400, max_down_offset_m=float("inf"), center_offset_m=center)
+    dist = np.linalg.norm(v.position_offset_m - np.asarray(center), axis=1)
+    assert WIDE_DISTANCE_M[0] <= dist.min() and dist.max() <= WIDE_DISTANCE_M[1]
+    assert np.mean(dist < 1.0) > 0.15 and np.mean(dist > 100.0) > 0.15  # log-uniform: every decade
+    # a sample is its index: the same draw alone or inside a batch
+    alone = draw(11, "ic_wide", 123, 1, max_down_offset_m=float("inf"), center_offset_m=center)
+    np.testing.assert_array_equal(alone.position_offset_m[0], v.position_offset_m[123])
+    # with a ground below the set-point, no vehicle starts under it
+    g = draw(11, "ic_wide", 0, 400, max_down_offset_m=1.0, center_offset_m=(0.0, 0.0, -1.0))
+    assert np.all(g.position_offset_m[:, 2] <= 1.0)
+    att = draw(13, "ic_wide", 0, 400, attitude_only=True, ic_roll_rad=0.1, ic_roll_rate_rad_s=-1.0)
+    roll = np.degrees(np.abs(att.euler_offset_rad[:, 0] + 0.1))
+    rate = np.degrees(att.rate_offset_rad_s[:, 0] - 1.0)
+    assert WIDE_ANGLE_DEG[0] - 1e-9 <= roll.min() and roll.max() <= WIDE_ANGLE_DEG[1] + 1e-9
+    assert np.abs(rate).max() <= WIDE_RATE_DEG_S and np.all(att.position_offset_m == 0.0)
+
+
+def test_a_wide_sweep_campaign_flies_from_the_drawn_ics() -> None:
+    from bench.campaign import ShardJob, fly_shard
+
+    sc = load_scenario("seed_4_1_1_case1", ["duration_s=1", "limits.max_error_m=1000"])
+    cols = fly_shard(ShardJob(sc, "pid", "ic_wide", 0, 3))
+    from sides.variation import draw
+
+    v = draw(sc.seed, "ic_wide", 0, 3, max_down_offset_m=float("inf"), center_offset_m=(-20.0, -30.0, 0.0))
+    np.testing.assert_allclose(cols["x0_m"], 20.0 + v.position_offset_m[:, 0])
+    assert set(cols["exit_reason"]) <= {"completed", "tilt_too_high", "diverged"}
+
+
+COUNTEREXAMPLE_FILES = sorted((SCENARIO_DIR.parent / "counterexamples").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", COUNTEREXAMPLE_FILES, ids=[p.stem for p in COUNTEREXAMPLE_FILES])
+def test_every_kept_counterexample_loads_and_flies_from_its_ic(path: Path) -> None:
+    from sides.runner import run
+
+    s = load_scenario(str(path), ["duration_s=0.2"])
+    assert s.name == path.stem and s.initial != load_scenario(s.seed_case or s.name.split("_")[0]).initial
+    assert run(s, s.controller, record=False).exit_times_s[0] >= 0.0
