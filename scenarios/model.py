@@ -317,31 +317,26 @@ class Scenario:
 
 def scenario_path(name_or_path: str) -> Path:
     """A shipped scenario's name, or a path to a TOML file."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.exists():
-            raise SchemaError(str(p), "<file>", "no such scenario file")
-        if not p.is_file():
-            raise SchemaError(str(p), "<file>", "not a file (a scenario is one .toml file)")
-        return p
-    cand = SCENARIO_DIR / f"{name_or_path}.toml"
-    if not cand.exists():
-        known = ", ".join(s.stem for s in sorted(SCENARIO_DIR.glob("*.toml")))
-        raise SchemaError(name_or_path, "<name>", f"no shipped scenario of that name (known: {known})")
-    return cand
+    return _toml_path(name_or_path, SCENARIO_DIR, "scenario")
 
 
 def overlay_path(name_or_path: str) -> Path:
     """A shipped overlay's name (``scenarios/overlays/``), or a path to a TOML file."""
+    return _toml_path(name_or_path, OVERLAY_DIR, "overlay")
+
+
+def _toml_path(name_or_path: str, shipped: Path, noun: str) -> Path:
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
+        if not p.exists():
+            raise SchemaError(str(p), "<file>", f"no such {noun} file")
         if not p.is_file():
-            raise SchemaError(str(p), "<file>", "no such overlay file")
+            raise SchemaError(str(p), "<file>", f"not a file (a {noun} is one .toml file)")
         return p
-    cand = OVERLAY_DIR / f"{name_or_path}.toml"
+    cand = shipped / f"{name_or_path}.toml"
     if not cand.exists():
-        known = ", ".join(o.stem for o in sorted(OVERLAY_DIR.glob("*.toml")))
-        raise SchemaError(name_or_path, "<name>", f"no shipped overlay of that name (known: {known})")
+        known = ", ".join(s.stem for s in sorted(shipped.glob("*.toml")))
+        raise SchemaError(name_or_path, "<name>", f"no shipped {noun} of that name (known: {known})")
     return cand
 
 
