@@ -112,6 +112,26 @@ def range_text(md: Any) -> str:
     return f"{left}{lo_s}, {hi_s}{right}"
 
 
+def shared_with(cls: Any, name: str) -> Any:
+    """The field ``cls.name`` declared again in another record: the same default, unit, range, source
+    and doc (one law reusing another's parameter does not declare it a second time).
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class A:
+    ...     gamma: float = param(0.75, doc="exponent", min=0, max=1, source="seed §4")
+    >>> @dataclass(frozen=True)
+    ... class B:
+    ...     gamma: float = shared_with(A, "gamma")
+    >>> B().gamma, dataclasses.fields(B)[0].metadata["source"]
+    (0.75, 'seed §4')
+    """
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    return dataclasses.field(default=f.default, default_factory=f.default_factory, metadata=f.metadata)
+
+
 def override_of(cls: Any, name: str) -> Any:
     """An optional field overriding ``cls.name``: default None, and the unit, range, source and doc
     of the original declaration (so an override is not a second declaration of the parameter).

@@ -12,7 +12,8 @@ from controller import _kernel as K
 from controller.cascade import CascadeController, LawInfo, homogeneous_rows
 from controller.gains import SEED_ATTITUDE, SEED_POSITION, HomogeneousLoopGains
 from controller.interface import FloatArray
-from specs import check_ranges, param
+from controller.laws.fnhntsmc import FnhntsmcGains
+from specs import check_ranges, param, shared_with
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,20 +25,10 @@ class FiniteTimeGains:
 
     attitude: HomogeneousLoopGains = param(SEED_ATTITUDE, doc="attitude loop (kbar unused)", source="seed §4")
     position: HomogeneousLoopGains = param(SEED_POSITION, doc="position loop (kbar unused)", source="seed §4")
-    gamma1: float = param(0.6, doc="gamma_1", min=0, max=1, open_min=True, open_max=True, source="seed §4")
-    gamma2: float = param(0.75, doc="gamma_2", min=0, max=1, open_min=True, open_max=True, source="seed §4")
-    alpha: float = param(
-        1.2, doc="reaching-law exponent > 1", min=1, max=3, open_min=True, open_max=True, source="seed §4"
-    )
-    beta: float = param(
-        0.8,
-        doc="reaching-law exponent in (0, 1)",
-        min=0,
-        max=1,
-        open_min=True,
-        open_max=True,
-        source="seed §4",
-    )
+    gamma1: float = shared_with(FnhntsmcGains, "gamma1")
+    gamma2: float = shared_with(FnhntsmcGains, "gamma2")
+    alpha: float = shared_with(FnhntsmcGains, "alpha")
+    beta: float = shared_with(FnhntsmcGains, "beta")
 
     def __post_init__(self) -> None:
         check_ranges(self)
