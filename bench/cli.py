@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vary",
         default="seed",
         choices=VARY,
-        help="what differs between samples (default: seed; ic_wide: the fixed-time sweep, docs/campaigns.md)",
+        help="what differs between samples (default: seed); ic_wide: the fixed-time sweep, docs/campaigns.md",
     )
     p.add_argument(
         "--engine",

@@ -159,7 +159,7 @@ def test_ctrl_c_keeps_complete_shards_only_and_the_same_command_finishes(tmp_pat
     out = tmp_path / "camp"
     cmd = [
         str(ROOT / "bench.sh"), "campaign", "seed_4_1_3_case1", "--vary", "seed", "--set", "duration_s=2",
-        "--samples", "400", "--shard-size", "1", "--workers", "1", "--out", str(out), "--no-progress",
+        "--samples", "4000", "--shard-size", "1", "--workers", "1", "--out", str(out), "--no-progress",
         "--json",
     ]  # fmt: skip
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -175,7 +175,7 @@ def test_ctrl_c_keeps_complete_shards_only_and_the_same_command_finishes(tmp_pat
     assert p.returncode == 130, stderr
     assert "interrupted" in stderr and "the same command resumes" in stderr and stdout == ""
     kept = sorted(shards.glob("samples-*.parquet"))
-    assert 3 <= len(kept) < 400 and not (out / "samples.parquet").exists()
+    assert 3 <= len(kept) < 4000 and not (out / "samples.parquet").exists()
     for f in kept:  # every file left is a complete shard
         first = int(f.stem.split("-")[1])
         assert pq.read_table(f).column("sample").to_pylist() == [first]
