@@ -111,11 +111,13 @@ def analyse(out: Path, figures: Path) -> str:
             for lo, hi in _decade_edges(loop):
                 m = (dist >= lo) & (dist < hi)
                 c = conv[m & ok]
-                cells.append(f"{np.median(c):.3g} / {np.max(c):.3g}" if c.size else "-")
+                text = f"{np.median(c):.3g} / {np.max(c):.3g}" if c.size else "-"
+                fails = int(np.count_nonzero(m & ~ok))
+                cells.append(text + (f" ({fails} of {int(m.sum())} never)" if fails else ""))
             worst = float(np.max(conv[ok])) if ok.any() else math.nan
             versus = f"{worst:.3g} s vs {bound:.3g} s" if bound else f"{worst:.3g} s (no bound: finite time)"
             lines.append(f"| {law} | {dist.size} | " + " | ".join(cells) + f" | {(~ok).sum()} | {versus} |")
-            _keep_counterexample(loop, scenario, sets, law, r, conv, bound)
+            _keep_counterexample(loop, scenario, sets, law, r, conv, bound, dist)
         axes[0].set_ylabel("settling time [s]")
         fig.suptitle(f"Fixed-time sweep, {loop} loop: settling time against initial distance")
         fig.tight_layout()
@@ -138,14 +140,26 @@ def _decades(loop: str) -> list[str]:
 
 def _keep_counterexample(
     loop: str, scenario: str, sets: tuple[str, ...], law: str, r: dict[str, np.ndarray], conv: np.ndarray,
-    bound: float | None,
+    bound: float | None, dist: np.ndarray,
 ) -> None:  # fmt: skip
-    """The worst sample that never settled, or (a fixed-time law) settled after the bound, as a scenario."""
-    bad = ~np.isfinite(conv) if bound is None else (~np.isfinite(conv)) | (conv > bound)
-    if not bad.any():
-        return
-    score = np.where(np.isfinite(conv), conv, 1e9)
-    i = int(np.argmax(np.where(bad, score, -1.0)))
+    """The nearest IC that ended early or never settled, and (a fixed-time law) the slowest sample
+    that settled after the bound, each as a scenario file."""
+    never = ~np.isfinite(conv)
+    if never.any():
+        _write_counterexample(
+            loop, scenario, sets, law, r, conv, bound, int(np.argmin(np.where(never, dist, np.inf)))
+        )
+    late = np.isfinite(conv) & (conv > bound) if bound is not None else np.zeros_like(never)
+    if late.any():
+        _write_counterexample(
+            loop, scenario, sets, law, r, conv, bound, int(np.argmax(np.where(late, conv, -1.0)))
+        )
+
+
+def _write_counterexample(
+    loop: str, scenario: str, sets: tuple[str, ...], law: str, r: dict[str, np.ndarray], conv: np.ndarray,
+    bound: float | None, i: int,
+) -> None:  # fmt: skip
     sample = int(r["sample"][i])
     if r["exit_reason"][i] != "completed":
         why = str(r["exit_reason"][i])
@@ -167,15 +181,19 @@ def _keep_counterexample(
         f"duration_s = {overrides.get('duration_s', '30')}",
         "",
         "[initial]",
-        f"position_ned_m = [{r['x0_m'][i]!r}, {r['y0_m'][i]!r}, {r['z0_m'][i]!r}]",
-        f"euler_deg = [{r['phi0_deg'][i]!r}, {r['theta0_deg'][i]!r}, {r['psi0_deg'][i]!r}]",
-        f"body_rates_deg_s = [{r['p0_deg_s'][i]!r}, {r['q0_deg_s'][i]!r}, {r['r0_deg_s'][i]!r}]",
+        f"position_ned_m = {_triple(r, ('x0_m', 'y0_m', 'z0_m'), i)}",
+        f"euler_deg = {_triple(r, ('phi0_deg', 'theta0_deg', 'psi0_deg'), i)}",
+        f"body_rates_deg_s = {_triple(r, ('p0_deg_s', 'q0_deg_s', 'r0_deg_s'), i)}",
     ]
     limits = [f"{k.split('.', 1)[1]} = {v}" for k, v in overrides.items() if k.startswith("limits.")]
     if limits:
         text += ["", "[limits]", *limits]
     (COUNTEREXAMPLES / f"{name}.toml").write_text("\n".join(text) + "\n")
     print(f"counterexample {COUNTEREXAMPLES / name}.toml: {why}", file=sys.stderr)
+
+
+def _triple(r: dict[str, np.ndarray], keys: tuple[str, str, str], i: int) -> str:
+    return "[" + ", ".join(repr(float(r[k][i])) for k in keys) + "]"
 
 
 def main(argv: list[str] | None = None) -> int:
