@@ -16,6 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from signals import interruptible
 
 from bench.campaign import ROW_COLUMNS, ShardJob, concat, fly_shard, plan_shards
 from bench.campaign_run import Progress
@@ -162,7 +163,9 @@ def test_ctrl_c_keeps_complete_shards_only_and_the_same_command_finishes(tmp_pat
         "--samples", "4000", "--shard-size", "1", "--workers", "1", "--out", str(out), "--no-progress",
         "--json",
     ]  # fmt: skip
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=interruptible
+    )
     shards = out / "shards"
     deadline = time.monotonic() + 120
     while p.poll() is None and time.monotonic() < deadline:

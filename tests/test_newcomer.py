@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from signals import interruptible
 from test_up_rig import children, cmdline
 
 from bench import doctor
@@ -140,7 +141,9 @@ def test_ctrl_c_on_bench_up_with_the_live_view_stops_every_child_and_closes_the_
 ) -> None:
     argv = [sys.executable, "-m", "bench.cli", "up", "hover_smoke", "--realtime", "--view", "web",
             "--set", "duration_s=60", "--controller", "pid", "--out", str(tmp_path)]  # fmt: skip
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=interruptible
+    )
     try:
         assert proc.stdout is not None
         for line in proc.stdout:
