@@ -5,7 +5,8 @@ the realism overlays of ``scenarios/overlays/`` added one at a time, cumulativel
 (GPS 10 Hz, lidar 50 Hz, EKF2-like pre-filter) -> + noise -> + PX4's tilt limit -> + motor lag, which
 is the ``*_realistic`` sibling. Every step flies every controller; the table gives each one's
 headline number (the seed table's: convergence time for Tables 2-3, ISE of the first tracked axis
-otherwise), the ordering of the laws at that step, and whether it is the seed's ordering.
+otherwise), the ordering of the laws at that step (only runs that completed it are ranked), and whether it is
+the seed's ordering of those laws.
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ def isolation(args: argparse.Namespace, controllers: list[str]) -> dict[str, Any
         with_seed = [r for r in table["rows"] if r.get(f"seed_{key}") is not None]
         if seed_order is None and len(with_seed) >= 2:
             seed_order = [r["controller"] for r in sorted(with_seed, key=lambda r: r[f"seed_{key}"])]
+        # the seed's ordering of the laws ranked at this step (a run that ended early is never ranked)
+        seed_here = [c for c in seed_order or [] if c in order]
         rows.append(
             {
                 "step": label,
@@ -70,6 +73,7 @@ def isolation(args: argparse.Namespace, controllers: list[str]) -> dict[str, Any
                 "exits": {c: cells[c]["exit"] for c in controllers},
                 "tilt_limited_s": {c: cells[c]["tilt_limited_s"] for c in controllers},
                 "ordering": order,
+                "seed_ordering": seed_here if len(seed_here) >= 2 else None,
                 "conditions": [list(c) for c in conditions(sc)],
             }
         )
@@ -108,8 +112,13 @@ def _markdown(
         cells.append(" < ".join(r["ordering"]) or "-")
         if seed_order:
             mine = [c for c in r["ordering"] if c in seed_order]
-            cells.append("yes" if mine == seed_order else "**no**")
+            here = r["seed_ordering"]
+            cells.append("-" if here is None else ("yes" if mine == here else "**no**"))
         lines.append("| " + " | ".join(cells) + " |")
     if seed_order:
-        lines += ["", f"The seed's ordering: {' < '.join(seed_order)}."]
+        lines += [
+            "",
+            f"The seed's ordering: {' < '.join(seed_order)}; each step compares the laws that completed it "
+            "(a run that ended early is never ranked; '-': fewer than two of the seed's laws completed).",
+        ]
     return "\n".join(lines)

@@ -172,12 +172,21 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
 
 
 def _ordering_note(table: str, rows: list[dict[str, Any]], axes: list[str]) -> str:
+    """The ordering of the laws against the seed's. Only runs that completed the scenario are ranked
+    (a run that ended early has no comparable metric); the others are named with their exit."""
     key = "settling_s" if table in ("table2", "table3") else f"{'ise'}_{axes[0]}"
     seed_key = "seed_settling_s" if table in ("table2", "table3") else f"seed_ise_{axes[0]}"
-    both = [r for r in rows if r.get(key) is not None and r.get(seed_key) is not None]
+    ended = [f"{r['controller']} ({r['exit']})" for r in rows if r["exit"] != "completed"]
+    unranked = f" Not ranked, the run ended early: {', '.join(ended)}." if ended else ""
+    both = [
+        r for r in rows if r["exit"] == "completed" and r.get(key) is not None and r.get(seed_key) is not None
+    ]
     if len(both) < 2:
-        return "Seed comparison: fewer than two controllers with both our and the seed's number."
+        return (
+            "Seed comparison: fewer than two completed controllers with both our and the seed's number."
+            + unranked
+        )
     ours = [r["controller"] for r in sorted(both, key=lambda r: r[key])]
     seed = [r["controller"] for r in sorted(both, key=lambda r: r[seed_key])]
     verdict = "agrees with" if ours == seed else "DISAGREES with"
-    return f"Ordering by {key} (best first): ours {ours} {verdict} the seed's {seed}."
+    return f"Ordering by {key} (best first): ours {ours} {verdict} the seed's {seed}." + unranked

@@ -212,3 +212,17 @@ def test_every_kept_counterexample_loads_and_flies_from_its_ic(path: Path) -> No
     s = load_scenario(str(path), ["duration_s=0.2"])
     assert s.name == path.stem and s.initial != load_scenario(s.seed_case or s.name.split("_")[0]).initial
     assert run(s, s.controller, record=False).exit_times_s[0] >= 0.0
+
+
+def test_a_run_that_ended_early_is_never_ranked_nor_counted_as_agreeing() -> None:
+    from bench.report import comparison_table
+    from sides.runner import run
+
+    # 4.1.2 case 1 under the seed's conditions: the finite-time law tilts past 90 deg, fnhntsmc completes;
+    # compared with Table 2's case-1 row, where the seed has both laws
+    sc = load_scenario("seed_4_1_2_case1", ["seed_case=seed_4_1_1_case1"])
+    outcomes = [run(sc, "finite_time", record=False), run(sc, "fnhntsmc", record=False)]
+    assert [o.exit_reasons[0] for o in outcomes] == ["tilt_too_high", "completed"]
+    md = comparison_table(sc, outcomes)["markdown"]
+    assert "Not ranked, the run ended early: finite_time (tilt_too_high)" in md
+    assert "agrees" not in md.lower() and "fewer than two completed controllers" in md

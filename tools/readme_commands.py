@@ -87,9 +87,20 @@ def _port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+def _interruptible() -> None:
+    """A server is stopped with Ctrl-C as a user would: give it SIGINT's default disposition, which a
+    runner started as a background job (``./.ci/run &``) would otherwise pass on ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _serve(argv: list[str], ready: str, cwd: Path, timeout_s: float = 90.0) -> subprocess.Popen[str]:
     proc = subprocess.Popen(
-        [str(ROOT / "bench.sh"), *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        [str(ROOT / "bench.sh"), *argv],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=_interruptible,
     )
     kind, _, what = ready.partition(":")
     t_end = time.monotonic() + timeout_s
@@ -118,7 +129,11 @@ def run_line(line: Line, cwd: Path) -> tuple[bool, str]:
         if line.server_ready:
             proc = _serve(line.argv, line.server_ready, cwd)
             proc.send_signal(line.stop_signal)
-            out = proc.communicate(timeout=60)[0]
+            try:
+                out = proc.communicate(timeout=60)[0]
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                return False, f"served, but still running 60 s after {signal.Signals(line.stop_signal).name}"
             return proc.returncode == 0, f"served, stopped, rc {proc.returncode}" + _tail(
                 out, proc.returncode
             )
