@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from bench.report import comparison_table, conditions
-from scenarios.model import Scenario, load_scenario
+from bench.report import comparison_table, conditions, headline
+from scenarios.model import load_scenario
 from sides.runner import RunOutcome, run
 
 #: The realism steps, in order: (label, overlay). The last row is the ``*_realistic`` sibling.
@@ -29,15 +29,6 @@ STEPS: tuple[tuple[str, str | None], ...] = (
     ("+ tilt limit (45 deg)", "tilt_limit"),
     ("+ motor lag (30 ms) = realistic", "motor_lag"),
 )
-
-
-def headline(sc: Scenario) -> tuple[str, str]:
-    """The row key of a scenario's headline metric and its label (as ``bench.report``'s ordering
-    note): the convergence time for Tables 2-3, else the ISE of the first tracked axis."""
-    if sc.seed_table in ("table2", "table3"):
-        return "settling_s", "convergence time [s]"
-    axis = "phi" if sc.attitude_only else "x"
-    return f"ise_{axis}", f"ISE {axis}"
 
 
 def isolation(args: argparse.Namespace, controllers: list[str]) -> dict[str, Any]:

@@ -167,15 +167,23 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
     if bound:
         lines += ["", f"The controller tilt limit bound ({scenario.control_limits.max_tilt_deg:g} deg): "
                   + ", ".join(bound) + "."]  # fmt: skip
-    lines += ["", _ordering_note(table, rows, axes)]
+    lines += ["", _ordering_note(headline(scenario)[0], rows)]
     return {"rows": rows, "markdown": "\n".join(lines)}
 
 
-def _ordering_note(table: str, rows: list[dict[str, Any]], axes: list[str]) -> str:
-    """The ordering of the laws against the seed's. Only runs that completed the scenario are ranked
-    (a run that ended early has no comparable metric); the others are named with their exit."""
-    key = "settling_s" if table in ("table2", "table3") else f"{'ise'}_{axes[0]}"
-    seed_key = "seed_settling_s" if table in ("table2", "table3") else f"seed_ise_{axes[0]}"
+def headline(sc: Scenario) -> tuple[str, str]:
+    """The row key of a scenario's headline metric and its label, by which laws are ordered: the
+    convergence time for Tables 2-3, else the ISE of the first tracked axis."""
+    if sc.seed_table in ("table2", "table3"):
+        return "settling_s", "convergence time [s]"
+    axis = tracked_axes(sc.attitude_only)[0]
+    return f"ise_{axis}", f"ISE {axis}"
+
+
+def _ordering_note(key: str, rows: list[dict[str, Any]]) -> str:
+    """The ordering of the laws by ``key`` against the seed's. Only runs that completed the scenario are
+    ranked (a run that ended early has no comparable metric); the others are named with their exit."""
+    seed_key = f"seed_{key}"
     ended = [f"{r['controller']} ({r['exit']})" for r in rows if r["exit"] != "completed"]
     unranked = f" Not ranked, the run ended early: {', '.join(ended)}." if ended else ""
     both = [
