@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.bounds import settling_time_bounds
+from controller.laws.fnhntsmc import Fnhntsmc
 from controller.registry import resolve
 from metrics.accumulate import AXES, tracked_axes
 from plant.state import POS, QUAT, RATES, euler_from_quat
@@ -175,10 +176,9 @@ def summarize(cols: Columns, scenario: Scenario, controller: str, vary: str) -> 
         "tilt_limited_samples": int(np.count_nonzero(np.asarray(cols["tilt_limited_s"]) > 0.0)),
         "tilt_limited_s": distribution(cols["tilt_limited_s"]),
     }
-    if controller in (
-        "fnhntsmc",
-        "fnhntsmc_lc",
-    ):  # the core variant: the printed law's bound, outside its core
+    if issubclass(
+        resolve(controller).cls, Fnhntsmc
+    ):  # fnhntsmc_lc: the printed law's bound, outside its core
         b = settling_time_bounds()
         loop = b.attitude if scenario.capability == "attitude_only" else b.position
         bound = float(max(loop.total))

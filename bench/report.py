@@ -13,7 +13,7 @@ import numpy as np
 
 from bench import seed_tables
 from metrics.accumulate import tracked_axes
-from scenarios.model import Scenario
+from scenarios.model import Scenario, true_params
 from sides.runner import RunOutcome
 
 
@@ -50,8 +50,7 @@ def conditions(s: Scenario) -> list[tuple[str, str, str]]:
     """What the controller flew under, each as (what, value, where it comes from): the seed's
     §4 conditions, or "bench choice" where the seed is silent or the scenario departs from it."""
     r, sen, lim = s.rates, s.sensors, s.control_limits
-    lag = s.vehicle.motor_time_constant_s
-    lag = 0.03 if lag is None else lag  # the plant's default (plant/params.py)
+    lag = true_params(s).motor_time_constant_s
     rows = [("control rate", f"{r.controller_hz:g} Hz", "bench choice (the seed gives none for §4)")]
     if not s.attitude_only:
         if r.position_held:

@@ -33,12 +33,13 @@ from controller.cascade import LawInfo
 from controller.gains import HomogeneousLoopGains
 from controller.interface import FloatArray
 from controller.laws.fnhntsmc import Fnhntsmc, FnhntsmcGains
-from specs import check_ranges, param
+from specs import param
 
 
 @dataclass(frozen=True, slots=True)
 class FnhntsmcLcGains(FnhntsmcGains):
-    """FNHNTSMC's gains (seed §4) and the bandwidth of the position loop's linear core."""
+    """FNHNTSMC's gains (seed §4) and the bandwidth of the position loop's linear core (its range is
+    checked by the inherited ``__post_init__``, whose ``check_ranges`` reads every field)."""
 
     core_bandwidth_rad_s: float = param(
         2.4,
@@ -50,10 +51,6 @@ class FnhntsmcLcGains(FnhntsmcGains):
         source="bench choice: well under the attitude loop's bandwidth, and its core (5 cm in x, y) "
         "holds the printed law's hover cycle (about 1 mm with a 30 ms motor lag)",
     )
-
-    def __post_init__(self) -> None:
-        FnhntsmcGains.__post_init__(self)
-        check_ranges(self)
 
 
 def core_widths(lg: HomogeneousLoopGains, g: FnhntsmcLcGains) -> list[tuple[float, float, float]]:
