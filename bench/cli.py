@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_INTERNAL, EXIT_OK, UsageError
+from bench.service.args import add_service_parsers
 from bench.up_args import (
     OPERATOR_VERBS,
     add_gains_flag,
@@ -123,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_up_parser(sub)
     add_node_parser(sub)
     add_net_parsers(sub)
+    add_service_parsers(sub, add_set_flag)
 
     p = sub.add_parser("view", help="open recordings (.rrd or run directories) in the dashboard layout")
     p.add_argument("paths", nargs="+", help="one .rrd / run directory, or two with --compare")
@@ -201,6 +203,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
     # lazy: the commands load numba kernels, zenoh and rerun (~1.5 s); --help, scenarios and doctor stay fast
     from bench import commands, net, up
+    from bench.service import client, server
     from nodes import link
 
     return {
@@ -218,6 +221,11 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
         "session": commands.cmd_session,
         "view": commands.cmd_view,
         "tune": commands.cmd_tune,
+        "serve": server.cmd_serve,
+        "submit": client.cmd_submit,
+        "jobs": client.cmd_jobs,
+        "result": client.cmd_result,
+        "cancel": client.cmd_cancel,
         "up": up.cmd_up,
         "node": up.cmd_node,
     }

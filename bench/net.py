@@ -57,17 +57,31 @@ def cmd_secure(args: argparse.Namespace) -> int:
     from bench.secure import init
 
     try:
-        files = init(args.dir, sans=args.san, days=args.days)
+        files = init(args.dir, sans=args.san, days=args.days, users=args.user)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     print(f"secure profile in {args.dir}: {', '.join(sorted(f.name for f in files))}")
     print(f"router:  bench router --listen tls/0.0.0.0:7447 --secure {args.dir}")
     print(f"nodes:   bench node plant --connect tls/<router>:7447 --secure {args.dir} --scenario ...")
+    print(
+        f"service: bench serve --listen tls/0.0.0.0:7447 --secure {args.dir} (rights: {args.dir}/rights.toml)"
+    )
     return EXIT_OK
 
 
 def cmd_operator(args: argparse.Namespace) -> int:
     """``bench arm|start|stop|kill --connect ENDPOINT``: one control request as the operator."""
+    if args.command == "arm" and (args.to or args.job is not None):
+        if args.to is None or args.job is None or args.connect:
+            raise UsageError(
+                "arm JOB --to ENDPOINT arms a service job; arm --connect ENDPOINT asks a plant node"
+            )
+        # lazy: the service client, only for this form
+        from bench.service.client import cmd_arm_job
+
+        return cmd_arm_job(args)
+    if not args.connect:
+        raise UsageError("--connect ENDPOINT is required (the router of the node to ask)")
     verb = ControlVerb[args.command.upper()]
     try:
         # one request, often urgent (a kill): a router absent for 2 s is an error, not a wait

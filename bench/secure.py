@@ -10,7 +10,9 @@ Writes, into ``DIR`` (mode 700; keys and passwords mode 600):
 - ``users.txt`` (``name:password`` per identity, for the router) and ``<name>.password`` (for the
   node), for the user/password profile;
 - ``acl.json``: :func:`bus.config.bench_acl` by certificate common name, each identity owning its
-  node's keys.
+  node's keys;
+- ``rights.toml``: what each identity may do on the job service (``bench serve``,
+  ``bench/service/rights.py``); ``--user NAME`` adds a person's identity.
 
 Python ``cryptography`` rather than the ``openssl`` command line (``tools/bench_ca.sh``): it is a
 declared dependency installed with the project, so the secure profile works on any machine the
@@ -32,6 +34,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from bench.service.rights import rights_toml
 from bus.config import bench_acl
 from bus.topics import validate_name
 
@@ -39,8 +42,14 @@ from bus.topics import validate_name
 IDENTITIES = ("router", "plant", "controller", "recorder", "operator")
 
 
-def init(directory: str | Path, *, sans: Sequence[str] = (), days: int = 825) -> list[Path]:
-    """Create (or complete) the secure profile in ``directory``; return the files written."""
+def init(
+    directory: str | Path, *, sans: Sequence[str] = (), days: int = 825, users: Sequence[str] = ()
+) -> list[Path]:
+    """Create (or complete) the secure profile in ``directory``; return the files written.
+
+    ``users`` are extra identities (people) who use the job service (``bench serve``): each gets a
+    certificate like a node, the ACL lets them ask the service under their own name, and
+    ``rights.toml`` lets them submit simulation jobs (the operator holds every right)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     d.chmod(0o700)
@@ -48,7 +57,13 @@ def init(directory: str | Path, *, sans: Sequence[str] = (), days: int = 825) ->
     ca_key, ca_cert = _ca(d, days, written)
     extra = [_san(s) for s in sans]
     passwords: dict[str, str] = {}
-    for name in IDENTITIES:
+    for name in users:
+        if name in IDENTITIES:
+            raise ValueError(
+                f"--user {name!r}: that identity is one of the bench's own ({', '.join(IDENTITIES)})"
+            )
+        validate_name(name, "identity")
+    for name in (*IDENTITIES, *users):
         validate_name(name, "identity")
         key = ec.generate_private_key(ec.SECP256R1())
         now = datetime.datetime.now(datetime.UTC)
@@ -77,13 +92,14 @@ def init(directory: str | Path, *, sans: Sequence[str] = (), days: int = 825) ->
         if name != "router":
             passwords[name] = secrets.token_urlsafe(24)
             written.append(_write(d / f"{name}.password", passwords[name].encode() + b"\n", 0o600))
-    users = "".join(f"{u}:{p}\n" for u, p in passwords.items())
-    written.append(_write(d / "users.txt", users.encode(), 0o600))
+    users_txt = "".join(f"{u}:{p}\n" for u, p in passwords.items())
+    written.append(_write(d / "users.txt", users_txt.encode(), 0o600))
     acl = bench_acl(
         controllers=["controller"], operators=["operator"], plants=["plant"], observers=["recorder"],
-        by="cert_common_names",
+        users=list(users), by="cert_common_names",
     )  # fmt: skip
     written.append(_write(d / "acl.json", json.dumps(acl, indent=1).encode(), 0o644))
+    written.append(_write(d / "rights.toml", rights_toml(list(users), ["operator"]).encode(), 0o644))
     return written
 
 

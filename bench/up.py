@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import ast
 import contextlib
-import ctypes
 import json
 import os
 import re
@@ -39,6 +38,7 @@ from typing import Any
 
 import zenoh
 
+from bench.children import die_with_parent
 from bench.output import (
     EXIT_BAD_INPUT,
     EXIT_BAD_RUN,
@@ -101,12 +101,6 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    os.setpgrp()
-    with contextlib.suppress(Exception):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
 class NodeProcess:
     """One node's subprocess with its log file."""
 
@@ -121,7 +115,7 @@ class NodeProcess:
             stdout=self._fh,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
             env=env,
         )
 

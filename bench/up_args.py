@@ -129,12 +129,27 @@ def add_net_parsers(sub: Any) -> None:
         help="extra subjectAltName on every certificate, e.g. the router's address IP:10.0.0.5",
     )  # fmt: skip
     i.add_argument("--days", type=int, default=825, help="certificate validity [days]")
+    i.add_argument(
+        "--user", action="append", default=[], type=name_arg, metavar="NAME",
+        help="a person using `bench serve`: certificate, ACL entry, rights (repeatable)",
+    )  # fmt: skip
 
     add_link_parser(sub)
 
     for verb in OPERATOR_VERBS:
-        p = sub.add_parser(verb, help=f"as the operator, ask the plant node to {verb} (multi-host bench)")
-        p.add_argument("--connect", required=True, metavar="ENDPOINT", help="the router's endpoint")
+        p = sub.add_parser(
+            verb,
+            help=f"as the operator, ask the plant node to {verb} (multi-host bench)"
+            + ("; `arm JOB --to ENDPOINT`: confirm a hardware job of `bench serve`" if verb == "arm" else ""),
+        )
+        if verb == "arm":
+            p.add_argument("job", nargs="?", type=int, help="with --to: the service's hardware job to arm")
+            p.add_argument("--to", metavar="ENDPOINT", help="the service's endpoint (`bench serve --listen`)")
+            p.add_argument(
+                "--as", dest="identity", type=name_arg, default="operator",
+                help="with --to: your identity (an identity with the arm right; default: operator)",
+            )  # fmt: skip
+        p.add_argument("--connect", required=verb != "arm", metavar="ENDPOINT", help="the router's endpoint")
         p.add_argument("--secure", metavar="DIR", help="the operator's identity from `bench secure init DIR`")
         p.add_argument("--vehicle", default="uav1", type=name_arg, help="vehicle name (bench/<vehicle>/...)")
         p.add_argument("--node", default="plant", type=name_arg, help="the node to ask")

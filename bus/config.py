@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from bus.errors import ConfigError, TopicError
+from bus.jobs import SERVICE_ROOT
 from bus.topics import ROOT, validate_name
 
 #: Host every single-host endpoint uses.
@@ -397,6 +398,7 @@ def bench_acl(
     operators: Sequence[str],
     plants: Sequence[str],
     observers: Sequence[str] = (),
+    users: Sequence[str] = (),
     by: Literal["usernames", "cert_common_names"] = "usernames",
 ) -> dict[str, Any]:
     """The router's access-control list (default deny): who may write, serve and ask what.
@@ -413,6 +415,11 @@ def bench_acl(
     - ``operators``: also query ``ctl/*`` (arm, disarm, start, stop, kill) and put
       ``operator/confirm``.
 
+    - everyone listed, ``users`` too: ask the job service (``bench serve``, ``bus.jobs``) what it
+      offers (``benchsvc/info``), and ask it under their *own* name only (query and subscribe
+      ``benchsvc/<id>/**``, receive its replies and job events there). The service, on the
+      router's own session, decides what each identity may do (``bench/service/rights.py``).
+
     So a read-only identity (a recorder, a dashboard) can put nothing but its own heartbeat and
     events, cannot answer a query for another node (a fake "accepted" to the operator's KILL)
     and cannot put the plant's ``exit`` event; a controller cannot arm; only the plant's
@@ -425,10 +432,12 @@ def bench_acl(
         Identities of each role (plants: sim plant, rig and flight adapters).
     observers : sequence of str
         Read-only identities (recorders, dashboards).
+    users : sequence of str
+        Identities that only use the job service (people submitting jobs).
     by : {"usernames", "cert_common_names"}
         Which authentication identifies the subjects.
     """
-    everyone = sorted({*controllers, *operators, *plants, *observers})
+    everyone = sorted({*controllers, *operators, *plants, *observers, *users})
     for name in everyone:
         try:
             validate_name(name, "ACL identity (it names its node's keys)")
@@ -452,6 +461,8 @@ def bench_acl(
         rule("command_put", "ingress", ["put"], [f"{b}/cmd"]),
         rule("control_query", "ingress", ["query"], [f"{b}/ctl/*"]),
         rule("operator_put", "ingress", ["put"], [f"{b}/operator/confirm"]),
+        rule("service_info_ask", "ingress", ["query"], [f"{SERVICE_ROOT}/info"]),
+        rule("service_info_answer", "egress", ["reply"], [f"{SERVICE_ROOT}/info"]),
     ]
     subjects = [
         _subject("everyone", everyone, by),
@@ -460,7 +471,10 @@ def bench_acl(
         _subject("operators", operators, by),
     ]
     policies: list[dict[str, Any]] = [
-        {"rules": ["deliver", "read", "ready_query"], "subjects": ["everyone"]},
+        {
+            "rules": ["deliver", "read", "ready_query", "service_info_ask", "service_info_answer"],
+            "subjects": ["everyone"],
+        },
         {"rules": ["state_put"], "subjects": ["plants"]},
         {"rules": ["command_put"], "subjects": ["controllers"]},
         {"rules": ["control_query", "operator_put"], "subjects": ["operators"]},
@@ -480,11 +494,21 @@ def bench_acl(
                 [f"{b}/ctl/{name}", f"{b}/ready/{name}"],
             ),
             rule(f"own_alive_{name}", "ingress", ["liveliness_token"], [f"{b}/alive/{name}"]),
+            rule(
+                f"own_ask_{name}", "ingress", ["query", "declare_subscriber"], [f"{SERVICE_ROOT}/{name}/**"]
+            ),
+            rule(f"own_answers_{name}", "egress", ["reply", "put"], [f"{SERVICE_ROOT}/{name}/**"]),
         ]
         subjects.append(_subject(f"id_{name}", [name], by))
         policies.append(
             {
-                "rules": [f"own_put_{name}", f"own_serve_{name}", f"own_alive_{name}"],
+                "rules": [
+                    f"own_put_{name}",
+                    f"own_serve_{name}",
+                    f"own_alive_{name}",
+                    f"own_ask_{name}",
+                    f"own_answers_{name}",
+                ],
                 "subjects": [f"id_{name}"],
             }
         )

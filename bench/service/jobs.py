@@ -1,0 +1,143 @@
+"""A job of ``bench serve``: checked as ``bench up`` would check it, then run as that ``bench up``.
+
+A job runs as one ``bench up ... --json`` child process in the job's directory, on its own loopback
+Zenoh mesh (so simulation jobs run side by side without sharing a key), with the same runner and
+nodes as a user's ``bench up``. Its standard output is the result (``result.json``, the object
+``bench up --json`` prints: ``bench run``'s plus ``loop``), its standard error the log. The child
+dies with the service (``PR_SET_PDEATHSIG``: SIGTERM, which ``bench up`` turns into stopping its
+nodes, so the plant safes its target); a cancel sends it the same SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from bench.children import die_with_parent
+from bench.output import UsageError, controller_from_args, scenario_from_args
+from bus.jobs import JobError, JobSpec
+from scenarios.model import Scenario
+from scenarios.schema import SchemaError
+from targets.registry import target_entry
+
+
+@dataclass(frozen=True, slots=True)
+class CheckedJob:
+    """A job the service accepted: the scenario file it flies and the law's label."""
+
+    spec: JobSpec
+    scenario_file: str
+    scenario: Scenario
+    controller: str
+    hardware: bool
+
+
+def scenario_source(spec: JobSpec, incoming: Path) -> str:
+    """The name or file ``bench up`` is given: a shipped name, or the submitted text written to
+    ``incoming/<name>.toml`` (a relative ``base`` then resolves among the shipped scenarios)."""
+    if spec.scenario_toml is None:
+        return spec.scenario
+    incoming.mkdir(parents=True, exist_ok=True)
+    name = spec.scenario.removesuffix(".toml")
+    path = incoming / f"{name}.toml"
+    path.write_text(spec.scenario_toml, encoding="utf-8")
+    return str(path)
+
+
+def check(spec: JobSpec, scenario_file: str) -> CheckedJob:
+    """Load the scenario with the job's layers and check the law and target, as ``bench up`` does.
+
+    Raises
+    ------
+    JobError
+        What ``bench up`` would exit 2 for, with the file and key it names.
+    """
+    args = _namespace(spec, scenario_file)
+    try:
+        scenario = scenario_from_args(args)
+        controller = controller_from_args(args, scenario)
+    except (SchemaError, UsageError) as exc:
+        shown = str(exc).replace(str(Path(scenario_file).parent) + "/", "")
+        raise JobError(shown) from None
+    entry = target_entry(spec.target)
+    problem = entry.problem(scenario, realtime=True if entry.hardware else spec.realtime)
+    if problem is not None:
+        raise JobError(problem)
+    return CheckedJob(spec, scenario_file, scenario, controller, entry.hardware)
+
+
+def _namespace(spec: JobSpec, scenario_file: str) -> argparse.Namespace:
+    return argparse.Namespace(
+        scenario=scenario_file,
+        overrides=list(spec.overrides),
+        overlays=list(spec.overlays),
+        seed=spec.seed,
+        gains=None,
+        controller=spec.controller,
+        target=spec.target,
+    )
+
+
+def up_argv(job: CheckedJob, out: Path) -> list[str]:
+    """The ``bench up`` command line of ``job`` (emulated hardware: ``--emulate`` is its arming)."""
+    s = job.spec
+    argv = [sys.executable, "-m", "bench.cli", "up", job.scenario_file, "--json", "--out", str(out)]
+    argv += ["--target", s.target, "--controller", job.controller]
+    argv += [a for name in s.overlays for a in ("--overlay", name)]
+    argv += [a for ov in s.overrides for a in ("--set", ov)]
+    if s.seed is not None:
+        argv += ["--seed", str(s.seed)]
+    if job.hardware:
+        argv += ["--emulate"]
+    elif s.realtime:
+        argv += ["--realtime"]
+    return argv
+
+
+class JobProcess:
+    """The running ``bench up`` of one job."""
+
+    def __init__(self, argv: list[str], job_dir: Path) -> None:
+        job_dir.mkdir(parents=True, exist_ok=True)
+        self.result_path = job_dir / "result.json"
+        self.log_path = job_dir / "log.txt"
+        self._out = self.result_path.open("wb")
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        self.proc = subprocess.Popen(
+            argv,
+            stdout=self._out,
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=die_with_parent,
+            env=env,
+            cwd=job_dir,
+        )
+
+    def lines(self) -> Iterator[str]:
+        """The log's lines as they come (until the process closes it), each appended to ``log.txt``."""
+        assert self.proc.stderr is not None
+        with self.log_path.open("ab") as log:
+            for raw in self.proc.stderr:
+                log.write(raw)
+                log.flush()
+                yield raw.decode("utf-8", "replace").rstrip("\n")
+
+    def terminate(self) -> None:
+        """SIGTERM: ``bench up`` stops its nodes (the plant safes its target) and exits."""
+        if self.proc.poll() is None:
+            try:
+                os.kill(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+
+    def wait(self) -> int:
+        rc = self.proc.wait()
+        self._out.close()
+        return rc

@@ -1,0 +1,459 @@
+"""``bench serve``: the bench host's job service (docs/service.md).
+
+One process hosts the Zenoh router the users connect to (``--listen``; off loopback only with
+``--secure DIR``: mutual TLS and the bench ACL) and, on the router's own session, the service's
+queryables (``bus.jobs``). Jobs are kept in the SQLite store (``store.py``) under ``--store``.
+
+Scheduling: ``--workers`` threads take simulation jobs in submission order, side by side; each
+hardware target has one thread, so it flies one job at a time. A hardware job, once its target is
+free, waits in ``waiting_operator`` until an identity with the ``arm`` right confirms it
+(``bench arm JOB --to ...``): never on the submitter's word alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+import hashlib
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from bench._version import __version__
+from bench.output import EXIT_BAD_RUN, EXIT_OK, UsageError
+from bench.service.jobs import CheckedJob, JobProcess, check, scenario_source, up_argv
+from bench.service.rights import Rights, RightsError
+from bench.service.store import JobRecord, JobStore
+from bus.config import parse_endpoint, router_config, secure_tls
+from bus.errors import ConfigError
+from bus.jobs import (
+    FILE_CHUNK_BYTES,
+    SERVICE_ROOT,
+    TERMINAL,
+    JobError,
+    JobSpec,
+    info_key,
+    job_events_key,
+    job_number,
+    parse_json,
+    parse_request_key,
+)
+from nodes.transport import wait_for_stop, zenoh_config
+from targets.registry import target_entry
+
+#: [s] How often idle scheduler threads look at the store (a submit or an arm wakes them at once).
+POLL_S = 0.5
+#: [s] After a cancel's SIGTERM, how long a job's ``bench up`` has to stop its nodes before SIGKILL.
+CANCEL_GRACE_S = 30.0
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceConfig:
+    """What ``bench serve`` offers and where it keeps things."""
+
+    store_dir: Path
+    targets: tuple[str, ...]
+    workers: int
+    rights: Rights
+    listen: tuple[str, ...]
+
+
+class Service:
+    """The queryables and scheduler threads of one service on an open (router) session."""
+
+    def __init__(self, session: zenoh.Session, cfg: ServiceConfig) -> None:
+        self.session, self.cfg = session, cfg
+        self.store = JobStore(cfg.store_dir / "jobs.sqlite")
+        self.aborted, self.requeued = self.store.recover()
+        self._stop = threading.Event()
+        self._wake = threading.Condition()
+        self._running: dict[int, JobProcess] = {}
+        self._cancelled_by: dict[int, str] = {}
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._queryables: list[Any] = []
+        self._scenarios = _shipped_scenarios()
+        self._controllers = _installed_laws()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        for job in self.aborted:
+            self._publish(job, note="aborted: the service stopped while it ran")
+        self._queryables = [
+            self.session.declare_queryable(info_key(), self._on_info),
+            self.session.declare_queryable(f"{SERVICE_ROOT}/*/*", self._on_request),
+        ]
+        for i in range(self.cfg.workers):
+            self._spawn(f"sim-{i}", self._sim_worker)
+        for target in self.cfg.targets:
+            if target_entry(target).hardware:
+                self._spawn(f"hw-{target}", functools.partial(self._hardware_worker, target))
+
+    def _spawn(self, name: str, body: Callable[[], None]) -> None:
+        t = threading.Thread(target=body, name=f"serve-{name}", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def stop(self) -> None:
+        """Stop taking jobs; SIGTERM the running ones (their targets are safed) and wait for them."""
+        self._stop.set()
+        for q in self._queryables:
+            with contextlib.suppress(Exception):
+                q.undeclare()
+        with self._lock:
+            running = list(self._running.values())
+        for p in running:
+            p.terminate()
+        self._notify()
+        for t in self._threads:
+            t.join(CANCEL_GRACE_S + 5.0)
+        self.store.close()
+
+    def _notify(self) -> None:
+        with self._wake:
+            self._wake.notify_all()
+
+    def _idle(self) -> None:
+        with self._wake:
+            self._wake.wait(POLL_S)
+
+    # ------------------------------------------------------------------ scheduling
+    def _sim_worker(self) -> None:
+        while not self._stop.is_set():
+            job = self.store.oldest("queued", hardware=False)
+            if job is None or not self.store.move(
+                job, ["queued"], "running", started_s=time.time(), reason=""
+            ):
+                self._idle()
+                continue
+            self._run(job)
+
+    def _hardware_worker(self, target: str) -> None:
+        while not self._stop.is_set():
+            job = self.store.oldest("queued", target=target, hardware=True)
+            reason = f"waiting for the operator: `bench arm {job} --to ...` (an identity with the arm right)"
+            if job is None or not self.store.move(job, ["queued"], "waiting_operator", reason=reason):
+                self._idle()
+                continue
+            self._publish(job, note=reason)
+            while not self._stop.is_set():
+                rec = self.store.get(job)
+                if rec is None or rec.state != "waiting_operator":
+                    break
+                self._idle()
+            rec = self.store.get(job)
+            if rec is not None and rec.state == "running":  # armed (the arm request moved it)
+                self._run(job)
+
+    def _run(self, job: int) -> None:
+        rec = self.store.get(job)
+        assert rec is not None
+        self._publish(job)
+        job_dir = self.cfg.store_dir / "jobs" / str(job)
+        try:
+            checked = check(rec.spec, scenario_source(rec.spec, job_dir / "scenario"))
+        except JobError as exc:  # checked at submit; a changed installation can still refuse it
+            self._finish(job, "failed", rc=2, reason=str(exc))
+            return
+        proc = JobProcess(up_argv(checked, job_dir / "run"), job_dir)
+        with self._lock:
+            self._running[job] = proc
+        if self._stop.is_set():
+            proc.terminate()
+        for line in proc.lines():
+            self._publish(job, line=line)
+        rc = proc.wait()
+        with self._lock:
+            self._running.pop(job, None)
+            cancelled_by = self._cancelled_by.pop(job, None)
+        result = _read_result(proc.result_path)
+        exit_reason = result.get("exit_reason") if isinstance(result, dict) else None
+        if cancelled_by is not None:
+            self._finish(job, "cancelled", rc=rc, exit_reason=exit_reason, ended_by=cancelled_by,
+                         reason=f"cancelled by {cancelled_by}")  # fmt: skip
+        elif self._stop.is_set():
+            self._finish(job, "aborted", rc=rc, exit_reason=exit_reason, reason="the service stopped")
+        elif rc == 0:
+            self._finish(job, "completed", rc=rc, exit_reason=exit_reason)
+        else:
+            tail = _last_error(proc.log_path)
+            self._finish(job, "failed", rc=rc, exit_reason=exit_reason, reason=tail)
+
+    def _finish(self, job: int, state: str, **fields: Any) -> None:
+        self.store.move(job, ["running", "waiting_operator", "queued"], state, ended_s=time.time(), **fields)
+        self._publish(job)
+        self._notify()
+
+    def _publish(self, job: int, **extra: Any) -> None:
+        rec = self.store.get(job)
+        if rec is None:
+            return
+        event = {"job": job, "state": rec.state, "reason": rec.reason, **extra}
+        with contextlib.suppress(Exception):  # a closing session: the store still has it
+            self.session.put(job_events_key(rec.owner, job), json.dumps(event).encode())
+
+    # ------------------------------------------------------------------ requests
+    def _on_info(self, query: zenoh.Query) -> None:
+        with query:
+            query.reply(query.key_expr, json.dumps(self.info()).encode())
+
+    def info(self) -> dict[str, Any]:
+        with self._lock:
+            running = list(self._running)
+        busy = {rec.target: rec.id for rec in map(self.store.get, running) if rec is not None}
+        targets = {}
+        for t in self.cfg.targets:
+            e = target_entry(t)
+            targets[t] = {
+                "noun": e.capability.noun,
+                "hardware": e.hardware,
+                "emulated": e.hardware,  # real links are not offered yet: hardware runs emulated
+                "busy_with": busy.get(t) if e.hardware else None,
+            }
+        return {
+            "service": "bench serve",
+            "version": __version__,
+            "listen": list(self.cfg.listen),
+            "targets": targets,
+            "workers": self.cfg.workers,
+            "jobs": self.store.counts(),
+            "scenarios": self._scenarios,
+            "controllers": self._controllers,
+            "rights": self.cfg.rights.source,
+        }
+
+    def _on_request(self, query: zenoh.Query) -> None:
+        with query:
+            try:
+                identity, verb = parse_request_key(str(query.key_expr))
+                payload = b"" if query.payload is None else query.payload.to_bytes()
+                obj = parse_json(payload, verb)
+                handler = getattr(self, f"_do_{verb}")
+                answer = handler(identity, obj)
+            except JobError as exc:
+                query.reply_err(str(exc).encode())
+                return
+            except Exception as exc:  # noqa: BLE001 - a service bug must not kill the Zenoh thread
+                print(f"[serve] internal error on {query.key_expr}: {exc!r}", file=sys.stderr, flush=True)
+                query.reply_err(f"internal error in the service: {type(exc).__name__}: {exc}".encode())
+                return
+            data = answer if isinstance(answer, bytes) else json.dumps(answer).encode()
+            query.reply(query.key_expr, data)
+
+    def _may(self, identity: str, right: str, what: str) -> None:
+        if not self.cfg.rights.may(identity, right):
+            raise JobError(self.cfg.rights.refusal(identity, right, what))
+
+    def _job(self, obj: dict[str, Any], what: str) -> JobRecord:
+        job = job_number(obj, what)
+        rec = self.store.get(job)
+        if rec is None:
+            raise JobError(f"{what}: no job {job} on this service")
+        return rec
+
+    def _mine_or(self, identity: str, rec: JobRecord, right: str, what: str) -> None:
+        if rec.owner != identity:
+            self._may(identity, right, f"{what} job {rec.id} of {rec.owner!r}")
+
+    def _do_submit(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        self._may(identity, "submit", "submit jobs")
+        spec = JobSpec.from_json(obj.get("job"), "job")
+        if set(obj) - {"job"}:
+            raise JobError(f"submit: unknown key {sorted(set(obj) - {'job'})[0]!r} (known: job)")
+        if spec.target not in self.cfg.targets:
+            raise JobError(
+                f"job: target {spec.target!r} is not offered here (offered: {', '.join(self.cfg.targets)})"
+            )
+        hardware = target_entry(spec.target).hardware
+        if hardware:
+            self._may(identity, "submit_hardware", f"submit jobs on the {spec.target}")
+        incoming = self.cfg.store_dir / "incoming" / f"{identity}-{threading.get_ident()}"
+        checked: CheckedJob = check(spec, scenario_source(spec, incoming))
+        job = self.store.submit(identity, spec, hardware=checked.hardware)
+        self._notify()
+        ahead = self.store.counts()["queued"] - 1
+        return {"job": job, "state": "queued", "ahead": ahead, "controller": checked.controller}
+
+    def _do_jobs(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        limit = obj.get("limit", 200)
+        if not isinstance(limit, int) or isinstance(limit, bool) or not 1 <= limit <= 10_000:
+            raise JobError("jobs: key 'limit' must be an integer in 1 .. 10000")
+        rows = [r.to_json() for r in self.store.list(limit=limit)]
+        for r in rows:
+            r.pop("spec")
+        return {"jobs": rows, "counts": self.store.counts()}
+
+    def _do_status(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        return self._job(obj, "status").to_json()
+
+    def _do_result(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        rec = self._job(obj, "result")
+        self._mine_or(identity, rec, "cancel_any", "read the result of")
+        job_dir = self.cfg.store_dir / "jobs" / str(rec.id)
+        result = _read_result(job_dir / "result.json") if rec.state in TERMINAL else None
+        files = _listing(job_dir) if rec.state in TERMINAL else []
+        return {"status": rec.to_json(), "result": result, "files": files}
+
+    def _do_file(self, identity: str, obj: dict[str, Any]) -> bytes:
+        rec = self._job(obj, "file")
+        self._mine_or(identity, rec, "cancel_any", "download the files of")
+        if rec.state not in TERMINAL:
+            raise JobError(f"file: job {rec.id} is {rec.state}; its files are served once it ends")
+        job_dir = (self.cfg.store_dir / "jobs" / str(rec.id)).resolve()
+        name, offset = obj.get("path"), obj.get("offset", 0)
+        if not isinstance(name, str) or not isinstance(offset, int) or isinstance(offset, bool) or offset < 0:
+            raise JobError("file: keys 'path' (a listed file) and 'offset' (bytes, >= 0) expected")
+        path = (job_dir / name).resolve()
+        if job_dir not in path.parents or not path.is_file():
+            raise JobError(f"file: {name!r} is not a file of job {rec.id}")
+        with path.open("rb") as fh:
+            fh.seek(offset)
+            return fh.read(FILE_CHUNK_BYTES)
+
+    def _do_cancel(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        rec = self._job(obj, "cancel")
+        self._mine_or(identity, rec, "cancel_any", "cancel")
+        if rec.state in TERMINAL:
+            raise JobError(f"cancel: job {rec.id} already ended ({rec.state})")
+        why = f"cancelled by {identity}"
+        if self.store.move(rec.id, ["queued", "waiting_operator"], "cancelled", ended_s=time.time(),
+                           ended_by=identity, reason=why):  # fmt: skip
+            self._publish(rec.id)
+            self._notify()
+            return {"job": rec.id, "state": "cancelled"}
+        with self._lock:
+            proc = self._running.get(rec.id)
+            if proc is not None:
+                self._cancelled_by[rec.id] = identity
+        if proc is None:  # it ended (or started and ended) in between
+            now = self.store.get(rec.id)
+            return {"job": rec.id, "state": now.state if now else "?"}
+        proc.terminate()
+        killer = threading.Timer(CANCEL_GRACE_S, _kill_if_alive, args=(proc,))
+        killer.daemon = True
+        killer.start()
+        return {"job": rec.id, "state": "cancelling"}
+
+    def _do_arm(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        rec = self._job(obj, "arm")
+        self._may(identity, "arm", f"arm job {rec.id}")
+        if rec.state != "waiting_operator":
+            raise JobError(f"arm: job {rec.id} is {rec.state}, not waiting for the operator")
+        if not self.store.move(rec.id, ["waiting_operator"], "running", armed_by=identity,
+                               started_s=time.time(), reason=f"armed by {identity}"):  # fmt: skip
+            now = self.store.get(rec.id)
+            raise JobError(f"arm: job {rec.id} is {now.state if now else '?'} now")
+        self._notify()
+        return {"job": rec.id, "state": "running", "armed_by": identity}
+
+
+def _kill_if_alive(proc: JobProcess) -> None:
+    if proc.proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.proc.send_signal(signal.SIGKILL)
+
+
+def _read_result(path: Path) -> dict[str, Any] | None:
+    try:
+        text = path.read_text(encoding="utf-8").strip()
+    except OSError:
+        return None
+    if not text:
+        return None
+    try:
+        obj = json.loads(text.splitlines()[-1] if not text.startswith("{") else text)
+    except ValueError:
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def _last_error(log: Path) -> str:
+    try:
+        lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    errors = [ln for ln in lines if "error" in ln.lower()]
+    return (errors or lines or [""])[-1][:500]
+
+
+def _listing(job_dir: Path) -> list[dict[str, Any]]:
+    out = []
+    for p in sorted(job_dir.rglob("*")):
+        if p.is_file():
+            h = hashlib.sha256()
+            with p.open("rb") as fh:
+                while block := fh.read(1 << 20):
+                    h.update(block)
+            out.append(
+                {"path": str(p.relative_to(job_dir)), "bytes": p.stat().st_size, "sha256": h.hexdigest()}
+            )
+    return out
+
+
+def _shipped_scenarios() -> list[str]:
+    # lazy: loads every shipped scenario once, when the service starts
+    from scenarios.model import list_scenarios
+
+    return [name for name, _, _ in list_scenarios()]
+
+
+def _installed_laws() -> list[str]:
+    # lazy: the registry compiles the laws' kernels
+    from controller.registry import Entry, available
+
+    return sorted(e.name for e in available() if isinstance(e, Entry))
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Run the service until Ctrl-C / SIGTERM (its running jobs are stopped and marked aborted)."""
+    try:
+        remote = [ep for ep in args.listen if not parse_endpoint(ep).is_loopback]
+        if remote and not args.secure:
+            raise UsageError(
+                f"refusing to listen on {', '.join(remote)} without --secure DIR (mutual TLS, the bench ACL "
+                "and rights.toml; make DIR with `bench secure init DIR --user NAME`)"
+            )
+        tls = secure_tls(args.secure, "router") if args.secure else None
+        acl = json.loads((Path(args.secure) / "acl.json").read_text()) if args.secure else None
+        cfg = router_config(args.listen, multi_host=bool(remote), tls=tls, acl=acl)
+        rights_file = args.rights or (str(Path(args.secure) / "rights.toml") if args.secure else None)
+        rights = Rights.load(rights_file) if rights_file else Rights.loopback_default()
+    except (ConfigError, RightsError, OSError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    store = Path(args.store).resolve()  # jobs run in their own directories
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    service_cfg = ServiceConfig(store, tuple(args.targets), args.workers, rights, tuple(args.listen))
+    try:
+        with zenoh.open(zenoh_config(cfg)) as session:
+            service = Service(session, service_cfg)
+            service.start()
+            print(
+                f"[serve] listening on {', '.join(args.listen)}; targets {', '.join(args.targets)}; "
+                f"{args.workers} simulation worker(s); store {store}; rights: {rights.source}",
+                flush=True,
+            )
+            if service.aborted or service.requeued:
+                print(
+                    f"[serve] after the restart: aborted {service.aborted}, queued again {service.requeued}",
+                    flush=True,
+                )
+            try:
+                wait_for_stop(stop)
+            finally:
+                print("[serve] stopping: running jobs are stopped (their targets safed)", flush=True)
+                service.stop()
+    except zenoh.ZError as exc:
+        print(f"bench serve: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_RUN
+    return EXIT_OK

@@ -1,0 +1,273 @@
+"""`bench serve` and its clients on loopback, over mutual TLS with the bench ACL and rights.toml:
+concurrent simulation jobs of two identities equal `bench run`, a hardware job waits for the
+operator, cancel, a killed service restarted, refusals (docs/service.md)."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bench.cli import main
+from tests.inprocess import assert_metrics_equal_in_process
+from tests.ports import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+pytestmark = pytest.mark.sockets
+
+
+def _rc(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
+@pytest.fixture(scope="module")
+def secure(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("svc") / "certs"
+    assert _rc(["secure", "init", str(d), "--user", "alice", "--user", "bob"]) == 0
+    rights = (d / "rights.toml").read_text()
+    assert 'submit = ["alice", "bob", "operator"]' in rights and 'arm = ["operator"]' in rights
+    # the lab of these tests: alice may also queue rig jobs; bob only simulation
+    (d / "rights.toml").write_text(
+        rights.replace('submit_hardware = ["operator"]', 'submit_hardware = ["alice", "operator"]')
+    )
+    return d
+
+
+class Serve:
+    """One `bench serve` subprocess on a fresh loopback TLS port."""
+
+    def __init__(self, secure: Path, store: Path, *extra: str, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.endpoint = f"tls/127.0.0.1:{self.port}"
+        self.store, self.secure = store, secure
+        store.mkdir(parents=True, exist_ok=True)
+        self.log = store.parent / f"serve-{self.port}-{time.monotonic_ns()}.log"
+        argv = [sys.executable, "-m", "bench.cli", "serve", "--listen", self.endpoint]
+        argv += ["--secure", str(secure), "--store", str(store), *extra]
+        with self.log.open("wb") as fh:
+            self.proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=fh, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+        t_end = time.monotonic() + 60
+        while "[serve] listening" not in self.text():
+            assert self.proc.poll() is None, self.text()
+            assert time.monotonic() < t_end, self.text()
+            time.sleep(0.1)
+
+    def text(self) -> str:
+        return self.log.read_text(errors="replace")
+
+    def client(self, identity: str, *args: str) -> list[str]:
+        return [*args, "--to", self.endpoint, "--secure", str(self.secure), "--as", identity]
+
+    def bench(self, identity: str, *args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+        argv = [sys.executable, "-m", "bench.cli", *self.client(identity, *args)]
+        return subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout)
+
+    def status(self, job: int) -> dict:
+        r = self.bench("operator", "result", str(job), "--json")
+        return json.loads(r.stdout)["status"]
+
+    def wait_state(self, job: int, states: set[str], timeout_s: float = 180) -> dict:
+        t_end = time.monotonic() + timeout_s
+        while True:
+            st = self.status(job)
+            if st["state"] in states or time.monotonic() > t_end:
+                return st
+            time.sleep(0.5)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+
+@pytest.fixture
+def serve(secure: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    started: list[Serve] = []
+
+    def start(*extra: str, store: Path | None = None, port: int | None = None) -> Serve:
+        s = Serve(secure, store or tmp_path / "store", *extra, port=port)
+        started.append(s)
+        return s
+
+    yield start
+    for s in started:
+        s.stop()
+
+
+def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> None:  # type: ignore[no-untyped-def]
+    svc = serve("--workers", "2")
+    jobs = [(who, seed) for seed in range(10) for who in ("alice", "bob")]
+
+    def submit(job: tuple[str, int]) -> subprocess.CompletedProcess[str]:
+        who, seed = job
+        return svc.bench(
+            who, "submit", "hover_smoke", "--set", "duration_s=0.5", "--seed", str(seed), "--wait", "--json"
+        )
+
+    with concurrent.futures.ThreadPoolExecutor(len(jobs)) as pool:
+        results = list(pool.map(submit, jobs))
+    for (who, seed), r in zip(jobs, results, strict=True):
+        assert r.returncode == 0, (who, seed, r.stderr[-2000:])
+        obj = json.loads(r.stdout)
+        assert obj["exit_reason"] == "completed" and obj["seed"] == seed
+        assert_metrics_equal_in_process(obj, "hover_smoke", ["duration_s=0.5", f"seed={seed}"])
+    listing = json.loads(svc.bench("alice", "jobs", "--json").stdout)
+    owners = sorted(j["owner"] for j in listing["jobs"])
+    assert owners == ["alice"] * 10 + ["bob"] * 10
+    assert listing["counts"]["completed"] == 20
+
+
+def test_a_rig_job_waits_for_the_operator_who_alone_may_arm_it_and_result_files_download(  # type: ignore[no-untyped-def]
+    serve, tmp_path: Path
+) -> None:
+    svc = serve("--targets", "sim,rig")
+    r = svc.bench("bob", "submit", "seed_5_1_3_1_rig_load", "--target", "rig")
+    assert r.returncode == 2 and "identity 'bob' may not submit jobs on the rig" in r.stderr, r.stderr
+    r = svc.bench(
+        "alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", "--set", "duration_s=2", "--json"
+    )
+    assert r.returncode == 0, r.stderr
+    job = json.loads(r.stdout)["job"]
+    assert svc.wait_state(job, {"waiting_operator"}, 30)["state"] == "waiting_operator"
+    time.sleep(1.0)
+    assert svc.status(job)["state"] == "waiting_operator"  # nothing arms it on its own
+    for who in ("alice", "bob"):  # the submitter's word is not enough, nor anyone else's
+        r = svc.bench(who, "arm", str(job))
+        assert r.returncode == 2 and f"identity '{who}' may not arm job {job}" in r.stderr, r.stderr
+    assert svc.status(job)["state"] == "waiting_operator"
+    r = svc.bench("operator", "arm", str(job))
+    assert r.returncode == 0 and "armed by operator" in r.stdout, r.stderr
+    st = svc.wait_state(job, {"completed", "failed"})
+    assert st["state"] == "completed" and st["armed_by"] == "operator", st
+    r = svc.bench("alice", "result", str(job), "--download", str(tmp_path / "dl"), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["result"]["target"] == "rig" and res["result"]["exit_reason"] == "completed"
+    got = tmp_path / "dl" / f"job-{job}"
+    assert json.loads((got / "result.json").read_text()) == res["result"]
+    assert (got / "run" / "plant_outcome.json").is_file()
+    assert {f["path"] for f in res["files"]} == {
+        str(p.relative_to(got)) for p in got.rglob("*") if p.is_file()
+    }
+    r = svc.bench("bob", "result", str(job))
+    assert r.returncode == 2 and "may not read the result" in r.stderr
+
+
+def _wait_armed(svc: Serve, job: int) -> None:
+    plant_log = svc.store / "jobs" / str(job) / "run" / "logs" / "plant.log"
+    t_end = time.monotonic() + 90
+    while not (plant_log.exists() and "[plant] armed" in plant_log.read_text(errors="replace")):
+        assert time.monotonic() < t_end, svc.text()
+        time.sleep(0.1)
+
+
+def test_cancel_stops_a_running_rig_job_and_disarms_its_target(serve) -> None:  # type: ignore[no-untyped-def]
+    svc = serve("--targets", "rig")
+    job = json.loads(
+        svc.bench("alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", "--json").stdout
+    )["job"]
+    svc.wait_state(job, {"waiting_operator"}, 30)
+    assert svc.bench("operator", "arm", str(job)).returncode == 0
+    _wait_armed(svc, job)
+    r = svc.bench("bob", "cancel", str(job))
+    assert r.returncode == 2 and f"may not cancel job {job} of 'alice'" in r.stderr, r.stderr
+    r = svc.bench("alice", "cancel", str(job))
+    assert r.returncode == 0 and "cancelled" in r.stdout, r.stderr
+    st = svc.status(job)
+    assert st["state"] == "cancelled" and st["ended_by"] == "alice", st
+    plant_log = (svc.store / "jobs" / str(job) / "run" / "logs" / "plant.log").read_text(errors="replace")
+    assert "[plant] interrupted: disarmed" in plant_log, plant_log[-2000:]
+    result = json.loads(svc.bench("alice", "result", str(job), "--json").stdout)
+    assert result["status"]["rc"] == 130 and result["result"] is None  # an interrupted run reports nothing
+
+
+def test_a_killed_service_restarts_with_the_running_job_aborted_and_the_queue_kept(  # type: ignore[no-untyped-def]
+    serve, tmp_path: Path
+) -> None:
+    store = tmp_path / "store"
+    svc = serve("--targets", "sim,rig", "--workers", "1", store=store)
+
+    def submit(svc: Serve, who: str, *args: str) -> int:
+        r = svc.bench(who, "submit", *args, "--json")
+        assert r.returncode == 0, r.stderr
+        return int(json.loads(r.stdout)["job"])
+
+    rig = ("seed_5_1_3_1_rig_load", "--target", "rig")
+    running = submit(svc, "alice", *rig)
+    svc.wait_state(running, {"waiting_operator"}, 30)
+    assert svc.bench("operator", "arm", str(running)).returncode == 0
+    _wait_armed(svc, running)
+    behind = submit(svc, "alice", *rig)  # one rig job at a time: this one waits behind the running one
+    assert svc.status(behind)["state"] == "queued"
+    pgrep = subprocess.run(["pgrep", "-f", f"{store}/jobs/{running}/run"], capture_output=True, text=True)
+    up_pids = [int(p) for p in pgrep.stdout.split()]
+    assert up_pids
+    svc.proc.send_signal(signal.SIGKILL)
+    svc.proc.wait()
+    t_end = time.monotonic() + 60  # the job's bench up dies with the service and stops its nodes
+
+    def alive(pid: int) -> bool:
+        try:
+            return "zombie" not in Path(f"/proc/{pid}/status").read_text().lower()
+        except FileNotFoundError:
+            return False
+
+    while any(alive(p) for p in up_pids):
+        assert time.monotonic() < t_end, f"job processes outlived the killed service: {up_pids}"
+        time.sleep(0.2)
+    again = serve("--targets", "sim,rig", "--workers", "1", store=store)
+    assert f"aborted [{running}]" in again.text()
+    st = again.status(running)
+    assert st["state"] == "aborted" and "service stopped" in st["reason"], st
+    assert again.wait_state(behind, {"waiting_operator"}, 30)["state"] == "waiting_operator"
+    sim = submit(again, "bob", "hover_smoke", "--set", "duration_s=0.5")
+    assert again.wait_state(sim, {"completed", "failed"})["state"] == "completed"
+
+
+def test_unauthenticated_unauthorised_and_impersonating_requests_are_refused_clearly(  # type: ignore[no-untyped-def]
+    serve, secure: Path
+) -> None:
+    svc = serve()
+    # no certificate: the TLS router never lets the session in
+    argv = [sys.executable, "-m", "bench.cli", "jobs", "--to", svc.endpoint, "--as", "alice"]
+    r = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "Traceback" not in r.stderr and "bench jobs: error:" in r.stderr, r.stderr
+    # a valid identity without the submit right (the recorder's)
+    r = svc.bench("recorder", "submit", "hover_smoke")
+    assert r.returncode == 2 and "identity 'recorder' may not submit jobs" in r.stderr, r.stderr
+    # alice's certificate asking under bob's name: the router's ACL drops it
+    import zenoh
+
+    from bus.config import connect_config
+    from bus.errors import NobodyListening
+    from bus.jobs import request_key
+    from nodes.transport import open_session, request
+
+    with open_session(connect_config(svc.endpoint, secure_dir=str(secure), identity="alice")) as s:
+        assert request(s, request_key("alice", "jobs"), b"{}", 10.0)[0].ok is not None
+        with pytest.raises(NobodyListening):
+            request(s, request_key("bob", "jobs"), b"{}", 3.0)
+    assert zenoh  # imported for the session
+    # a scenario with a typo is refused at submit, naming the key
+    bad = svc.store.parent / "typo.toml"
+    bad.write_text('base = "hover_smoke"\nduration_ss = 2\n')
+    r = svc.bench("alice", "submit", str(bad))
+    assert r.returncode == 2 and "duration_ss" in r.stderr, r.stderr
+    r = svc.bench("alice", "submit", "hover_smoke", "--controller", "nosuchlaw")
+    assert r.returncode == 2 and "nosuchlaw" in r.stderr, r.stderr
