@@ -7,7 +7,7 @@ Run from anywhere: each command runs in a fresh temporary directory (the README'
 `runs/...` and `certs`, land there; `examples/` is linked in), as root inside a private network
 namespace (`unshare -n`) so the README's fixed ports never meet another process's. Where the README
 allows it, flights are shortened with `--set duration_s=2` (the README says every scenario key
-takes `--set`). Long-running commands (router, link, view) are started, checked to be serving, and
+takes `--set`). Long-running commands (router, serve, link, view) are started, checked to be serving, and
 stopped with the signal a user would send (Ctrl-C or SIGTERM); they must then exit 0. One line
 needs a second host and is reported as such (tests/test_multihost_netns.py flies it between two
 namespaces). Exit status 0 iff every runnable line passed.
@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "duration_s=2"]
 #: Sub-commands whose flights may be shortened.
-FLIGHTS = ("run", "up", "compare", "campaign")
+FLIGHTS = ("run", "up", "compare", "campaign", "submit")
 
 
 @dataclass
@@ -70,7 +70,9 @@ def _plan(n: int, argv: list[str]) -> Line:
     elif cmd in FLIGHTS and not any(a.startswith("duration_s=") for a in argv):
         line.argv = [*argv, *SHORT]
         line.how = "with --set duration_s=2"
-    elif cmd == "router":
+        if cmd == "submit":  # a client of the README's `bench serve` line
+            line.needs = ["serve", "--listen", argv[argv.index("--to") + 1]]
+    elif cmd in ("router", "serve"):
         line.server_ready = f"port:{argv[argv.index('--listen') + 1].rpartition(':')[2]}"
     elif cmd == "link":
         line.server_ready = f"port:{argv[argv.index('--listen') + 1].rpartition(':')[2]}"

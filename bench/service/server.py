@@ -67,10 +67,23 @@ class ServiceConfig:
     listen: tuple[str, ...]
 
 
+@dataclass(frozen=True, slots=True)
+class Catalogue:
+    """The shipped scenarios and installed laws the service advertises (loaded before it listens,
+    so the first request never waits behind the laws' compilation)."""
+
+    scenarios: list[str]
+    controllers: list[str]
+
+    @classmethod
+    def load(cls) -> Catalogue:
+        return cls(_shipped_scenarios(), _installed_laws())
+
+
 class Service:
     """The queryables and scheduler threads of one service on an open (router) session."""
 
-    def __init__(self, session: zenoh.Session, cfg: ServiceConfig) -> None:
+    def __init__(self, session: zenoh.Session, cfg: ServiceConfig, catalogue: Catalogue) -> None:
         self.session, self.cfg = session, cfg
         self.store = JobStore(cfg.store_dir / "jobs.sqlite")
         self.aborted, self.requeued = self.store.recover()
@@ -81,8 +94,7 @@ class Service:
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._queryables: list[Any] = []
-        self._scenarios = _shipped_scenarios()
-        self._controllers = _installed_laws()
+        self._scenarios, self._controllers = catalogue.scenarios, catalogue.controllers
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -434,9 +446,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     service_cfg = ServiceConfig(store, tuple(args.targets), args.workers, rights, tuple(args.listen))
+    catalogue = Catalogue.load()
     try:
         with zenoh.open(zenoh_config(cfg)) as session:
-            service = Service(session, service_cfg)
+            service = Service(session, service_cfg, catalogue)
             service.start()
             print(
                 f"[serve] listening on {', '.join(args.listen)}; targets {', '.join(args.targets)}; "

@@ -1,0 +1,124 @@
+"""The job service's pieces without a network: the request parser (property-tested), the SQLite
+store's compare-and-set states and restart recovery, the rights file, the ACL's service rules."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bench.service.rights import Rights, RightsError, rights_toml
+from bench.service.store import JobStore
+from bus.config import bench_acl
+from bus.jobs import JobError, JobSpec, parse_json, parse_request_key, request_key
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=30),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=12), inner, max_size=4),
+    max_leaves=12,
+)
+keys = st.sampled_from(
+    ["scenario", "scenario_toml", "overrides", "overlays", "seed", "target", "controller", "realtime", "x"]
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.dictionaries(keys, json_values, max_size=6))
+def test_any_json_object_is_a_job_or_a_job_error_naming_a_key(obj: dict) -> None:
+    try:
+        spec = JobSpec.from_json(obj)
+    except JobError as exc:
+        assert "job:" in str(exc) and "key" in str(exc)
+        return
+    assert JobSpec.from_json(json.loads(json.dumps(spec.to_json()))) == spec
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_any_payload_parses_to_an_object_or_a_job_error(payload: bytes) -> None:
+    try:
+        assert isinstance(parse_json(payload), dict)
+    except JobError:
+        pass
+
+
+def test_a_valid_job_round_trips_and_bad_fields_are_named() -> None:
+    spec = JobSpec.from_json(
+        {"scenario": "hover_smoke", "overrides": ["duration_s=2"], "seed": 3, "controller": "pid"}
+    )
+    assert spec.overrides == ("duration_s=2",) and spec.target == "sim"
+    for obj, key in [
+        ({"scenario": "../etc/passwd"}, "scenario"),
+        ({"scenario": "a", "controller": "law.py:Mine"}, "controller"),
+        ({"scenario": "a", "overlays": ["/abs/path.toml"]}, "overlays"),
+        ({"scenario": "a", "target": "moon"}, "target"),
+        ({"scenario": "a", "seed": True}, "seed"),
+        ({"scenario": "a", "realtme": True}, "realtme"),
+    ]:
+        with pytest.raises(JobError, match=key):
+            JobSpec.from_json(obj)
+
+
+def test_request_keys_bind_an_identity_and_a_known_verb() -> None:
+    assert parse_request_key(request_key("alice", "submit")) == ("alice", "submit")
+    for bad in ["benchsvc/alice/format", "benchsvc/*/submit", "benchsvc/Alice/jobs", "bench/alice/jobs"]:
+        with pytest.raises(JobError):
+            parse_request_key(bad)
+
+
+def test_store_moves_are_compare_and_set_and_a_restart_aborts_the_running_job(tmp_path: Path) -> None:
+    db = tmp_path / "jobs.sqlite"
+    store = JobStore(db)
+    spec = JobSpec("hover_smoke")
+    a, b, c = (store.submit("alice", spec, hardware=h) for h in (False, True, False))
+    assert store.oldest("queued", hardware=True) == b
+    # two threads race to start the same job: exactly one wins
+    wins: list[bool] = []
+    ts = [
+        threading.Thread(target=lambda: wins.append(store.move(a, ["queued"], "running"))) for _ in range(8)
+    ]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert sorted(wins) == [False] * 7 + [True]
+    assert store.move(b, ["queued"], "waiting_operator")
+    assert not store.move(b, ["queued"], "cancelled")  # no longer queued
+    with pytest.raises(ValueError):
+        store.move(c, ["queued"], "exploded")
+    store.close()
+    again = JobStore(db)  # the service restarted
+    aborted, requeued = again.recover()
+    assert (aborted, requeued) == ([a], [b])
+    got = {j.id: j.state for j in again.list()}
+    assert got == {a: "aborted", b: "queued", c: "queued"}
+    assert again.counts()["queued"] == 2
+
+
+def test_rights_files_are_checked_naming_the_file_and_key(tmp_path: Path) -> None:
+    f = tmp_path / "rights.toml"
+    f.write_text(rights_toml(["alice"], ["operator"]))
+    r = Rights.load(f)
+    assert r.may("alice", "submit") and not r.may("alice", "arm") and r.may("operator", "cancel_any")
+    f.write_text('submit = ["alice"]\nsubmitt = ["bob"]\n')
+    with pytest.raises(RightsError, match=r"rights.toml: unknown key 'submitt'"):
+        Rights.load(f)
+    f.write_text('arm = ["Bad Name"]\n')
+    with pytest.raises(RightsError, match="key 'arm'"):
+        Rights.load(f)
+    f.write_text('submit = ["*"]\n')
+    assert Rights.load(f).may("anyone", "submit")
+    assert not Rights.loopback_default().may("alice", "arm")
+
+
+def test_the_acl_lets_each_identity_ask_the_service_under_its_own_name_only() -> None:
+    acl = bench_acl(controllers=["controller"], operators=["operator"], plants=["plant"], users=["alice"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert rules["own_ask_alice"]["key_exprs"] == ["benchsvc/alice/**"]
+    assert rules["own_answers_alice"]["flows"] == ["egress"]
+    alice = next(p for p in acl["policies"] if p["subjects"] == ["id_alice"])
+    assert "own_ask_alice" in alice["rules"] and "own_ask_operator" not in alice["rules"]
