@@ -288,6 +288,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         return ["--zenoh", f"{_free_port()}:{hub}"]
 
     common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
+    # the controller node's name, also its identity under --secure (a lab user's own, bench serve)
+    ctl_node = args.controller_node
+    role_node = {"plant": "plant", "controller": ctl_node, "recorder": "recorder"}
     if args.gains:
         common += ["--gains", str(Path(args.gains).resolve())]
     for name in args.overlays:
@@ -306,7 +309,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         "--out",
         str(out),
         "--peers",
-        "controller" if args.no_recorder else "controller,recorder",
+        ctl_node if args.no_recorder else f"{ctl_node},recorder",
     ]
     if args.watchdog_s is not None:
         plant_argv += ["--watchdog-s", str(args.watchdog_s)]
@@ -337,11 +340,13 @@ def cmd_up(args: argparse.Namespace) -> int:
             plant_argv += ["--failsafe-land"]
     argvs = {
         "plant": plant_argv,
-        "controller": [
+        ctl_node: [
             "-m",
             "nodes.controller",
             *common,
             *link(),
+            "--node",
+            ctl_node,
             "--controller",
             # a plug-in file's absolute path: the node loads the same law (a remote one: its own)
             name if "controller" in args.remote else law_spec(name),
@@ -367,6 +372,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         print("bench up: not armed (no typed 'yes'); nothing started", file=sys.stderr)
         return EXIT_BAD_RUN
 
+    remote_nodes = [role_node[r] for r in args.remote]
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     procs: dict[str, NodeProcess] = {}
     emulator: NodeProcess | None = None
@@ -389,7 +395,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             if emulator_argv is not None:
                 emulator = NodeProcess("emulator", emulator_argv, out / "logs" / "emulator.log")
             for node, argv in argvs.items():
-                if node not in args.remote:
+                if node not in remote_nodes:
                     procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")
             try:
                 hint = (
@@ -401,7 +407,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                     args.vehicle,
                     procs,
                     args.ready_timeout_s,
-                    remote=args.remote,
+                    remote=remote_nodes,
                     digest=scenario_digest(scenario),
                     start_hint=hint,
                 )
@@ -429,7 +435,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 except subprocess.TimeoutExpired:
                     notes.append(f"plant did not finish within {limit:.0f} s; stopped")
                     _control(session, args.vehicle, "plant", ControlVerb.STOP)
-            for node in ("controller", "recorder"):
+            for node in (ctl_node, "recorder"):
                 if node in procs and procs[node].alive():
                     ok, why = _control(session, args.vehicle, node, ControlVerb.STOP)
                     # nobody listening: the node saw the exit event and is finishing on its own
@@ -668,7 +674,7 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
     except (KeyError, TypeError, ValueError) as exc:
         print(f"bench up: error: the plant's outcome record {path} is malformed ({exc!r})", file=sys.stderr)
         return EXIT_BAD_RUN
-    ctrl_h = health.get("controller")
+    ctrl_h = health.get(args.controller_node)
     loop["dropped"] = int(loop.get("dropped_commands", 0)) + (ctrl_h.dropped if ctrl_h is not None else 0)
     loop["controller_rejected"] = ctrl_h.rejected if ctrl_h is not None else None
     recording: dict[str, str] = {}
@@ -687,7 +693,7 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
     if "scheduling" in loop:  # the plant's own; the controller says its in its log's first line
         loop["scheduling"] = {
             "plant": loop["scheduling"],
-            "controller": _scheduling_of(procs.get("controller")),
+            "controller": _scheduling_of(procs.get(args.controller_node)),
         }
     if notes:
         loop["notes"] = notes

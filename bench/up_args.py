@@ -84,6 +84,10 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-recorder", action="store_true", help="run without the recorder process")
     p.add_argument(
+        "--controller-node", default="controller", type=name_arg, metavar="NAME",
+        help="the controller node's name, its identity under --secure (a lab user's own name: bench serve)",
+    )  # fmt: skip
+    p.add_argument(
         "--connect", metavar="ENDPOINT",
         help="multi-host: every node is a client of the router at ENDPOINT (`bench router`)",
     )  # fmt: skip

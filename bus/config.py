@@ -418,7 +418,9 @@ def bench_acl(
     - everyone listed, ``users`` too: ask the job service (``bench serve``, ``bus.jobs``) what it
       offers (``benchsvc/info``), and ask it under their *own* name only (query and subscribe
       ``benchsvc/<id>/**``, receive its replies and job events there). The service, on the
-      router's own session, decides what each identity may do (``bench/service/rights.py``).
+      router's own session, decides what each identity may do (``bench/service/rights.py``);
+    - ``users``: also put ``cmd`` on the vehicle named after themselves (``bench/<id>/cmd``), so a
+      user's own controller node flies their ``--controller remote`` job and no one else's.
 
     So a read-only identity (a recorder, a dashboard) can put nothing but its own heartbeat and
     events, cannot answer a query for another node (a fake "accepted" to the operator's KILL)
@@ -512,6 +514,9 @@ def bench_acl(
                 "subjects": [f"id_{name}"],
             }
         )
+    for name in users:  # a user's remote controller flies the vehicle named after its identity
+        rules.append(rule(f"own_vehicle_cmd_{name}", "ingress", ["put"], [f"{ROOT}/{name}/cmd"]))
+        policies.append({"rules": [f"own_vehicle_cmd_{name}"], "subjects": [f"id_{name}"]})
     return {
         "enabled": True,
         "default_permission": "deny",

@@ -271,3 +271,33 @@ def test_unauthenticated_unauthorised_and_impersonating_requests_are_refused_cle
     assert r.returncode == 2 and "duration_ss" in r.stderr, r.stderr
     r = svc.bench("alice", "submit", "hover_smoke", "--controller", "nosuchlaw")
     assert r.returncode == 2 and "nosuchlaw" in r.stderr, r.stderr
+
+
+def test_a_remote_job_is_flown_by_the_submitters_own_controller_node(serve) -> None:  # type: ignore[no-untyped-def]
+    svc = serve()
+    ov = ["--set", "duration_s=0.5"]
+    job = svc.client("alice", "submit", "hover_smoke", "--controller", "remote", *ov, "--wait", "--json")
+    submit = subprocess.Popen(
+        [sys.executable, "-m", "bench.cli", *job],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert submit.stderr is not None
+        line = ""
+        while "fly it with your controller node:" not in line:
+            line = submit.stderr.readline()
+            assert line or submit.poll() is None, "bench submit ended before printing the node command"
+        node = line.split("fly it with your controller node: ", 1)[1].split()
+        assert node[:3] == ["bench", "node", "controller"] and node[-2:] == ["--controller", "LAW"]
+        assert node[node.index("--node") + 1] == "alice" == node[node.index("--vehicle") + 1]
+        argv = [sys.executable, "-m", "bench.cli", *node[1:-1], "pid"]
+        r = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out, err = submit.communicate(timeout=120)
+    finally:
+        if submit.poll() is None:
+            submit.kill()
+    assert submit.returncode == 0, err[-2000:]
+    obj = json.loads(out)
+    assert obj["exit_reason"] == "completed" and obj["controller"] == "remote"
+    assert_metrics_equal_in_process(obj, "hover_smoke", ["duration_s=0.5", 'controller="pid"'])

@@ -94,7 +94,7 @@ def test_store_moves_are_compare_and_set_and_a_restart_aborts_the_running_job(tm
     again = JobStore(db)  # the service restarted
     aborted, requeued = again.recover()
     assert (aborted, requeued) == ([a], [b])
-    got = {j.id: j.state for j in again.list()}
+    got = {j.id: j.state for j in again.newest()}
     assert got == {a: "aborted", b: "queued", c: "queued"}
     assert again.counts()["queued"] == 2
 
@@ -122,3 +122,6 @@ def test_the_acl_lets_each_identity_ask_the_service_under_its_own_name_only() ->
     assert rules["own_answers_alice"]["flows"] == ["egress"]
     alice = next(p for p in acl["policies"] if p["subjects"] == ["id_alice"])
     assert "own_ask_alice" in alice["rules"] and "own_ask_operator" not in alice["rules"]
+    # a user's own controller node may command the vehicle named after the user, and only that one
+    assert rules["own_vehicle_cmd_alice"]["key_exprs"] == ["bench/alice/cmd"]
+    assert "own_vehicle_cmd_operator" not in rules

@@ -80,7 +80,11 @@ def add_service_parsers(sub: Any, set_flag: Any) -> None:
         "submit", help="submit a job to a bench service; --wait follows it and prints its JSON"
     )
     p.add_argument("scenario", help="a shipped scenario's name, or a .toml file (sent to the service)")
-    p.add_argument("--controller", help="an installed law's name (default: the scenario's)")
+    p.add_argument(
+        "--controller",
+        help="an installed law's name (default: the scenario's), or remote: your own `bench node controller` "
+        "flies it (the command is printed)",
+    )
     p.add_argument("--target", default="sim", choices=TARGET_NAMES, help="sim, rig or flight (default: sim)")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument("--realtime", action="store_true", help="sim: pace by the wall clock (hardware always is)")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import shlex
 import sys
 import threading
 import time
@@ -165,6 +166,11 @@ def cmd_submit(args: argparse.Namespace) -> int:
         print(
             f"job {job} queued ({answer['ahead']} ahead), controller {answer['controller']}", file=sys.stderr
         )
+        if "remote" in answer:
+            print(
+                f"fly it with your controller node: {remote_node_command(args, answer['remote'])}",
+                file=sys.stderr,
+            )
         if events is None:
             if args.json:
                 print(json.dumps(answer))
@@ -172,6 +178,18 @@ def cmd_submit(args: argparse.Namespace) -> int:
         return _wait(c, job, events, args.json)
 
     return _run("submit", args, body)
+
+
+def remote_node_command(args: argparse.Namespace, remote: dict[str, str]) -> str:
+    """The ``bench node controller`` line that flies a ``--controller remote`` job from here."""
+    argv = ["bench", "node", "controller", "--connect", args.to]
+    argv += ["--secure", args.secure] if args.secure else []
+    argv += ["--node", remote["node"], "--vehicle", remote["vehicle"], "--scenario", args.scenario]
+    argv += [a for name in args.overlays for a in ("--overlay", name)]
+    argv += [a for ov in args.overrides for a in ("--set", ov)]
+    argv += ["--seed", str(args.seed)] if args.seed is not None else []
+    argv += ["--mode", "realtime"] if args.realtime or args.target != "sim" else []
+    return shlex.join([*argv, "--controller", "LAW"])
 
 
 class _JobEvents:

@@ -21,10 +21,31 @@ from pathlib import Path
 
 from bench.children import die_with_parent
 from bench.output import UsageError, controller_from_args, scenario_from_args
-from bus.jobs import JobError, JobSpec
+from bus.config import parse_endpoint
+from bus.jobs import REMOTE, JobError, JobSpec
 from scenarios.model import Scenario
 from scenarios.schema import SchemaError
 from targets.registry import target_entry
+
+
+@dataclass(frozen=True, slots=True)
+class RemoteLink:
+    """How a ``remote`` job's nodes join the service's router: its endpoint on this host and the
+    secure directory whose plant, recorder and operator identities they use."""
+
+    endpoint: str
+    secure_dir: str | None
+
+    @classmethod
+    def from_listen(cls, listen: str, secure_dir: str | None) -> RemoteLink:
+        ep = parse_endpoint(listen)
+        host = "127.0.0.1" if ep.host in ("0.0.0.0", "::", "localhost") else ep.host
+        host = f"[{host}]" if ":" in host else host
+        return cls(f"{ep.proto}/{host}:{ep.port}", secure_dir)
+
+
+#: [s] How long a ``remote`` job waits for the submitter's controller node to announce itself.
+REMOTE_READY_S = 300.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +82,8 @@ def check(spec: JobSpec, scenario_file: str) -> CheckedJob:
     args = _namespace(spec, scenario_file)
     try:
         scenario = scenario_from_args(args)
-        controller = controller_from_args(args, scenario)
+        # a remote controller's law is loaded (and checked) on the submitter's machine
+        controller = REMOTE if spec.controller == REMOTE else controller_from_args(args, scenario)
     except (SchemaError, UsageError) as exc:
         shown = str(exc).replace(str(Path(scenario_file).parent) + "/", "")
         raise JobError(shown) from None
@@ -84,11 +106,20 @@ def _namespace(spec: JobSpec, scenario_file: str) -> argparse.Namespace:
     )
 
 
-def up_argv(job: CheckedJob, out: Path) -> list[str]:
-    """The ``bench up`` command line of ``job`` (emulated hardware: ``--emulate`` is its arming)."""
+def up_argv(job: CheckedJob, out: Path, *, owner: str, link: RemoteLink | None) -> list[str]:
+    """The ``bench up`` command line of ``job`` (emulated hardware: ``--emulate`` is its arming).
+
+    A ``remote`` job joins the service's router (``link``): its vehicle and its controller node are
+    both named after the owner, whose identity alone may answer there (``bus.config.bench_acl``)."""
     s = job.spec
     argv = [sys.executable, "-m", "bench.cli", "up", job.scenario_file, "--json", "--out", str(out)]
     argv += ["--target", s.target, "--controller", job.controller]
+    if job.controller == REMOTE:
+        if link is None:
+            raise JobError("a remote controller needs the service's router endpoint")
+        argv += ["--connect", link.endpoint, *(["--secure", link.secure_dir] if link.secure_dir else [])]
+        argv += ["--remote", "controller", "--controller-node", owner, "--vehicle", owner]
+        argv += ["--ready-timeout-s", f"{REMOTE_READY_S:g}"]
     argv += [a for name in s.overlays for a in ("--overlay", name)]
     argv += [a for ov in s.overrides for a in ("--set", ov)]
     if s.seed is not None:

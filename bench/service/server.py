@@ -30,13 +30,14 @@ import zenoh
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_RUN, EXIT_OK, UsageError
-from bench.service.jobs import CheckedJob, JobProcess, check, scenario_source, up_argv
+from bench.service.jobs import CheckedJob, JobProcess, RemoteLink, check, scenario_source, up_argv
 from bench.service.rights import Rights, RightsError
 from bench.service.store import JobRecord, JobStore
 from bus.config import parse_endpoint, router_config, secure_tls
 from bus.errors import ConfigError
 from bus.jobs import (
     FILE_CHUNK_BYTES,
+    REMOTE,
     SERVICE_ROOT,
     TERMINAL,
     JobError,
@@ -48,6 +49,7 @@ from bus.jobs import (
     parse_request_key,
 )
 from nodes.transport import wait_for_stop, zenoh_config
+from scenarios.model import scenario_digest
 from targets.registry import target_entry
 
 #: [s] How often idle scheduler threads look at the store (a submit or an arm wakes them at once).
@@ -65,6 +67,7 @@ class ServiceConfig:
     workers: int
     rights: Rights
     listen: tuple[str, ...]
+    secure_dir: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +94,7 @@ class Service:
         self._wake = threading.Condition()
         self._running: dict[int, JobProcess] = {}
         self._cancelled_by: dict[int, str] = {}
+        self._remote_owners: set[str] = set()  # one remote job per owner: its vehicle is its name
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._queryables: list[Any] = []
@@ -139,32 +143,60 @@ class Service:
             self._wake.wait(POLL_S)
 
     # ------------------------------------------------------------------ scheduling
+    def _claim(self, rec: JobRecord, to_state: str, **fields: Any) -> bool:
+        """Take a queued job (a remote one only while its owner flies no other remote job)."""
+        remote = rec.spec.controller == REMOTE
+        with self._lock:
+            if remote and rec.owner in self._remote_owners:
+                return False
+            if not self.store.move(rec.id, ["queued"], to_state, **fields):
+                return False
+            if remote:
+                self._remote_owners.add(rec.owner)
+        return True
+
+    def _release(self, rec: JobRecord) -> None:
+        if rec.spec.controller == REMOTE:
+            with self._lock:
+                self._remote_owners.discard(rec.owner)
+
     def _sim_worker(self) -> None:
         while not self._stop.is_set():
-            job = self.store.oldest("queued", hardware=False)
-            if job is None or not self.store.move(
-                job, ["queued"], "running", started_s=time.time(), reason=""
-            ):
+            queued = self.store.queued(hardware=False)
+            now = time.time()
+            rec = next((r for r in queued if self._claim(r, "running", started_s=now, reason="")), None)
+            if rec is None:
                 self._idle()
                 continue
-            self._run(job)
+            try:
+                self._run(rec.id)
+            finally:
+                self._release(rec)
 
     def _hardware_worker(self, target: str) -> None:
         while not self._stop.is_set():
             job = self.store.oldest("queued", target=target, hardware=True)
+            rec = self.store.get(job) if job is not None else None
             reason = f"waiting for the operator: `bench arm {job} --to ...` (an identity with the arm right)"
-            if job is None or not self.store.move(job, ["queued"], "waiting_operator", reason=reason):
+            if rec is None or not self._claim(rec, "waiting_operator", reason=reason):
                 self._idle()
                 continue
-            self._publish(job, note=reason)
-            while not self._stop.is_set():
-                rec = self.store.get(job)
-                if rec is None or rec.state != "waiting_operator":
-                    break
-                self._idle()
+            try:
+                self._publish(rec.id, note=reason)
+                if self._armed(rec.id):
+                    self._run(rec.id)
+            finally:
+                self._release(rec)
+
+    def _armed(self, job: int) -> bool:
+        """Wait while ``job`` waits for the operator; True once an arm request moved it to running."""
+        while not self._stop.is_set():
             rec = self.store.get(job)
-            if rec is not None and rec.state == "running":  # armed (the arm request moved it)
-                self._run(job)
+            if rec is None or rec.state != "waiting_operator":
+                break
+            self._idle()
+        rec = self.store.get(job)
+        return rec is not None and rec.state == "running"
 
     def _run(self, job: int) -> None:
         rec = self.store.get(job)
@@ -176,7 +208,12 @@ class Service:
         except JobError as exc:  # checked at submit; a changed installation can still refuse it
             self._finish(job, "failed", rc=2, reason=str(exc))
             return
-        proc = JobProcess(up_argv(checked, job_dir / "run"), job_dir)
+        link = RemoteLink.from_listen(self.cfg.listen[0], self.cfg.secure_dir)
+        proc = JobProcess(up_argv(checked, job_dir / "run", owner=rec.owner, link=link), job_dir)
+        if checked.controller == REMOTE:
+            self._publish(
+                job, note=f"waiting for your controller node (--node {rec.owner} --vehicle {rec.owner})"
+            )
         with self._lock:
             self._running[job] = proc
         if self._stop.is_set():
@@ -293,13 +330,25 @@ class Service:
         job = self.store.submit(identity, spec, hardware=checked.hardware)
         self._notify()
         ahead = self.store.counts()["queued"] - 1
-        return {"job": job, "state": "queued", "ahead": ahead, "controller": checked.controller}
+        answer: dict[str, Any] = {
+            "job": job,
+            "state": "queued",
+            "ahead": ahead,
+            "controller": checked.controller,
+        }
+        if checked.controller == REMOTE:
+            answer["remote"] = {
+                "node": identity,
+                "vehicle": identity,
+                "digest": scenario_digest(checked.scenario),
+            }
+        return answer
 
     def _do_jobs(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
         limit = obj.get("limit", 200)
         if not isinstance(limit, int) or isinstance(limit, bool) or not 1 <= limit <= 10_000:
             raise JobError("jobs: key 'limit' must be an integer in 1 .. 10000")
-        rows = [r.to_json() for r in self.store.list(limit=limit)]
+        rows = [r.to_json() for r in self.store.newest(limit=limit)]
         for r in rows:
             r.pop("spec")
         return {"jobs": rows, "counts": self.store.counts()}
@@ -445,7 +494,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    service_cfg = ServiceConfig(store, tuple(args.targets), args.workers, rights, tuple(args.listen))
+    secure_dir = str(Path(args.secure).resolve()) if args.secure else None
+    service_cfg = ServiceConfig(
+        store, tuple(args.targets), args.workers, rights, tuple(args.listen), secure_dir
+    )
     catalogue = Catalogue.load()
     try:
         with zenoh.open(zenoh_config(cfg)) as session:

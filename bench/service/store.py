@@ -133,7 +133,7 @@ class JobStore:
         row = self._one("SELECT * FROM jobs WHERE id=?", (job,))
         return None if row is None else _record(row)
 
-    def list(self, *, limit: int = 200) -> list[JobRecord]:
+    def newest(self, *, limit: int = 200) -> list[JobRecord]:
         """The newest ``limit`` jobs, oldest first."""
         with self._lock:
             rows = self._db.execute("SELECT * FROM jobs ORDER BY id DESC LIMIT ?", (limit,)).fetchall()
@@ -144,6 +144,14 @@ class JobStore:
             rows = self._db.execute("SELECT state, COUNT(*) FROM jobs GROUP BY state").fetchall()
         found = {r[0]: int(r[1]) for r in rows}
         return {s: found.get(s, 0) for s in STATES}
+
+    def queued(self, *, hardware: bool) -> list[JobRecord]:
+        """The queued jobs of one kind, oldest first."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT * FROM jobs WHERE state='queued' AND hardware=? ORDER BY id", (int(hardware),)
+            ).fetchall()
+        return [_record(r) for r in rows]
 
     def oldest(self, state: str, *, target: str | None = None, hardware: bool | None = None) -> int | None:
         sql: str = "SELECT id FROM jobs WHERE state=?"
