@@ -226,6 +226,7 @@ def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
         "jobs": client.cmd_jobs,
         "result": client.cmd_result,
         "cancel": client.cmd_cancel,
+        "confirm": client.cmd_confirm,
         "up": up.cmd_up,
         "node": up.cmd_node,
     }

@@ -64,6 +64,7 @@ from bus import (
 )
 from bus.config import connect_config
 from bus.errors import BusError, ConfigError, NobodyListening
+from bus.jobs import OPERATOR_PROMPT
 from nodes import controller as controller_node
 from nodes import plant as plant_node
 from nodes import recorder as recorder_node
@@ -368,7 +369,13 @@ def cmd_up(args: argparse.Namespace) -> int:
     for f in ("plant_outcome.json", "plant_error.json"):
         with contextlib.suppress(FileNotFoundError):
             (out / f).unlink()
-    if hardware and not args.emulate and not _confirm_arm(args):
+    if hardware and not args.emulate and args.confirmed_by:
+        print(
+            f"bench up: arming confirmed by {args.confirmed_by} through bench serve",
+            file=sys.stderr,
+            flush=True,
+        )
+    elif hardware and not args.emulate and not _confirm_arm(args):
         print("bench up: not armed (no typed 'yes'); nothing started", file=sys.stderr)
         return EXIT_BAD_RUN
 
@@ -533,6 +540,8 @@ def _hardware_problem(args: argparse.Namespace, scenario: Any, entry: TargetEntr
         return problem
     if args.emulate and args.mavlink:
         return "--emulate and --mavlink exclude each other (the emulator gets its own loopback port)"
+    if args.confirmed_by and (args.emulate or not args.arm):
+        return "--confirmed-by is the operator's confirmation of --arm on real hardware (bench serve)"
     if not args.emulate:
         if not args.mavlink:
             return f"--target {args.target} needs --mavlink URL (or --emulate)"
@@ -594,13 +603,16 @@ class _OperatorPrompts:
 
     def _ask(self, step: str, text: str) -> None:
         with self._tty:
-            print(f"\n>>> OPERATOR: {text}. Press Enter when done.", flush=True)
+            print(f"\n{OPERATOR_PROMPT}{step}: {text}. Press Enter when done.", file=sys.stderr, flush=True)
             try:
-                sys.stdin.readline()
+                line = sys.stdin.readline()
             except (OSError, ValueError):
                 return
+            if not line:  # end of input: nobody confirmed it (the plant's own timeout ends the run)
+                print(f">>> {step} NOT confirmed (end of input)", file=sys.stderr, flush=True)
+                return
             self._session.put(self._key, step.encode("ascii", "replace"))
-            print(f">>> {step} confirmed", flush=True)
+            print(f">>> {step} confirmed", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

@@ -46,6 +46,11 @@ def add_up_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--arm", action="store_true", help="real hardware: allow arming (asks for a typed 'yes' on the TTY)"
     )
+    p.add_argument(
+        "--confirmed-by", metavar="IDENTITY", type=name_arg,
+        help="real hardware under `bench serve`: the operator identity that confirmed --arm (instead of the "
+        "typed 'yes'); operator steps are then confirmed by a line on stdin",
+    )  # fmt: skip
     p.add_argument("--failsafe-land", action="store_true", help="flight: LAND instead of HOLD on failsafe")
     p.add_argument(
         "--emulator-fault",

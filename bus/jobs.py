@@ -29,7 +29,7 @@ from bus.topics import NAME_PATTERN, validate_name
 #: Root of every service key.
 SERVICE_ROOT = "benchsvc"
 #: What an identity may ask the service.
-VERBS = ("submit", "jobs", "status", "result", "file", "cancel", "arm")
+VERBS = ("submit", "jobs", "status", "result", "file", "cancel", "arm", "confirm")
 #: Every state a job passes through; the last four end it.
 STATES = ("queued", "waiting_operator", "running", "completed", "failed", "cancelled", "aborted")
 TERMINAL = frozenset({"completed", "failed", "cancelled", "aborted"})
@@ -42,6 +42,12 @@ FILE_CHUNK_BYTES = 1 << 20
 REMOTE = "remote"
 _LAW_RE = re.compile(r"[a-z][a-z0-9_]{0,47}")
 _OVERRIDE_RE = re.compile(r"[a-z_][a-z0-9_.]{0,95}=.{1,4000}", re.DOTALL)
+
+
+#: How ``bench up`` asks for a scripted operator step on its stderr (attach the load, switch the fan
+#: on: ``>>> OPERATOR: <step>: <what to do>. Press Enter when done.``); ``bench serve`` relays these
+#: lines to the operator and writes the step's name to its stdin when ``bench confirm`` says so.
+OPERATOR_PROMPT = ">>> OPERATOR: "
 
 
 class JobError(BusError, ValueError):

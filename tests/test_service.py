@@ -301,3 +301,44 @@ def test_a_remote_job_is_flown_by_the_submitters_own_controller_node(serve) -> N
     obj = json.loads(out)
     assert obj["exit_reason"] == "completed" and obj["controller"] == "remote"
     assert_metrics_equal_in_process(obj, "hover_smoke", ["duration_s=0.5", 'controller="pid"'])
+
+
+def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_confirms(  # type: ignore[no-untyped-def]
+    serve, tmp_path: Path
+) -> None:
+    """`--mavlink rig=URL`: the service flies the link as real hardware (bench up --arm --confirmed-by
+    the operator who armed it); here the link's far end is the rig emulator started by hand."""
+    udp = free_port()
+    ov = ["--set", "duration_s=14"]  # long enough for three client calls after the step's prompt at 2 s
+    emulator = [sys.executable, "-m", "targets.emulate", "--scenario", "seed_5_1_3_1_rig_load", *ov]
+    emu = subprocess.Popen(
+        [*emulator, "--port", str(udp)],
+        cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    try:
+        svc = serve("--targets", "rig", "--mavlink", f"rig=udpin:127.0.0.1:{udp}")
+        r = svc.bench("alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", *ov, "--json")
+        job = json.loads(r.stdout)["job"]
+        svc.wait_state(job, {"waiting_operator"}, 30)
+        assert svc.bench("operator", "arm", str(job)).returncode == 0
+        t_end = time.monotonic() + 90
+        while not (st := svc.status(job)).get("prompt"):
+            assert st["state"] == "running" and time.monotonic() < t_end, st
+            time.sleep(0.2)
+        assert st["prompt"]["step"] == "load_attached" and "140 g" in st["prompt"]["text"]
+        r = svc.bench("alice", "confirm", str(job))
+        assert r.returncode == 2 and "may not confirm the operator steps" in r.stderr, r.stderr
+        r = svc.bench("operator", "confirm", str(job), "--step", "fan_on")
+        assert r.returncode == 2 and "waits for 'load_attached'" in r.stderr, r.stderr
+        r = svc.bench("operator", "confirm", str(job))
+        assert r.returncode == 0 and "load_attached confirmed by operator" in r.stdout, r.stderr
+        st = svc.wait_state(job, {"completed", "failed"})
+        assert st["state"] == "completed" and st["prompt"] is None, st
+        result = json.loads(svc.bench("alice", "result", str(job), "--json").stdout)["result"]
+        kinds = {e["kind"]: e["message"] for e in result["events"]}
+        assert "confirmed by the operator" in kinds["load_attached"], kinds
+        up_log = (svc.store / "jobs" / str(job) / "log.txt").read_text()
+        assert "arming confirmed by operator through bench serve" in up_log
+    finally:
+        emu.kill()
+        emu.wait()

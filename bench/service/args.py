@@ -40,6 +40,13 @@ def _targets(text: str) -> tuple[str, ...]:
     return names
 
 
+def _link(text: str) -> tuple[str, str]:
+    target, sep, url = text.partition("=")
+    if not sep or target not in TARGET_NAMES or not url:
+        raise argparse.ArgumentTypeError(f"{text!r}: TARGET=URL with TARGET one of {', '.join(TARGET_NAMES)}")
+    return target, url
+
+
 def _workers(text: str) -> int:
     n = int(text)
     if not 1 <= n <= 64:
@@ -71,6 +78,11 @@ def add_service_parsers(sub: Any, set_flag: Any) -> None:
     p.add_argument(
         "--workers", type=_workers, default=max(1, (os.cpu_count() or 2) // 2),
         help="simulation jobs flown side by side (default: half the cores)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mavlink", action="append", default=[], type=_link, metavar="TARGET=URL",
+        help="a hardware target's real link (rig=/dev/ttyACM0, flight=udpin://0.0.0.0:14540); "
+        "without one the target runs emulated (repeatable)",
     )  # fmt: skip
     p.add_argument(
         "--store", default="runs/service", help="jobs database and results (default: runs/service)"
@@ -105,6 +117,11 @@ def add_service_parsers(sub: Any, set_flag: Any) -> None:
         "--download", metavar="DIR", help="write the job's files (JSON, Parquet, .rrd, logs) under DIR/job-N"
     )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_client_flags(p)
+
+    p = sub.add_parser("confirm", help="operator: confirm the step a running hardware job asks for")
+    p.add_argument("job", type=int, help="the job number")
+    p.add_argument("--step", help="the step's name, as the prompt gives it (default: the one pending)")
     add_client_flags(p)
 
     p = sub.add_parser("cancel", help="cancel a job (a running one stops and its target is made safe)")

@@ -258,7 +258,9 @@ def _wait(c: ServiceClient, job: int, events: _JobEvents, as_json: bool) -> int:
 
 def _print_status(status: dict[str, Any], result: dict[str, Any] | None) -> None:
     line = f"job {status['job']} {status['state']}"
-    if status.get("exit_reason"):
+    if status.get("prompt"):
+        line += f", waiting for the operator: {status['prompt']['step']}: {status['prompt']['text']}"
+    if status.get("exit_reason") and status["exit_reason"] != status["state"]:
         line += f": {status['exit_reason']}"
     if status.get("reason"):
         line += f" ({status['reason']})"
@@ -311,6 +313,15 @@ def cmd_cancel(args: argparse.Namespace) -> int:
         return EXIT_OK if state == "cancelled" else EXIT_BAD_RUN
 
     return _run("cancel", args, body)
+
+
+def cmd_confirm(args: argparse.Namespace) -> int:
+    def body(c: ServiceClient) -> int:
+        answer = c.ask("confirm", {"job": args.job, **({"step": args.step} if args.step else {})})
+        print(f"job {args.job}: {answer['step']} confirmed by {answer['confirmed_by']}")
+        return EXIT_OK
+
+    return _run("confirm", args, body)
 
 
 def cmd_arm_job(args: argparse.Namespace) -> int:

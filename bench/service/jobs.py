@@ -106,8 +106,17 @@ def _namespace(spec: JobSpec, scenario_file: str) -> argparse.Namespace:
     )
 
 
-def up_argv(job: CheckedJob, out: Path, *, owner: str, link: RemoteLink | None) -> list[str]:
-    """The ``bench up`` command line of ``job`` (emulated hardware: ``--emulate`` is its arming).
+def up_argv(
+    job: CheckedJob,
+    out: Path,
+    *,
+    owner: str,
+    link: RemoteLink | None,
+    mavlink: str | None = None,
+    armed_by: str | None = None,
+) -> list[str]:
+    """The ``bench up`` command line of ``job``. Hardware: emulated (``--emulate`` is its arming), or
+    the real link ``mavlink`` with ``--arm --confirmed-by`` the operator who armed it.
 
     A ``remote`` job joins the service's router (``link``): its vehicle and its controller node are
     both named after the owner, whose identity alone may answer there (``bus.config.bench_acl``)."""
@@ -124,7 +133,11 @@ def up_argv(job: CheckedJob, out: Path, *, owner: str, link: RemoteLink | None) 
     argv += [a for ov in s.overrides for a in ("--set", ov)]
     if s.seed is not None:
         argv += ["--seed", str(s.seed)]
-    if job.hardware:
+    if job.hardware and mavlink is not None:
+        if armed_by is None:
+            raise JobError("a real hardware job needs the operator's confirmation")
+        argv += ["--mavlink", mavlink, "--arm", "--confirmed-by", armed_by]
+    elif job.hardware:
         argv += ["--emulate"]
     elif s.realtime:
         argv += ["--realtime"]
@@ -134,7 +147,7 @@ def up_argv(job: CheckedJob, out: Path, *, owner: str, link: RemoteLink | None) 
 class JobProcess:
     """The running ``bench up`` of one job."""
 
-    def __init__(self, argv: list[str], job_dir: Path) -> None:
+    def __init__(self, argv: list[str], job_dir: Path, *, operator_input: bool = False) -> None:
         job_dir.mkdir(parents=True, exist_ok=True)
         self.result_path = job_dir / "result.json"
         self.log_path = job_dir / "log.txt"
@@ -145,7 +158,7 @@ class JobProcess:
             argv,
             stdout=self._out,
             stderr=subprocess.PIPE,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE if operator_input else subprocess.DEVNULL,
             preexec_fn=die_with_parent,
             env=env,
             cwd=job_dir,
@@ -159,6 +172,17 @@ class JobProcess:
                 log.write(raw)
                 log.flush()
                 yield raw.decode("utf-8", "replace").rstrip("\n")
+
+    def send_line(self, text: str) -> bool:
+        """One line on the job's stdin (an operator step's confirmation); False if it is closed."""
+        if self.proc.stdin is None:
+            return False
+        try:
+            self.proc.stdin.write(text.encode("ascii", "replace") + b"\n")
+            self.proc.stdin.flush()
+        except (BrokenPipeError, ValueError):
+            return False
+        return True
 
     def terminate(self) -> None:
         """SIGTERM: ``bench up`` stops its nodes (the plant safes its target) and exits."""

@@ -21,8 +21,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ from bus.config import parse_endpoint, router_config, secure_tls
 from bus.errors import ConfigError
 from bus.jobs import (
     FILE_CHUNK_BYTES,
+    OPERATOR_PROMPT,
     REMOTE,
     SERVICE_ROOT,
     TERMINAL,
@@ -68,6 +69,8 @@ class ServiceConfig:
     rights: Rights
     listen: tuple[str, ...]
     secure_dir: str | None = None
+    #: Hardware target -> its real link (``--mavlink rig=URL``); without one the target runs emulated.
+    mavlink: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +98,7 @@ class Service:
         self._running: dict[int, JobProcess] = {}
         self._cancelled_by: dict[int, str] = {}
         self._remote_owners: set[str] = set()  # one remote job per owner: its vehicle is its name
+        self._prompts: dict[int, dict[str, str]] = {}  # job -> the operator step it waits for
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._queryables: list[Any] = []
@@ -209,7 +213,11 @@ class Service:
             self._finish(job, "failed", rc=2, reason=str(exc))
             return
         link = RemoteLink.from_listen(self.cfg.listen[0], self.cfg.secure_dir)
-        proc = JobProcess(up_argv(checked, job_dir / "run", owner=rec.owner, link=link), job_dir)
+        mavlink = self.cfg.mavlink.get(rec.target) if checked.hardware else None
+        argv = up_argv(
+            checked, job_dir / "run", owner=rec.owner, link=link, mavlink=mavlink, armed_by=rec.armed_by
+        )
+        proc = JobProcess(argv, job_dir, operator_input=mavlink is not None)
         if checked.controller == REMOTE:
             self._publish(
                 job, note=f"waiting for your controller node (--node {rec.owner} --vehicle {rec.owner})"
@@ -219,10 +227,11 @@ class Service:
         if self._stop.is_set():
             proc.terminate()
         for line in proc.lines():
-            self._publish(job, line=line)
+            self._relay(job, line)
         rc = proc.wait()
         with self._lock:
             self._running.pop(job, None)
+            self._prompts.pop(job, None)
             cancelled_by = self._cancelled_by.pop(job, None)
         result = _read_result(proc.result_path)
         exit_reason = result.get("exit_reason") if isinstance(result, dict) else None
@@ -236,6 +245,24 @@ class Service:
         else:
             tail = _last_error(proc.log_path)
             self._finish(job, "failed", rc=rc, exit_reason=exit_reason, reason=tail)
+
+    def _relay(self, job: int, line: str) -> None:
+        """A log line of the job; an operator step it asks for is kept until ``bench confirm``."""
+        if line.startswith(OPERATOR_PROMPT):
+            step, _, text = line[len(OPERATOR_PROMPT) :].partition(": ")
+            with self._lock:
+                self._prompts[job] = {"step": step, "text": text}
+            self._publish(job, line=line, prompt={"step": step, "text": text})
+            return
+        if line.startswith(">>> ") and (" confirmed" in line or "NOT confirmed" in line):
+            with self._lock:
+                self._prompts.pop(job, None)
+        self._publish(job, line=line)
+
+    def _status(self, rec: JobRecord) -> dict[str, Any]:
+        with self._lock:
+            prompt = self._prompts.get(rec.id)
+        return {**rec.to_json(), "prompt": prompt}
 
     def _finish(self, job: int, state: str, **fields: Any) -> None:
         self.store.move(job, ["running", "waiting_operator", "queued"], state, ended_s=time.time(), **fields)
@@ -265,7 +292,7 @@ class Service:
             targets[t] = {
                 "noun": e.capability.noun,
                 "hardware": e.hardware,
-                "emulated": e.hardware,  # real links are not offered yet: hardware runs emulated
+                "emulated": e.hardware and t not in self.cfg.mavlink,
                 "busy_with": busy.get(t) if e.hardware else None,
             }
         return {
@@ -348,13 +375,13 @@ class Service:
         limit = obj.get("limit", 200)
         if not isinstance(limit, int) or isinstance(limit, bool) or not 1 <= limit <= 10_000:
             raise JobError("jobs: key 'limit' must be an integer in 1 .. 10000")
-        rows = [r.to_json() for r in self.store.newest(limit=limit)]
+        rows = [self._status(r) for r in self.store.newest(limit=limit)]
         for r in rows:
             r.pop("spec")
         return {"jobs": rows, "counts": self.store.counts()}
 
     def _do_status(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
-        return self._job(obj, "status").to_json()
+        return self._status(self._job(obj, "status"))
 
     def _do_result(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
         rec = self._job(obj, "result")
@@ -362,7 +389,7 @@ class Service:
         job_dir = self.cfg.store_dir / "jobs" / str(rec.id)
         result = _read_result(job_dir / "result.json") if rec.state in TERMINAL else None
         files = _listing(job_dir) if rec.state in TERMINAL else []
-        return {"status": rec.to_json(), "result": result, "files": files}
+        return {"status": self._status(rec), "result": result, "files": files}
 
     def _do_file(self, identity: str, obj: dict[str, Any]) -> bytes:
         rec = self._job(obj, "file")
@@ -403,6 +430,23 @@ class Service:
         killer.daemon = True
         killer.start()
         return {"job": rec.id, "state": "cancelling"}
+
+    def _do_confirm(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        rec = self._job(obj, "confirm")
+        self._may(identity, "arm", f"confirm the operator steps of job {rec.id}")
+        step = obj.get("step")
+        with self._lock:
+            pending = self._prompts.get(rec.id)
+            proc = self._running.get(rec.id)
+        if pending is None or proc is None:
+            raise JobError(f"confirm: job {rec.id} ({rec.state}) waits for no operator step")
+        if step is not None and step != pending["step"]:
+            raise JobError(
+                f"confirm: job {rec.id} waits for {pending['step']!r} ({pending['text']}), not {step!r}"
+            )
+        if not proc.send_line(pending["step"]):
+            raise JobError(f"confirm: job {rec.id} no longer reads its input")
+        return {"job": rec.id, "step": pending["step"], "confirmed_by": identity}
 
     def _do_arm(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
         rec = self._job(obj, "arm")
@@ -495,8 +539,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     secure_dir = str(Path(args.secure).resolve()) if args.secure else None
+    mavlink = dict(args.mavlink)
+    for target in mavlink:
+        if target not in args.targets or not target_entry(target).hardware:
+            raise UsageError(f"--mavlink {target}=...: {target} is not a hardware target of --targets")
     service_cfg = ServiceConfig(
-        store, tuple(args.targets), args.workers, rights, tuple(args.listen), secure_dir
+        store, tuple(args.targets), args.workers, rights, tuple(args.listen), secure_dir, mavlink
     )
     catalogue = Catalogue.load()
     try:
