@@ -87,6 +87,7 @@ from sides.runner import RunOutcome, fly
 from specs.argtypes import nonnegative_seconds, positive_seconds
 from specs.px4 import MPC_THR_HOVER
 from targets.hardware import HardwareConfig, HardwareError
+from targets.link_lock import LinkBusy, hold_link
 from targets.registry import target_entry
 
 _LOG = logging.getLogger("nodes.plant")
@@ -728,16 +729,24 @@ def main(
         if problem is not None:
             raise ValueError(problem)
         try:
-            hw_side = entry.hardware_side(scenario, hardware, pacer)
-        except HardwareError as exc:
-            _plant_error(out, "connect", str(exc))
+            link = hold_link(hardware.url)  # one flight per link on this host (targets/link_lock.py)
+        except LinkBusy as exc:
+            _plant_error(out, "link", str(exc))
             raise
         try:
-            return _main(
-                conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, hw_side
-            )
+            try:
+                hw_side = entry.hardware_side(scenario, hardware, pacer)
+            except HardwareError as exc:
+                _plant_error(out, "connect", str(exc))
+                raise
+            try:
+                return _main(
+                    conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, hw_side
+                )
+            finally:
+                hw_side.close()
         finally:
-            hw_side.close()
+            link.release()
     return _main(conf, scenario, controller, vehicle, node, cfg, out, start_timeout_s, autostart, None)
 
 

@@ -107,8 +107,12 @@ def add_service_parsers(sub: Any, set_flag: Any) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout (with --wait: bench run's)")
     add_client_flags(p)
 
-    p = sub.add_parser("jobs", help="list the jobs of a bench service")
+    p = sub.add_parser("jobs", help="list the jobs of a bench service (--info: what it offers)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--info", action="store_true",
+        help="what the service offers instead: targets and their capabilities, laws, scenarios, queue",
+    )  # fmt: skip
     add_client_flags(p)
 
     p = sub.add_parser("result", help="a job's state and result; --download DIR fetches its files")

@@ -272,6 +272,21 @@ def _print_status(status: dict[str, Any], result: dict[str, Any] | None) -> None
 
 def cmd_jobs(args: argparse.Namespace) -> int:
     def body(c: ServiceClient) -> int:
+        if args.info:
+            info = c.ask("info")
+            if args.json:
+                print(json.dumps(info))
+                return EXIT_OK
+            where = ", ".join(info["listen"])
+            print(f"{info['service']} {info['version']} at {where}: {info['workers']} simulation workers")
+            for name, t in info["targets"].items():
+                how = "emulated" if t["emulated"] else ("real link" if t["hardware"] else "simulation")
+                busy = f", flying job {t['busy_with']}" if t.get("busy_with") else ""
+                print(f"  target {name:7s} {t['noun']} ({how}; commands {t['command']}){busy}")
+            print("  jobs: " + ", ".join(f"{k} {v}" for k, v in info["jobs"].items() if v))
+            print(f"  laws: {', '.join(info['controllers'])}")
+            print(f"  scenarios: {len(info['scenarios'])} shipped (bench scenarios)")
+            return EXIT_OK
         answer = c.ask("jobs", {})
         if args.json:
             print(json.dumps(answer))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import json
@@ -290,7 +291,7 @@ class Service:
         for t in self.cfg.targets:
             e = target_entry(t)
             targets[t] = {
-                "noun": e.capability.noun,
+                **dataclasses.asdict(e.capability),
                 "hardware": e.hardware,
                 "emulated": e.hardware and t not in self.cfg.mavlink,
                 "busy_with": busy.get(t) if e.hardware else None,
