@@ -34,7 +34,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from bench.service.rights import rights_toml
+from bench.service.rights import add_submitters, rights_toml
 from bus.config import bench_acl
 from bus.topics import validate_name
 
@@ -48,8 +48,10 @@ def init(
     """Create (or complete) the secure profile in ``directory``; return the files written.
 
     ``users`` are extra identities (people) who use the job service (``bench serve``): each gets a
-    certificate like a node, the ACL lets them ask the service under their own name, and
-    ``rights.toml`` lets them submit simulation jobs (the operator holds every right)."""
+    client-only certificate (it cannot pose as the router), the ACL lets them ask the service under
+    their own name, and ``rights.toml`` lets them submit simulation jobs (the operator holds every
+    right). Run again with more ``--user``: the people already in ``directory`` keep their keys, and
+    an existing ``rights.toml`` keeps its grants (the new people are added to ``submit``)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     d.chmod(0o700)
@@ -57,21 +59,37 @@ def init(
     ca_key, ca_cert = _ca(d, days, written)
     extra = [_san(s) for s in sans]
     passwords: dict[str, str] = {}
+    known = sorted(p.stem for p in d.glob("*.crt") if p.stem not in (*IDENTITIES, "ca"))
+    new_users = [u for u in dict.fromkeys(users) if u not in known]
     for name in users:
         if name in IDENTITIES:
             raise ValueError(
                 f"--user {name!r}: that identity is one of the bench's own ({', '.join(IDENTITIES)})"
             )
         validate_name(name, "identity")
-    for name in (*IDENTITIES, *users):
+    for name in known:  # people already issued: their keys stay valid
+        passwords[name] = (d / f"{name}.password").read_text().strip()
+    for name in (*IDENTITIES, *new_users):
         validate_name(name, "identity")
+        person = name not in IDENTITIES
         key = ec.generate_private_key(ec.SECP256R1())
         now = datetime.datetime.now(datetime.UTC)
-        alt = [
-            x509.DNSName(name),
-            x509.DNSName("localhost"),
-            x509.IPAddress(ipaddress.ip_address("127.0.0.1")),
-        ]
+        # a node may serve (the router) or be served; a person is only ever a client
+        alt = (
+            [x509.DNSName(name)]
+            if person
+            else [
+                x509.DNSName(name),
+                x509.DNSName("localhost"),
+                x509.IPAddress(ipaddress.ip_address("127.0.0.1")),
+                *extra,
+            ]
+        )
+        usages = (
+            [ExtendedKeyUsageOID.CLIENT_AUTH]
+            if person
+            else [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+        )
         cert = (
             x509.CertificateBuilder()
             .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
@@ -80,12 +98,9 @@ def init(
             .serial_number(x509.random_serial_number())
             .not_valid_before(now - datetime.timedelta(minutes=5))
             .not_valid_after(now + datetime.timedelta(days=days))
-            .add_extension(x509.SubjectAlternativeName(alt + extra), critical=False)
+            .add_extension(x509.SubjectAlternativeName(alt), critical=False)
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(
-                x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                critical=False,
-            )
+            .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
             .sign(ca_key, hashes.SHA256())
         )
         written += [_write_key(d / f"{name}.key", key), _write(d / f"{name}.crt", _pem(cert), 0o644)]
@@ -96,10 +111,15 @@ def init(
     written.append(_write(d / "users.txt", users_txt.encode(), 0o600))
     acl = bench_acl(
         controllers=["controller"], operators=["operator"], plants=["plant"], observers=["recorder"],
-        users=list(users), by="cert_common_names",
+        users=[*known, *new_users], by="cert_common_names",
     )  # fmt: skip
     written.append(_write(d / "acl.json", json.dumps(acl, indent=1).encode(), 0o644))
-    written.append(_write(d / "rights.toml", rights_toml(list(users), ["operator"]).encode(), 0o644))
+    rights = d / "rights.toml"
+    if rights.is_file():  # keep the lab's grants; the new people may submit
+        text = add_submitters(rights.read_text(), new_users)
+    else:
+        text = rights_toml([*known, *new_users], ["operator"])
+    written.append(_write(rights, text.encode(), 0o644))
     return written
 
 

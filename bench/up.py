@@ -611,6 +611,9 @@ class _OperatorPrompts:
             if not line:  # end of input: nobody confirmed it (the plant's own timeout ends the run)
                 print(f">>> {step} NOT confirmed (end of input)", file=sys.stderr, flush=True)
                 return
+            if line.strip() not in ("", step):  # Enter on the terminal, or the step's name (bench serve)
+                print(f">>> {step} NOT confirmed (got {line.strip()[:40]!r})", file=sys.stderr, flush=True)
+                return
             self._session.put(self._key, step.encode("ascii", "replace"))
             print(f">>> {step} confirmed", file=sys.stderr, flush=True)
 

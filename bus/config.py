@@ -514,7 +514,7 @@ def bench_acl(
                 "subjects": [f"id_{name}"],
             }
         )
-    for name in users:  # a user's remote controller flies the vehicle named after its identity
+    for name in sorted({*users, *operators}):  # a person's remote controller flies their own vehicle
         rules.append(rule(f"own_vehicle_cmd_{name}", "ingress", ["put"], [f"{ROOT}/{name}/cmd"]))
         policies.append({"rules": [f"own_vehicle_cmd_{name}"], "subjects": [f"id_{name}"]})
     return {

@@ -94,7 +94,8 @@ def parse_json(payload: bytes, what: str = "request") -> dict[str, Any]:
     return obj
 
 
-def _only(obj: dict[str, Any], allowed: set[str], what: str) -> None:
+def only_keys(obj: dict[str, Any], allowed: set[str], what: str) -> None:
+    """A :class:`JobError` naming the first key of ``obj`` not in ``allowed``."""
     unknown = sorted(set(obj) - allowed)
     if unknown:
         raise JobError(f"{what}: unknown key {unknown[0]!r} (known: {', '.join(sorted(allowed))})")
@@ -106,7 +107,15 @@ def _str(obj: dict[str, Any], key: str, what: str, *, limit: int = 200) -> str |
         return None
     if not isinstance(v, str) or not v or len(v) > limit:
         raise JobError(f"{what}: key {key!r} must be a non-empty string of at most {limit} characters")
+    _utf8(v, key, what)
     return v
+
+
+def _utf8(v: str, key: str, what: str) -> None:
+    try:
+        v.encode("utf-8")
+    except UnicodeEncodeError:
+        raise JobError(f"{what}: key {key!r} is not valid Unicode text (a lone surrogate)") from None
 
 
 def _strs(obj: dict[str, Any], key: str, what: str, pattern: re.Pattern[str], hint: str) -> tuple[str, ...]:
@@ -116,7 +125,17 @@ def _strs(obj: dict[str, Any], key: str, what: str, pattern: re.Pattern[str], hi
     for item in v:
         if not isinstance(item, str) or pattern.fullmatch(item) is None:
             raise JobError(f"{what}: key {key!r}: {item!r} is not {hint}")
+        _utf8(item, key, what)
+        if key == "overrides" and item.partition("=")[0].strip() in JOB_FIELDS_NOT_SET:
+            raise JobError(
+                f"{what}: key 'overrides': {item.partition('=')[0]!r} is the job's own choice (its "
+                "controller, scenario layers), not a --set"
+            )
     return tuple(v)
+
+
+#: Scenario keys a job sets through its own fields (a --set of them could name a file on the host).
+JOB_FIELDS_NOT_SET = frozenset({"controller", "controllers", "base", "overlays"})
 
 
 def job_number(obj: dict[str, Any], what: str) -> int:
@@ -166,19 +185,32 @@ class JobSpec:
         return d
 
     @classmethod
+    def stored(cls, obj: dict[str, Any]) -> JobSpec:
+        """A job as the store kept it (checked when it was submitted; not checked again, so rows
+        written by an older version stay readable)."""
+        fields = {k: v for k, v in obj.items() if k in cls.__dataclass_fields__}
+        for k in ("overrides", "overlays"):
+            fields[k] = tuple(fields.get(k, ()))
+        return cls(**fields)
+
+    @classmethod
     def from_json(cls, obj: Any, what: str = "job") -> JobSpec:
         """Check every key of a submitted job; a :class:`JobError` names the first bad one."""
         if not isinstance(obj, dict):
             raise JobError(f"{what}: a JSON object expected, got {type(obj).__name__}")
-        _only(obj, set(cls.__dataclass_fields__), what)
+        only_keys(obj, set(cls.__dataclass_fields__), what)
         scenario = _str(obj, "scenario", what, limit=120)
         if scenario is None:
             raise JobError(f"{what}: key 'scenario' is required (a shipped name, or the file's name)")
         if re.fullmatch(r"[A-Za-z0-9_.-]+", scenario) is None or scenario.startswith("."):
             raise JobError(f"{what}: key 'scenario': {scenario!r} is not a scenario name (no paths)")
         toml = obj.get("scenario_toml")
-        if toml is not None and (not isinstance(toml, str) or len(toml.encode()) > MAX_REQUEST_BYTES // 2):
-            raise JobError(f"{what}: key 'scenario_toml' must be the file's text, at most 128 KiB")
+        if toml is not None:
+            if not isinstance(toml, str):
+                raise JobError(f"{what}: key 'scenario_toml' must be the file's text")
+            _utf8(toml, "scenario_toml", what)
+            if len(toml.encode()) > MAX_REQUEST_BYTES // 2:
+                raise JobError(f"{what}: key 'scenario_toml' must be at most 128 KiB")
         seed = obj.get("seed")
         bad_seed = not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**63
         if seed is not None and bad_seed:

@@ -38,9 +38,9 @@ def lock_dir() -> Path:
 
 def link_id(url: str) -> str:
     """What the lock is on: the device of a serial URL, the port of a UDP/TCP one, else the URL."""
-    dev = re.search(r"(/dev/[A-Za-z0-9_./-]+?)(?::\d+)?$", url)
+    dev = re.search(r"(/dev/[A-Za-z0-9_./-]+?)(?:[:,]\d+)?$", url)
     if dev:
-        return dev.group(1)
+        return os.path.realpath(dev.group(1))  # /dev/serial/by-id/... and /dev/ttyACM0 are one link
     port = re.search(r"^(udp|tcp)\w*:(?://)?[^:]*:(\d+)$", url)
     if port:
         return f"{port.group(1)}-port-{port.group(2)}"
@@ -68,10 +68,13 @@ def hold_link(url: str) -> LinkLock:
     d = lock_dir()
     d.mkdir(parents=True, exist_ok=True)
     path = d / (re.sub(r"[^A-Za-z0-9_.-]", "_", link.strip("/")) + ".lock")
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except PermissionError:  # another user's lock file: that user flies (or flew) this link
+        raise LinkBusy(f"{link} is locked by another user ({path})") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
+    except (BlockingIOError, PermissionError):
         holder = os.pread(fd, 256, 0).decode("utf-8", "replace").strip() or "another process"
         os.close(fd)
         raise LinkBusy(f"{link} is in use by {holder} (one flight per link: {path})") from None

@@ -326,10 +326,15 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
             assert st["state"] == "running" and time.monotonic() < t_end, st
             time.sleep(0.2)
         assert st["prompt"]["step"] == "load_attached" and "140 g" in st["prompt"]["text"]
-        r = svc.bench("alice", "confirm", str(job))
-        assert r.returncode == 2 and "may not confirm the operator steps" in r.stderr, r.stderr
-        r = svc.bench("operator", "confirm", str(job), "--step", "fan_on")
-        assert r.returncode == 2 and "waits for 'load_attached'" in r.stderr, r.stderr
+        # in-process clients: the run goes on while we ask, so no interpreter start-up per request
+        from bench.service.client import Refused, ServiceClient
+
+        with ServiceClient(svc.endpoint, "alice", str(svc.secure)) as alice:
+            with pytest.raises(Refused, match="may not confirm the operator steps"):
+                alice.ask("confirm", {"job": job})
+        with ServiceClient(svc.endpoint, "operator", str(svc.secure)) as op:
+            with pytest.raises(Refused, match="waits for 'load_attached'"):
+                op.ask("confirm", {"job": job, "step": "fan_on"})
         r = svc.bench("operator", "confirm", str(job))
         assert r.returncode == 0 and "load_attached confirmed by operator" in r.stdout, r.stderr
         st = svc.wait_state(job, {"completed", "failed"})

@@ -124,4 +124,45 @@ def test_the_acl_lets_each_identity_ask_the_service_under_its_own_name_only() ->
     assert "own_ask_alice" in alice["rules"] and "own_ask_operator" not in alice["rules"]
     # a user's own controller node may command the vehicle named after the user, and only that one
     assert rules["own_vehicle_cmd_alice"]["key_exprs"] == ["bench/alice/cmd"]
-    assert "own_vehicle_cmd_operator" not in rules
+    assert "own_vehicle_cmd_plant" not in rules and "own_vehicle_cmd_controller" not in rules
+
+
+def test_rights_gain_new_submitters_and_keep_every_other_grant() -> None:
+    from bench.service.rights import add_submitters
+
+    text = '# lab\nsubmit = ["alice"]\nsubmit_hardware = ["alice"]\narm = ["operator"]\n'
+    out = add_submitters(text, ["carol", "alice"])
+    assert (
+        out.startswith("# lab\n")
+        and 'submit = ["alice", "carol"]' in out
+        and 'submit_hardware = ["alice"]' in out
+    )
+    multi = 'submit = [\n  "alice",\n]\narm = ["op"]\n'
+    import tomllib
+
+    assert tomllib.loads(add_submitters(multi, ["carol"])) == {"submit": ["alice", "carol"], "arm": ["op"]}
+
+
+def test_secure_init_again_adds_a_person_and_keeps_the_people_and_grants_already_there(
+    tmp_path: Path,
+) -> None:
+    from cryptography import x509
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    from bench.secure import init
+
+    d = tmp_path / "certs"
+    init(d, users=["alice"])
+    alice_key = (d / "alice.key").read_bytes()
+    (d / "rights.toml").write_text(
+        (d / "rights.toml").read_text().replace('arm = ["operator"]', 'arm = ["operator", "alice"]')
+    )
+    init(d, users=["carol"])
+    assert (d / "alice.key").read_bytes() == alice_key  # alice's distributed key still works
+    rights = Rights.load(d / "rights.toml")
+    assert rights.may("alice", "arm") and rights.may("carol", "submit") and not rights.may("carol", "arm")
+    acl = json.loads((d / "acl.json").read_text())
+    assert {"own_ask_alice", "own_ask_carol"} <= {r["id"] for r in acl["rules"]}
+    cert = x509.load_pem_x509_certificate((d / "carol.crt").read_bytes())
+    usage = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+    assert list(usage) == [ExtendedKeyUsageOID.CLIENT_AUTH]  # a person's key cannot pose as the router

@@ -88,8 +88,13 @@ class ServiceClient:
     def download(self, job: int, files: list[dict[str, Any]], into: Path) -> list[Path]:
         """Fetch every listed file of ``job`` into ``into``, each checked against its SHA-256."""
         written = []
+        root = into.resolve()
         for f in files:
-            target = into / f["path"]
+            target = (into / str(f["path"])).resolve()
+            if root not in target.parents:
+                raise Refused(
+                    f"the service listed {f['path']!r}, outside the download directory; nothing written"
+                )
             target.parent.mkdir(parents=True, exist_ok=True)
             h = hashlib.sha256()
             with target.open("wb") as out:

@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
+import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +25,8 @@ from bench.children import die_with_parent
 from bench.output import UsageError, controller_from_args, scenario_from_args
 from bus.config import parse_endpoint
 from bus.jobs import REMOTE, JobError, JobSpec
-from scenarios.model import Scenario
+from bus.topics import NAME_PATTERN
+from scenarios.model import SCENARIO_DIR, Scenario
 from scenarios.schema import SchemaError
 from targets.registry import target_entry
 
@@ -43,6 +46,10 @@ class RemoteLink:
         host = f"[{host}]" if ":" in host else host
         return cls(f"{ep.proto}/{host}:{ep.port}", secure_dir)
 
+
+#: The bench's own node identities (``bench secure init``): never a remote job's owner, whose name
+#: becomes the controller node's (a job of 'plant' would clash with its own plant node).
+BENCH_NODE_IDENTITIES = frozenset({"router", "plant", "controller", "recorder"})
 
 #: [s] How long a ``remote`` job waits for the submitter's controller node to announce itself.
 REMOTE_READY_S = 300.0
@@ -79,9 +86,16 @@ def check(spec: JobSpec, scenario_file: str) -> CheckedJob:
     JobError
         What ``bench up`` would exit 2 for, with the file and key it names.
     """
+    _shipped_or_plain(spec)
     args = _namespace(spec, scenario_file)
     try:
         scenario = scenario_from_args(args)
+        law = spec.controller or scenario.controller
+        if any(c in law for c in ":/\\") or law.endswith(".py"):
+            raise JobError(
+                f"controller {law!r}: a plug-in file would run on the host; install it there (an entry "
+                "point, docs/plugins.md) and name it, or fly it yourself with --controller remote"
+            )
         # a remote controller's law is loaded (and checked) on the submitter's machine
         controller = REMOTE if spec.controller == REMOTE else controller_from_args(args, scenario)
     except (SchemaError, UsageError) as exc:
@@ -92,6 +106,27 @@ def check(spec: JobSpec, scenario_file: str) -> CheckedJob:
     if problem is not None:
         raise JobError(problem)
     return CheckedJob(spec, scenario_file, scenario, controller, entry.hardware)
+
+
+def _shipped_or_plain(spec: JobSpec) -> None:
+    """A named scenario must be a shipped one; a submitted file may build only on shipped layers
+    (its ``base`` and ``overlays`` are names, never paths on the host)."""
+    if spec.scenario_toml is None:
+        if spec.scenario.endswith(".toml") or not (SCENARIO_DIR / f"{spec.scenario}.toml").is_file():
+            raise JobError(
+                f"job: key 'scenario': {spec.scenario!r} is not a shipped scenario (`bench scenarios`)"
+            )
+        return
+    try:
+        doc = tomllib.loads(spec.scenario_toml)
+    except tomllib.TOMLDecodeError as exc:
+        raise JobError(f"{spec.scenario}: not TOML ({exc})") from None
+    names = [doc.get("base")] + list(doc.get("overlays") or [])
+    for name in (n for n in names if n is not None):
+        if not isinstance(name, str) or re.fullmatch(NAME_PATTERN, name) is None:
+            raise JobError(
+                f"{spec.scenario}: key 'base'/'overlays': {name!r} must name a shipped layer, not a path"
+            )
 
 
 def _namespace(spec: JobSpec, scenario_file: str) -> argparse.Namespace:

@@ -83,6 +83,27 @@ class Rights:
         return cls(holders, str(p))
 
 
+def add_submitters(text: str, names: list[str]) -> str:
+    """``rights.toml`` text with ``names`` added to its ``submit`` list (the rest kept as written)."""
+    if not names:
+        return text
+    data = tomllib.loads(text)
+    have = list(data.get("submit", []))
+    extra = ", ".join(f'"{n}"' for n in names if n not in have)
+    if not extra:
+        return text
+    if "submit" not in data:
+        return text.rstrip("\n") + f"\nsubmit = [{extra}]\n"
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.split("=")[0].strip() == "submit" and "]" in line:  # the one-line form written above
+            head, _, rest = line.partition("]")
+            lines[i] = f"{head}{', ' if have else ''}{extra}]{rest}"
+            return "\n".join(lines) + "\n"
+    data["submit"] = have + [n for n in names if n not in have]  # any other layout: rewritten
+    return "".join(f"{k} = [{', '.join(chr(34) + v + chr(34) for v in vs)}]\n" for k, vs in data.items())
+
+
 def rights_toml(users: list[str], operators: list[str]) -> str:
     """The default ``rights.toml`` of ``bench secure init``: users submit (simulation only),
     operators do everything."""

@@ -13,6 +13,7 @@ free, waits in ``waiting_operator`` until an identity with the ``arm`` right con
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import contextlib
 import dataclasses
 import functools
@@ -31,7 +32,15 @@ import zenoh
 
 from bench._version import __version__
 from bench.output import EXIT_BAD_RUN, EXIT_OK, UsageError
-from bench.service.jobs import CheckedJob, JobProcess, RemoteLink, check, scenario_source, up_argv
+from bench.service.jobs import (
+    BENCH_NODE_IDENTITIES,
+    CheckedJob,
+    JobProcess,
+    RemoteLink,
+    check,
+    scenario_source,
+    up_argv,
+)
 from bench.service.rights import Rights, RightsError
 from bench.service.store import JobRecord, JobStore
 from bus.config import parse_endpoint, router_config, secure_tls
@@ -47,6 +56,7 @@ from bus.jobs import (
     info_key,
     job_events_key,
     job_number,
+    only_keys,
     parse_json,
     parse_request_key,
 )
@@ -103,6 +113,9 @@ class Service:
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._queryables: list[Any] = []
+        self._listings: dict[int, list[dict[str, Any]]] = {}  # an ended job's files, hashed once
+        # requests are answered off the router's own threads: a submit's checks take a while
+        self._pool = concurrent.futures.ThreadPoolExecutor(4, thread_name_prefix="serve-request")
         self._scenarios, self._controllers = catalogue.scenarios, catalogue.controllers
 
     # ------------------------------------------------------------------ lifecycle
@@ -135,9 +148,18 @@ class Service:
         for p in running:
             p.terminate()
         self._notify()
+        t_end = time.monotonic() + CANCEL_GRACE_S
         for t in self._threads:
-            t.join(CANCEL_GRACE_S + 5.0)
-        self.store.close()
+            t.join(max(0.0, t_end - time.monotonic()))
+        with self._lock:
+            stuck = list(self._running.values())
+        for p in stuck:  # a bench up that did not stop its nodes in time
+            _kill_if_alive(p)
+        for t in self._threads:
+            t.join(10.0)
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        if not any(t.is_alive() for t in self._threads):
+            self.store.close()
 
     def _notify(self) -> None:
         with self._wake:
@@ -204,6 +226,29 @@ class Service:
         return rec is not None and rec.state == "running"
 
     def _run(self, job: int) -> None:
+        """Fly one claimed job to its end state. Whatever fails (a bug, an OS error), the job ends
+        ``failed`` and its process is stopped: it is never left ``running``."""
+        proc: JobProcess | None = None
+        try:
+            proc = self._start(job)
+            if proc is None:
+                return
+            for line in proc.lines():
+                self._relay(job, line)
+            self._conclude(job, proc, proc.wait())
+        except Exception as exc:  # noqa: BLE001 - the worker must outlive any one job
+            print(f"[serve] job {job} failed in the service: {exc!r}", file=sys.stderr, flush=True)
+            if proc is not None:
+                proc.terminate()
+                _kill_after(proc, CANCEL_GRACE_S)
+            with self._lock:
+                self._running.pop(job, None)
+                self._prompts.pop(job, None)
+            self._finish(job, "failed", reason=f"the service could not run it: {type(exc).__name__}: {exc}")
+
+    def _start(self, job: int) -> JobProcess | None:
+        """Check the job again and start its ``bench up``; None if it ended before it could fly
+        (refused, cancelled while it started, the service stopping)."""
         rec = self.store.get(job)
         assert rec is not None
         self._publish(job)
@@ -212,24 +257,33 @@ class Service:
             checked = check(rec.spec, scenario_source(rec.spec, job_dir / "scenario"))
         except JobError as exc:  # checked at submit; a changed installation can still refuse it
             self._finish(job, "failed", rc=2, reason=str(exc))
-            return
+            return None
         link = RemoteLink.from_listen(self.cfg.listen[0], self.cfg.secure_dir)
         mavlink = self.cfg.mavlink.get(rec.target) if checked.hardware else None
         argv = up_argv(
             checked, job_dir / "run", owner=rec.owner, link=link, mavlink=mavlink, armed_by=rec.armed_by
         )
-        proc = JobProcess(argv, job_dir, operator_input=mavlink is not None)
+        proc = None
+        with self._lock:  # a cancel either finds the process registered or leaves its name here
+            cancelled_by = self._cancelled_by.pop(job, None)
+            if cancelled_by is None and not self._stop.is_set():
+                proc = JobProcess(argv, job_dir, operator_input=mavlink is not None)
+                self._running[job] = proc
+        if cancelled_by is not None:
+            self._finish(
+                job, "cancelled", ended_by=cancelled_by, reason=f"cancelled by {cancelled_by} before it flew"
+            )
+            return None
+        if proc is None:
+            self._finish(job, "aborted", reason="the service stopped before it flew")
+            return None
         if checked.controller == REMOTE:
             self._publish(
                 job, note=f"waiting for your controller node (--node {rec.owner} --vehicle {rec.owner})"
             )
-        with self._lock:
-            self._running[job] = proc
-        if self._stop.is_set():
-            proc.terminate()
-        for line in proc.lines():
-            self._relay(job, line)
-        rc = proc.wait()
+        return proc
+
+    def _conclude(self, job: int, proc: JobProcess, rc: int) -> None:
         with self._lock:
             self._running.pop(job, None)
             self._prompts.pop(job, None)
@@ -266,6 +320,8 @@ class Service:
         return {**rec.to_json(), "prompt": prompt}
 
     def _finish(self, job: int, state: str, **fields: Any) -> None:
+        with self._lock:
+            self._cancelled_by.pop(job, None)
         self.store.move(job, ["running", "waiting_operator", "queued"], state, ended_s=time.time(), **fields)
         self._publish(job)
         self._notify()
@@ -309,6 +365,22 @@ class Service:
         }
 
     def _on_request(self, query: zenoh.Query) -> None:
+        try:
+            self._pool.submit(self._answer, query)
+        except RuntimeError:  # shutting down
+            with query:
+                query.reply_err(b"the service is stopping")
+
+    def _listing(self, job: int, job_dir: Path) -> list[dict[str, Any]]:
+        with self._lock:
+            cached = self._listings.get(job)
+        if cached is None:
+            cached = _listing(job_dir)
+            with self._lock:
+                self._listings[job] = cached
+        return cached
+
+    def _answer(self, query: zenoh.Query) -> None:
         with query:
             try:
                 identity, verb = parse_request_key(str(query.key_expr))
@@ -344,8 +416,12 @@ class Service:
     def _do_submit(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
         self._may(identity, "submit", "submit jobs")
         spec = JobSpec.from_json(obj.get("job"), "job")
-        if set(obj) - {"job"}:
-            raise JobError(f"submit: unknown key {sorted(set(obj) - {'job'})[0]!r} (known: job)")
+        only_keys(obj, {"job"}, "submit")
+        if spec.controller == REMOTE and identity in BENCH_NODE_IDENTITIES:
+            raise JobError(
+                f"identity {identity!r} is one of the bench's own nodes; a remote controller flies as a "
+                "person's identity (`bench secure init DIR --user NAME`)"
+            )
         if spec.target not in self.cfg.targets:
             raise JobError(
                 f"job: target {spec.target!r} is not offered here (offered: {', '.join(self.cfg.targets)})"
@@ -373,6 +449,7 @@ class Service:
         return answer
 
     def _do_jobs(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        only_keys(obj, {"limit"}, "jobs")
         limit = obj.get("limit", 200)
         if not isinstance(limit, int) or isinstance(limit, bool) or not 1 <= limit <= 10_000:
             raise JobError("jobs: key 'limit' must be an integer in 1 .. 10000")
@@ -382,17 +459,24 @@ class Service:
         return {"jobs": rows, "counts": self.store.counts()}
 
     def _do_status(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
-        return self._status(self._job(obj, "status"))
+        only_keys(obj, {"job"}, "status")
+        rec = self._job(obj, "status")
+        status = self._status(rec)
+        if rec.owner != identity and not self.cfg.rights.may(identity, "cancel_any"):
+            del status["spec"]  # another identity's scenario (perhaps a file's text) stays theirs
+        return status
 
     def _do_result(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        only_keys(obj, {"job"}, "result")
         rec = self._job(obj, "result")
         self._mine_or(identity, rec, "cancel_any", "read the result of")
         job_dir = self.cfg.store_dir / "jobs" / str(rec.id)
         result = _read_result(job_dir / "result.json") if rec.state in TERMINAL else None
-        files = _listing(job_dir) if rec.state in TERMINAL else []
+        files = self._listing(rec.id, job_dir) if rec.state in TERMINAL else []
         return {"status": self._status(rec), "result": result, "files": files}
 
     def _do_file(self, identity: str, obj: dict[str, Any]) -> bytes:
+        only_keys(obj, {"job", "path", "offset"}, "file")
         rec = self._job(obj, "file")
         self._mine_or(identity, rec, "cancel_any", "download the files of")
         if rec.state not in TERMINAL:
@@ -409,6 +493,7 @@ class Service:
             return fh.read(FILE_CHUNK_BYTES)
 
     def _do_cancel(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        only_keys(obj, {"job"}, "cancel")
         rec = self._job(obj, "cancel")
         self._mine_or(identity, rec, "cancel_any", "cancel")
         if rec.state in TERMINAL:
@@ -421,35 +506,36 @@ class Service:
             return {"job": rec.id, "state": "cancelled"}
         with self._lock:
             proc = self._running.get(rec.id)
-            if proc is not None:
-                self._cancelled_by[rec.id] = identity
-        if proc is None:  # it ended (or started and ended) in between
             now = self.store.get(rec.id)
-            return {"job": rec.id, "state": now.state if now else "?"}
-        proc.terminate()
-        killer = threading.Timer(CANCEL_GRACE_S, _kill_if_alive, args=(proc,))
-        killer.daemon = True
-        killer.start()
+            if now is None or now.state != "running" or (proc is not None and proc.proc.poll() is not None):
+                state = now.state if now else "?"
+                raise JobError(f"cancel: job {rec.id} is {state}: it ended before the cancel")
+            # registered: stopped below; still starting: _start finds the name and never flies it
+            self._cancelled_by[rec.id] = identity
+        if proc is not None:
+            proc.terminate()
+            _kill_after(proc, CANCEL_GRACE_S)
         return {"job": rec.id, "state": "cancelling"}
 
     def _do_confirm(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        only_keys(obj, {"job", "step"}, "confirm")
         rec = self._job(obj, "confirm")
         self._may(identity, "arm", f"confirm the operator steps of job {rec.id}")
         step = obj.get("step")
-        with self._lock:
+        with self._lock:  # one line per prompt: a second confirm finds nothing pending
             pending = self._prompts.get(rec.id)
             proc = self._running.get(rec.id)
-        if pending is None or proc is None:
-            raise JobError(f"confirm: job {rec.id} ({rec.state}) waits for no operator step")
-        if step is not None and step != pending["step"]:
-            raise JobError(
-                f"confirm: job {rec.id} waits for {pending['step']!r} ({pending['text']}), not {step!r}"
-            )
+            if pending is None or proc is None:
+                raise JobError(f"confirm: job {rec.id} ({rec.state}) waits for no operator step")
+            if step is not None and step != pending["step"]:
+                raise JobError(f"confirm: job {rec.id} waits for {pending['step']!r}, not {step!r}")
+            del self._prompts[rec.id]
         if not proc.send_line(pending["step"]):
             raise JobError(f"confirm: job {rec.id} no longer reads its input")
         return {"job": rec.id, "step": pending["step"], "confirmed_by": identity}
 
     def _do_arm(self, identity: str, obj: dict[str, Any]) -> dict[str, Any]:
+        only_keys(obj, {"job"}, "arm")
         rec = self._job(obj, "arm")
         self._may(identity, "arm", f"arm job {rec.id}")
         if rec.state != "waiting_operator":
@@ -460,6 +546,12 @@ class Service:
             raise JobError(f"arm: job {rec.id} is {now.state if now else '?'} now")
         self._notify()
         return {"job": rec.id, "state": "running", "armed_by": identity}
+
+
+def _kill_after(proc: JobProcess, grace_s: float) -> None:
+    killer = threading.Timer(grace_s, _kill_if_alive, args=(proc,))
+    killer.daemon = True
+    killer.start()
 
 
 def _kill_if_alive(proc: JobProcess) -> None:
@@ -541,6 +633,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     secure_dir = str(Path(args.secure).resolve()) if args.secure else None
     mavlink = dict(args.mavlink)
+    if mavlink and not args.secure:
+        raise UsageError(
+            "--mavlink (real hardware) needs --secure DIR: without it identities are claimed, not proven, "
+            "so anyone on this host could arm the hardware as 'operator'"
+        )
     for target in mavlink:
         if target not in args.targets or not target_entry(target).hardware:
             raise UsageError(f"--mavlink {target}=...: {target} is not a hardware target of --targets")

@@ -185,7 +185,7 @@ def _record(row: sqlite3.Row) -> JobRecord:
     return JobRecord(
         id=int(row["id"]),
         owner=row["owner"],
-        spec=JobSpec.from_json(json.loads(row["spec"])),
+        spec=JobSpec.stored(json.loads(row["spec"])),
         target=row["target"],
         hardware=bool(row["hardware"]),
         state=row["state"],
