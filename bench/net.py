@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -26,20 +27,32 @@ from bus.errors import BusError, ConfigError
 from nodes.transport import control, open_session, run_router
 
 
-def cmd_router(args: argparse.Namespace) -> int:
-    """Run the router until Ctrl-C / SIGTERM. A non-loopback listen needs ``--secure``."""
+def router_from_args(listen: list[str], secure: str | None) -> dict[str, Any]:
+    """The router config of ``bench router`` and ``bench serve``: a non-loopback listen only with
+    ``--secure DIR`` (its router identity, CA and ACL), through ``bus.config``'s checks.
+
+    Raises
+    ------
+    UsageError
+        The refusal or the config problem, in one line.
+    """
     try:
-        remote = [ep for ep in args.listen if not parse_endpoint(ep).is_loopback]
-        if remote and not args.secure:
+        remote = [ep for ep in listen if not parse_endpoint(ep).is_loopback]
+        if remote and not secure:
             raise UsageError(
                 f"refusing to listen on {', '.join(remote)} without --secure DIR (mutual TLS and the "
                 "bench ACL; make DIR with `bench secure init DIR`)"
             )
-        tls = secure_tls(args.secure, "router") if args.secure else None
-        acl = json.loads((Path(args.secure) / "acl.json").read_text()) if args.secure else None
-        cfg = router_config(args.listen, multi_host=bool(remote), tls=tls, acl=acl)
+        tls = secure_tls(secure, "router") if secure else None
+        acl = json.loads((Path(secure) / "acl.json").read_text()) if secure else None
+        return router_config(listen, multi_host=bool(remote), tls=tls, acl=acl)
     except (ConfigError, OSError, ValueError) as exc:
         raise UsageError(str(exc)) from None
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    """Run the router until Ctrl-C / SIGTERM. A non-loopback listen needs ``--secure``."""
+    cfg = router_from_args(args.listen, args.secure)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -118,16 +118,19 @@ def add_node_parser(sub: Any) -> argparse.ArgumentParser:
 OPERATOR_VERBS = ("arm", "start", "stop", "kill")
 
 
-def add_net_parsers(sub: Any) -> None:
-    """Register the multi-host commands: ``router``, ``secure init``, ``link``, ``arm|start|stop|kill``."""
-    p = sub.add_parser("router", help="run the Zenoh router of a multi-host bench (hosted in Python)")
+def add_listen_flags(p: argparse.ArgumentParser, secure_help: str) -> None:
+    """``--listen ENDPOINT`` (repeatable) and ``--secure DIR`` of a process hosting the router."""
     p.add_argument(
         "--listen", action="append", required=True, metavar="ENDPOINT",
         help="tcp/127.0.0.1:7447 on one host; tls/0.0.0.0:7447 with --secure across hosts (repeatable)",
     )  # fmt: skip
-    p.add_argument(
-        "--secure", metavar="DIR", help="the router's identity, CA and ACL from `bench secure init DIR`"
-    )
+    p.add_argument("--secure", metavar="DIR", help=secure_help)
+
+
+def add_net_parsers(sub: Any) -> None:
+    """Register the multi-host commands: ``router``, ``secure init``, ``link``, ``arm|start|stop|kill``."""
+    p = sub.add_parser("router", help="run the Zenoh router of a multi-host bench (hosted in Python)")
+    add_listen_flags(p, "the router's identity, CA and ACL from `bench secure init DIR`")
 
     p = sub.add_parser("secure", help="the secure profile: certificates, users and ACL")
     ssub = p.add_subparsers(dest="secure_command", required=True)

@@ -168,6 +168,8 @@ class JobSpec:
         An installed law's name, :data:`REMOTE`, or None for the scenario's own.
     realtime : bool
         Pace by the wall clock (hardware always is).
+    record : bool
+        Run the recorder (Parquet tables, .rrd); False: the result JSON and node logs only.
     """
 
     scenario: str
@@ -178,6 +180,7 @@ class JobSpec:
     target: str = "sim"
     controller: str | None = None
     realtime: bool = False
+    record: bool = True
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -224,9 +227,10 @@ class JobSpec:
                 f"{what}: key 'controller': {controller!r} is not an installed law's name or {REMOTE!r} "
                 "(a plug-in file runs on the host only once installed there)"
             )
-        realtime = obj.get("realtime", False)
-        if not isinstance(realtime, bool):
-            raise JobError(f"{what}: key 'realtime' must be true or false, got {realtime!r}")
+        realtime, record = obj.get("realtime", False), obj.get("record", True)
+        for key, flag in (("realtime", realtime), ("record", record)):
+            if not isinstance(flag, bool):
+                raise JobError(f"{what}: key {key!r} must be true or false, got {flag!r}")
         return cls(
             scenario=scenario,
             scenario_toml=toml,
@@ -236,4 +240,5 @@ class JobSpec:
             target=target,
             controller=controller,
             realtime=realtime,
+            record=record,
         )

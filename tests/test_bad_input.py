@@ -16,21 +16,13 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from bench.cli import main
 from nodes.plant import PlantNodeConfig
 from scenarios.model import SCENARIO_DIR, Scenario
 from scenarios.schema import describe
+from tests.cli import bench_rc
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "duration_s=0.02", "--no-record"]
-
-
-def _rc(argv: list[str]) -> int:
-    """``bench`` in-process; an argparse error (SystemExit) counts as its exit code."""
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
 
 
 def test_a_binary_file_or_a_directory_as_scenario_exits_2_naming_it(
@@ -38,9 +30,9 @@ def test_a_binary_file_or_a_directory_as_scenario_exits_2_naming_it(
 ) -> None:
     binary = tmp_path / "blob.toml"
     binary.write_bytes(bytes(range(256)))
-    assert _rc(["run", str(binary), "--no-record"]) == 2
+    assert bench_rc(["run", str(binary), "--no-record"]) == 2
     assert str(binary) in capsys.readouterr().err
-    assert _rc(["run", str(tmp_path), "--no-record"]) == 2
+    assert bench_rc(["run", str(tmp_path), "--no-record"]) == 2
     err = capsys.readouterr().err
     assert str(tmp_path) in err and "not a file" in err
 
@@ -60,25 +52,25 @@ def test_a_binary_file_or_a_directory_as_scenario_exits_2_naming_it(
 def test_a_bad_override_exits_2_naming_the_key(
     override: str, key: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _rc(["run", "one_of_everything", "--set", override, *SHORT]) == 2
+    assert bench_rc(["run", "one_of_everything", "--set", override, *SHORT]) == 2
     assert f"key '{key}'" in capsys.readouterr().err
 
 
 def test_a_bare_word_override_is_still_a_string(capsys: pytest.CaptureFixture[str]) -> None:
-    assert _rc(["run", "hover_smoke", "--set", "description=a bare word, with a comma", *SHORT]) == 0
+    assert bench_rc(["run", "hover_smoke", "--set", "description=a bare word, with a comma", *SHORT]) == 0
 
 
 def test_an_unknown_controller_names_the_flag_or_the_file_and_key(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _rc(["run", "hover_smoke", "--controller", "nosuch", *SHORT]) == 2
+    assert bench_rc(["run", "hover_smoke", "--controller", "nosuch", *SHORT]) == 2
     assert "--controller: unknown controller 'nosuch'" in capsys.readouterr().err
     doc = tmp_path / "mine.toml"
     doc.write_text('name = "mine"\ndescription = "d"\nduration_s = 1\ncontroller = "nosuch"\n')
-    assert _rc(["run", str(doc), *SHORT]) == 2
+    assert bench_rc(["run", str(doc), *SHORT]) == 2
     assert f"{doc}: key 'controller': unknown controller 'nosuch'" in capsys.readouterr().err
     doc.write_text('name = "mine"\ndescription = "d"\nduration_s = 1\ncontrollers = ["pid", "nosuch"]\n')
-    assert _rc(["compare", str(doc), "--out", str(tmp_path / "c")]) == 2
+    assert bench_rc(["compare", str(doc), "--out", str(tmp_path / "c")]) == 2
     assert f"{doc}: key 'controllers'" in capsys.readouterr().err
 
 
@@ -86,9 +78,9 @@ def test_an_unknown_controller_names_the_flag_or_the_file_and_key(
 def test_a_timeout_that_would_disable_the_watchdog_is_refused(
     value: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _rc(["up", "hover_smoke", "--watchdog-s", value]) == 2
+    assert bench_rc(["up", "hover_smoke", "--watchdog-s", value]) == 2
     assert "--watchdog-s" in capsys.readouterr().err
-    assert _rc(["node", "plant", "--scenario", "hover_smoke", "--watchdog-s", value]) == 2
+    assert bench_rc(["node", "plant", "--scenario", "hover_smoke", "--watchdog-s", value]) == 2
     assert "--watchdog-s" in capsys.readouterr().err
     with pytest.raises(ValueError, match="watchdog_s"):
         PlantNodeConfig(watchdog_s=float(value) if value != "soon" else math.nan)
@@ -96,7 +88,7 @@ def test_a_timeout_that_would_disable_the_watchdog_is_refused(
 
 @pytest.mark.parametrize("argv", [["up", "hover_smoke"], ["node", "controller", "--scenario", "hover_smoke"]])
 def test_a_bad_vehicle_name_is_a_usage_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    assert _rc([*argv, "--vehicle", "Bad/*"]) == 2
+    assert bench_rc([*argv, "--vehicle", "Bad/*"]) == 2
     assert "invalid vehicle name 'Bad/*'" in capsys.readouterr().err
 
 
@@ -150,7 +142,7 @@ set_keys = st.one_of(
 
 
 def _run_cleanly(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    rc = _rc(argv)  # any exception other than SystemExit fails the property: a traceback
+    rc = bench_rc(argv)  # any exception other than SystemExit fails the property: a traceback
     err = capsys.readouterr().err
     event(f"exit {rc}")
     assert rc in (0, 1, 2), (argv, rc, err)

@@ -13,23 +13,16 @@ from pathlib import Path
 
 import pytest
 
-from bench.cli import main
+from tests.cli import bench_rc
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.sockets
 
 
-def _rc(argv: list[str]) -> int:
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-
-
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("secure") / "certs"
-    assert _rc(["secure", "init", str(d), "--san", "IP:10.9.8.7"]) == 0
+    assert bench_rc(["secure", "init", str(d), "--san", "IP:10.9.8.7"]) == 0
     return d
 
 
@@ -50,22 +43,22 @@ def test_secure_init_writes_a_ca_identities_users_and_the_acl_with_private_modes
     assert acl["default_permission"] == "deny" and any(s["id"] == "id_recorder" for s in acl["subjects"])
     # a second init keeps the CA (certificates already handed out stay valid)
     before = (secure / "ca.crt").read_bytes()
-    assert _rc(["secure", "init", str(secure)]) == 0 and (secure / "ca.crt").read_bytes() == before
+    assert bench_rc(["secure", "init", str(secure)]) == 0 and (secure / "ca.crt").read_bytes() == before
 
 
 def test_the_router_refuses_a_non_loopback_listen_without_the_secure_profile(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    assert _rc(["router", "--listen", "tcp/0.0.0.0:7447"]) == 2
+    assert bench_rc(["router", "--listen", "tcp/0.0.0.0:7447"]) == 2
     assert "without --secure" in capsys.readouterr().err
 
 
 def test_operator_verbs_refuse_clear_text_off_host_and_say_when_the_router_is_absent(
     secure: Path, free_port: Callable[[], int], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert _rc(["arm", "--connect", "tcp/10.1.2.3:7447"]) == 2
+    assert bench_rc(["arm", "--connect", "tcp/10.1.2.3:7447"]) == 2
     assert "--secure" in capsys.readouterr().err
-    assert _rc(["kill", "--connect", f"tls/127.0.0.1:{free_port()}", "--secure", str(secure)]) == 1
+    assert bench_rc(["kill", "--connect", f"tls/127.0.0.1:{free_port()}", "--secure", str(secure)]) == 1
     err = capsys.readouterr().err
     assert "cannot reach the router" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
@@ -136,6 +129,6 @@ def test_a_remote_plant_with_a_local_emulator_is_refused_with_the_reason(
 ) -> None:
     argv = ["up", "seed_5_1_3_1_rig_load", "--target", "rig", "--emulate", "--connect", "tcp/127.0.0.1:7447",
             "--remote", "plant"]  # fmt: skip
-    assert _rc(argv) == 2
+    assert bench_rc(argv) == 2
     err = capsys.readouterr().err
     assert "the emulator runs next to the plant" in err and "Traceback" not in err

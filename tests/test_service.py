@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from bench.cli import main
+from bench.service.client import ServiceClient
+from tests.cli import bench_rc
 from tests.inprocess import assert_metrics_equal_in_process
 from tests.ports import free_port
 
@@ -24,17 +25,10 @@ ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 pytestmark = pytest.mark.sockets
 
 
-def _rc(argv: list[str]) -> int:
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-
-
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("svc") / "certs"
-    assert _rc(["secure", "init", str(d), "--user", "alice", "--user", "bob"]) == 0
+    assert bench_rc(["secure", "init", str(d), "--user", "alice", "--user", "bob"]) == 0
     rights = (d / "rights.toml").read_text()
     assert 'submit = ["alice", "bob", "operator"]' in rights and 'arm = ["operator"]' in rights
     # the lab of these tests: alice may also queue rig jobs; bob only simulation
@@ -51,6 +45,7 @@ class Serve:
         self.port = port or free_port()
         self.endpoint = f"tls/127.0.0.1:{self.port}"
         self.store, self.secure = store, secure
+        self._clients: dict[str, ServiceClient] = {}
         store.mkdir(parents=True, exist_ok=True)
         self.log = store.parent / f"serve-{self.port}-{time.monotonic_ns()}.log"
         argv = [sys.executable, "-m", "bench.cli", "serve", "--listen", self.endpoint]
@@ -74,9 +69,14 @@ class Serve:
         argv = [sys.executable, "-m", "bench.cli", *self.client(identity, *args)]
         return subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout)
 
+    def as_(self, identity: str) -> ServiceClient:
+        """An in-process client (no interpreter start per request: polls stay cheap)."""
+        if identity not in self._clients:
+            self._clients[identity] = ServiceClient(self.endpoint, identity, str(self.secure))
+        return self._clients[identity]
+
     def status(self, job: int) -> dict:
-        r = self.bench("operator", "result", str(job), "--json")
-        return json.loads(r.stdout)["status"]
+        return self.as_("operator").ask("status", {"job": job})
 
     def wait_state(self, job: int, states: set[str], timeout_s: float = 180) -> dict:
         t_end = time.monotonic() + timeout_s
@@ -87,6 +87,9 @@ class Serve:
             time.sleep(0.5)
 
     def stop(self) -> None:
+        for c in self._clients.values():
+            c.close()
+        self._clients.clear()
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -114,17 +117,18 @@ def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> No
     svc = serve("--workers", "2")
     jobs = [(who, seed) for seed in range(10) for who in ("alice", "bob")]
 
-    def submit(job: tuple[str, int]) -> subprocess.CompletedProcess[str]:
+    def submit(job: tuple[str, int]) -> int:
         who, seed = job
-        return svc.bench(
-            who, "submit", "hover_smoke", "--set", "duration_s=0.5", "--seed", str(seed), "--wait", "--json"
-        )
+        # the recorder's output is the rig test's; these twenty are about the results
+        spec = {"scenario": "hover_smoke", "overrides": ["duration_s=0.5"], "seed": seed, "record": False}
+        return int(svc.as_(who).ask("submit", {"job": spec})["job"])
 
-    with concurrent.futures.ThreadPoolExecutor(len(jobs)) as pool:
-        results = list(pool.map(submit, jobs))
-    for (who, seed), r in zip(jobs, results, strict=True):
-        assert r.returncode == 0, (who, seed, r.stderr[-2000:])
-        obj = json.loads(r.stdout)
+    with concurrent.futures.ThreadPoolExecutor(len(jobs)) as pool:  # all twenty at once
+        numbers = list(pool.map(submit, jobs))
+    assert len(set(numbers)) == 20
+    for (who, seed), job in zip(jobs, numbers, strict=True):
+        assert svc.wait_state(job, {"completed", "failed"}, 600)["state"] == "completed", job
+        obj = svc.as_(who).ask("result", {"job": job})["result"]
         assert obj["exit_reason"] == "completed" and obj["seed"] == seed
         assert_metrics_equal_in_process(obj, "hover_smoke", ["duration_s=0.5", f"seed={seed}"])
     listing = json.loads(svc.bench("alice", "jobs", "--json").stdout)

@@ -22,7 +22,18 @@ json_values = st.recursive(
     max_leaves=12,
 )
 keys = st.sampled_from(
-    ["scenario", "scenario_toml", "overrides", "overlays", "seed", "target", "controller", "realtime", "x"]
+    [
+        "scenario",
+        "scenario_toml",
+        "overrides",
+        "overlays",
+        "seed",
+        "target",
+        "controller",
+        "realtime",
+        "record",
+        "x",
+    ]
 )
 
 

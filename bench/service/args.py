@@ -8,6 +8,7 @@ import os
 import re
 from typing import Any
 
+from bench.up_args import add_listen_flags
 from bus.targets import TARGET_NAMES
 from bus.topics import NAME_PATTERN, name_arg
 from specs.argtypes import positive_seconds
@@ -57,15 +58,7 @@ def _workers(text: str) -> int:
 def add_service_parsers(sub: Any, set_flag: Any) -> None:
     """Register ``serve``, ``submit``, ``jobs``, ``result`` and ``cancel``."""
     p = sub.add_parser("serve", help="run the bench host's job service (docs/service.md)")
-    p.add_argument(
-        "--listen", action="append", required=True, metavar="ENDPOINT",
-        help="tcp/127.0.0.1:7447 on one host; tls/0.0.0.0:7447 with --secure for the lab (repeatable)",
-    )  # fmt: skip
-    p.add_argument(
-        "--secure",
-        metavar="DIR",
-        help="the router identity, CA, ACL and rights.toml of `bench secure init DIR`",
-    )
+    add_listen_flags(p, "the router identity, CA, ACL and rights.toml of `bench secure init DIR`")
     p.add_argument(
         "--rights",
         metavar="FILE",
@@ -100,6 +93,7 @@ def add_service_parsers(sub: Any, set_flag: Any) -> None:
     p.add_argument("--target", default="sim", choices=TARGET_NAMES, help="sim, rig or flight (default: sim)")
     p.add_argument("--seed", type=int, help="override the scenario's random seed")
     p.add_argument("--realtime", action="store_true", help="sim: pace by the wall clock (hardware always is)")
+    p.add_argument("--no-record", action="store_true", help="no recorder: the result JSON and node logs only")
     set_flag(p)
     p.add_argument(
         "--wait", action="store_true", help="follow the job (events on stderr) and print its result"

@@ -158,6 +158,7 @@ def cmd_submit(args: argparse.Namespace) -> int:
                 "target": args.target,
                 **({"controller": args.controller} if args.controller else {}),
                 "realtime": bool(args.realtime),
+                "record": not args.no_record,
             }
         )
     except JobError as exc:

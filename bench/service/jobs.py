@@ -168,6 +168,8 @@ def up_argv(
     argv += [a for ov in s.overrides for a in ("--set", ov)]
     if s.seed is not None:
         argv += ["--seed", str(s.seed)]
+    if not s.record:
+        argv += ["--no-recorder"]
     if job.hardware and mavlink is not None:
         if armed_by is None:
             raise JobError("a real hardware job needs the operator's confirmation")

@@ -31,6 +31,7 @@ from typing import Any
 import zenoh
 
 from bench._version import __version__
+from bench.net import router_from_args
 from bench.output import EXIT_BAD_RUN, EXIT_OK, UsageError
 from bench.service.jobs import (
     BENCH_NODE_IDENTITIES,
@@ -43,8 +44,6 @@ from bench.service.jobs import (
 )
 from bench.service.rights import Rights, RightsError
 from bench.service.store import JobRecord, JobStore
-from bus.config import parse_endpoint, router_config, secure_tls
-from bus.errors import ConfigError
 from bus.jobs import (
     FILE_CHUNK_BYTES,
     OPERATOR_PROMPT,
@@ -613,19 +612,11 @@ def _installed_laws() -> list[str]:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Run the service until Ctrl-C / SIGTERM (its running jobs are stopped and marked aborted)."""
+    cfg = router_from_args(args.listen, args.secure)
     try:
-        remote = [ep for ep in args.listen if not parse_endpoint(ep).is_loopback]
-        if remote and not args.secure:
-            raise UsageError(
-                f"refusing to listen on {', '.join(remote)} without --secure DIR (mutual TLS, the bench ACL "
-                "and rights.toml; make DIR with `bench secure init DIR --user NAME`)"
-            )
-        tls = secure_tls(args.secure, "router") if args.secure else None
-        acl = json.loads((Path(args.secure) / "acl.json").read_text()) if args.secure else None
-        cfg = router_config(args.listen, multi_host=bool(remote), tls=tls, acl=acl)
         rights_file = args.rights or (str(Path(args.secure) / "rights.toml") if args.secure else None)
         rights = Rights.load(rights_file) if rights_file else Rights.loopback_default()
-    except (ConfigError, RightsError, OSError, ValueError) as exc:
+    except RightsError as exc:
         raise UsageError(str(exc)) from None
     store = Path(args.store).resolve()  # jobs run in their own directories
     stop = threading.Event()
