@@ -50,7 +50,11 @@ def iadu(u: ArrayLike) -> F | float:
     r"""Integral of the absolute derivative of an input, :math:`\int |\dot u|\,d\tau` (seed §4.2).
 
     For a sampled (zero-order-held) signal this is its total variation
-    :math:`\sum_k |u_{k+1}-u_k|`, independent of the sample period.
+    :math:`\sum_k |u_{k+1}-u_k|`. That does not depend on the sample period for a smooth
+    signal, but grows in proportion to the rate once sensor noise reaches ``u`` (every tick adds
+    its own jump): at the bench's 500 Hz with the seed's noise it is not comparable in absolute
+    terms with the seed's values, whose log rate and filtering the seed does not state
+    (docs/results.md "Metric definitions").
 
     >>> iadu([0.0, 1.0, 0.0, 2.0])
     4.0
