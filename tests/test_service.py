@@ -249,9 +249,10 @@ def test_unauthenticated_unauthorised_and_impersonating_requests_are_refused_cle
 ) -> None:
     svc = serve()
     # no certificate: the TLS router never lets the session in
-    argv = [sys.executable, "-m", "bench.cli", "jobs", "--to", svc.endpoint, "--as", "alice"]
+    argv = [sys.executable, "-m", "bench.cli", "submit", "hover_smoke", "--to", svc.endpoint, "--as", "alice"]
     r = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0 and "Traceback" not in r.stderr and "bench jobs: error:" in r.stderr, r.stderr
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "bench submit: error: cannot reach the service's router" in r.stderr and "--secure DIR" in r.stderr
     # a valid identity without the submit right (the recorder's)
     r = svc.bench("recorder", "submit", "hover_smoke")
     assert r.returncode == 2 and "identity 'recorder' may not submit jobs" in r.stderr, r.stderr

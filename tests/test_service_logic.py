@@ -144,3 +144,14 @@ def test_real_hardware_is_served_only_with_proven_identities(capsys: pytest.Capt
     argv = ["serve", "--listen", "tcp/127.0.0.1:7459", "--targets", "rig", "--mavlink", "rig=/dev/ttyACM0"]
     assert main(argv) == 2
     assert "--mavlink (real hardware) needs --secure DIR" in capsys.readouterr().err
+
+
+def test_a_hardware_job_whose_owner_flies_a_remote_job_does_not_block_the_targets_queue(svc: Service) -> None:
+    remote = JobSpec("seed_5_1_3_1_rig_load", target="rig", controller="remote")
+    plain = JobSpec("seed_5_1_3_1_rig_load", target="rig")
+    first = svc.store.submit("alice", remote, hardware=True)
+    second = svc.store.submit("bob", plain, hardware=True)
+    svc._remote_owners.add("alice")  # alice's other remote job flies elsewhere
+    queued = [r for r in svc.store.queued(hardware=True) if r.target == "rig"]
+    taken = next(r for r in queued if svc._claim(r, "waiting_operator", reason="x"))
+    assert taken.id == second and svc.store.get(first).state == "queued"  # type: ignore[union-attr]

@@ -86,7 +86,8 @@ def test_store_moves_are_compare_and_set_and_a_restart_aborts_the_running_job(tm
     store = JobStore(db)
     spec = JobSpec("hover_smoke")
     a, b, c = (store.submit("alice", spec, hardware=h) for h in (False, True, False))
-    assert store.oldest("queued", hardware=True) == b
+    assert [r.id for r in store.queued(hardware=True)] == [b]
+    assert [r.id for r in store.queued(hardware=False)] == [a, c]
     # two threads race to start the same job: exactly one wins
     wins: list[bool] = []
     ts = [

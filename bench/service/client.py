@@ -21,7 +21,7 @@ from typing import Any
 import zenoh
 
 from bench.output import EXIT_BAD_INPUT, EXIT_BAD_RUN, EXIT_OK
-from bus.config import connect_config
+from bus.config import connect_config, parse_endpoint
 from bus.errors import ConfigError, NobodyListening, RequestTimeout
 from bus.jobs import FILE_CHUNK_BYTES, TERMINAL, JobError, JobSpec, info_key, job_events_key, request_key
 from nodes.transport import open_session, request, undeclare
@@ -49,7 +49,12 @@ class ServiceClient:
         try:
             self.session = open_session(cfg)
         except zenoh.ZError as exc:
-            raise Unreachable(f"cannot reach the service's router at {endpoint}: {exc}") from None
+            hint = (
+                "it speaks mutual TLS: give --secure DIR holding your certificate"
+                if parse_endpoint(endpoint).proto == "tls" and not secure
+                else "is `bench serve` running there, and is your certificate from its CA?"
+            )
+            raise Unreachable(f"cannot reach the service's router at {endpoint} ({hint}): {exc}") from None
 
     def close(self) -> None:
         self.session.close()

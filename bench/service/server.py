@@ -201,12 +201,13 @@ class Service:
 
     def _hardware_worker(self, target: str) -> None:
         while not self._stop.is_set():
-            job = self.store.oldest("queued", target=target, hardware=True)
-            rec = self.store.get(job) if job is not None else None
-            reason = f"waiting for the operator: `bench arm {job} --to ...` (an identity with the arm right)"
-            if rec is None or not self._claim(rec, "waiting_operator", reason=reason):
+            queued = [r for r in self.store.queued(hardware=True) if r.target == target]
+            # the oldest this target can take now (a remote job waits while its owner flies another)
+            rec = next((r for r in queued if self._claim(r, "waiting_operator", reason=_waiting(r.id))), None)
+            if rec is None:
                 self._idle()
                 continue
+            reason = _waiting(rec.id)
             try:
                 self._publish(rec.id, note=reason)
                 if self._armed(rec.id):
@@ -545,6 +546,10 @@ class Service:
             raise JobError(f"arm: job {rec.id} is {now.state if now else '?'} now")
         self._notify()
         return {"job": rec.id, "state": "running", "armed_by": identity}
+
+
+def _waiting(job: int) -> str:
+    return f"waiting for the operator: `bench arm {job} --to ...` (an identity with the arm right)"
 
 
 def _kill_after(proc: JobProcess, grace_s: float) -> None:

@@ -153,16 +153,6 @@ class JobStore:
             ).fetchall()
         return [_record(r) for r in rows]
 
-    def oldest(self, state: str, *, target: str | None = None, hardware: bool | None = None) -> int | None:
-        sql: str = "SELECT id FROM jobs WHERE state=?"
-        args: list[Any] = [state]
-        if target is not None:
-            sql, args = sql + " AND target=?", [*args, target]
-        if hardware is not None:
-            sql, args = sql + " AND hardware=?", [*args, int(hardware)]
-        row = self._one(sql + " ORDER BY id LIMIT 1", args)
-        return None if row is None else int(row[0])
-
     def move(self, job: int, from_states: Iterable[str], to_state: str, **fields: Any) -> bool:
         """Compare-and-set: move ``job`` to ``to_state`` only if it is in one of ``from_states``."""
         froms = list(from_states)
