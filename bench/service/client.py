@@ -67,12 +67,13 @@ class ServiceClient:
 
     def ask(self, verb: str, obj: dict[str, Any] | None = None, *, raw: bool = False) -> Any:
         key = request_key(self.identity, verb) if verb != "info" else info_key()
+        payload = json.dumps(obj or {}).encode()
         try:
             try:
-                replies = request(self.session, key, json.dumps(obj or {}).encode(), ANSWER_S)
+                replies = request(self.session, key, payload, ANSWER_S)
             except NobodyListening:  # a service that just started declares its queryables a moment later
                 time.sleep(1.0)
-                replies = request(self.session, key, json.dumps(obj or {}).encode(), ANSWER_S)
+                replies = request(self.session, key, payload, ANSWER_S)
         except NobodyListening:
             raise Unreachable(
                 f"no bench service answered at {self.endpoint} as {self.identity!r}: not running there, "

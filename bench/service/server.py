@@ -302,16 +302,14 @@ class Service:
             self._finish(job, "failed", rc=rc, exit_reason=exit_reason, reason=tail)
 
     def _relay(self, job: int, line: str) -> None:
-        """A log line of the job; an operator step it asks for is kept until ``bench confirm``."""
+        """A log line of the job; an operator step it asks for is kept until ``bench confirm``
+        takes it (the job's stdin is the service's alone, so nothing else answers a prompt)."""
         if line.startswith(OPERATOR_PROMPT):
             step, _, text = line[len(OPERATOR_PROMPT) :].partition(": ")
             with self._lock:
                 self._prompts[job] = {"step": step, "text": text}
             self._publish(job, line=line, prompt={"step": step, "text": text})
             return
-        if line.startswith(">>> ") and (" confirmed" in line or "NOT confirmed" in line):
-            with self._lock:
-                self._prompts.pop(job, None)
         self._publish(job, line=line)
 
     def _status(self, rec: JobRecord) -> dict[str, Any]:
