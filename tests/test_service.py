@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.service.client import ServiceClient
+from bench.service.client import Refused, ServiceClient
 from tests.cli import bench_rc
 from tests.inprocess import assert_metrics_equal_in_process
 from tests.ports import free_port
@@ -183,14 +183,15 @@ def _wait_armed(svc: Serve, job: int) -> None:
 
 def test_cancel_stops_a_running_rig_job_and_disarms_its_target(serve) -> None:  # type: ignore[no-untyped-def]
     svc = serve("--targets", "rig")
-    job = json.loads(
-        svc.bench("alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", "--json").stdout
-    )["job"]
+    # PID, the lightest law: on two loaded cores a starved real-time controller can end the run in
+    # the rig's own watchdog before the cancel lands (seen once in a fresh-clone CI run, #13)
+    rig = ("seed_5_1_3_1_rig_load", "--target", "rig", "--controller", "pid", "--json")
+    job = json.loads(svc.bench("alice", "submit", *rig).stdout)["job"]
     svc.wait_state(job, {"waiting_operator"}, 30)
     assert svc.bench("operator", "arm", str(job)).returncode == 0
     _wait_armed(svc, job)
-    r = svc.bench("bob", "cancel", str(job))
-    assert r.returncode == 2 and f"may not cancel job {job} of 'alice'" in r.stderr, r.stderr
+    with pytest.raises(Refused, match=f"may not cancel job {job} of 'alice'"):  # in-process: no delay
+        svc.as_("bob").ask("cancel", {"job": job})
     r = svc.bench("alice", "cancel", str(job))
     assert r.returncode == 0 and "cancelled" in r.stdout, r.stderr
     st = svc.status(job)
@@ -332,8 +333,6 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
             time.sleep(0.2)
         assert st["prompt"]["step"] == "load_attached" and "140 g" in st["prompt"]["text"]
         # in-process clients: the run goes on while we ask, so no interpreter start-up per request
-        from bench.service.client import Refused, ServiceClient
-
         with ServiceClient(svc.endpoint, "alice", str(svc.secure)) as alice:
             with pytest.raises(Refused, match="may not confirm the operator steps"):
                 alice.ask("confirm", {"job": job})
