@@ -455,9 +455,16 @@ def cmd_up(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("bench up: interrupted; stopping the nodes", file=sys.stderr)
         interrupted = True
-        # every node at once: the plant's SIGTERM handler disarms / takes the vehicle back, the
-        # recorder's closes its recording (and its viewer) before it exits
-        for p in procs.values():
+        # the plant's SIGTERM handler disarms / takes the vehicle back; the recorder's closes its
+        # recording (and its viewer) before it exits. Hardware: the plant first, alone, so it
+        # disarms on its own terms rather than tripping its watchdog on a controller gone first.
+        plant = procs.get("plant")
+        if hardware and plant is not None and plant.alive():
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(plant.proc.pid, signal.SIGTERM)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                plant.proc.wait(_STOP_GRACE_S[("plant", True)])
+        for p in procs.values():  # the simulation's nodes: every one at once
             if p.alive():
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(p.proc.pid, signal.SIGTERM)
