@@ -23,6 +23,7 @@ from bench.up_args import (
     add_set_flag,
     add_up_parser,
 )
+from bus.targets import TARGET_NAMES
 from scenarios.model import Scenario, keys_markdown, list_scenarios, load_scenario, scenario_digest
 from scenarios.schema import SchemaError, describe
 from sides.variation import VARY
@@ -138,11 +139,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "tune",
-        help="re-tune the laws the seed gives no gains for on the tuning scenario (writes runs/tune/; "
-        "--write applies it)",
+        help="re-tune the laws the seed gives no gains for, on each target's tuning scenario (writes "
+        "runs/tune/; --write applies it)",
     )
     p.add_argument(
         "--only", action="append", help="tune only this controller (repeatable; a plug-in: law.py:Class)"
+    )
+    p.add_argument(
+        "--target",
+        action="append",
+        choices=TARGET_NAMES,
+        help="tune only for this target (repeatable; default all: sim on tuning_step, rig on tuning_rig, "
+        "flight on tuning_flight; a plug-in: the one target its gains file is for, default sim)",
     )
     p.add_argument("--budget", type=int, default=48, help="simulations per controller")
     p.add_argument("--seed", type=int, default=20240611, help="search seed")

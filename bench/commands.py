@@ -231,6 +231,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     argv = ["--budget", str(args.budget), "--seed", str(args.seed)]
     for name in args.only or []:
         argv += ["--only", name]
+    for target in args.target or []:
+        argv += ["--target", target]
     if args.out:
         argv += ["--out", args.out]
     if args.write:

@@ -64,7 +64,7 @@ def controller_name(
     from controller.registry import GainsError, UnknownControllerError, flyable
 
     try:
-        entry = flyable(name, Capability(scenario.capability), scenario.gains)
+        entry = flyable(name, Capability(scenario.capability), scenario.gains, scenario.target)
     except (UnknownControllerError, PluginError) as exc:
         raise UsageError(f"{where}: {exc}") from None
     except UnsupportedCapabilityError as exc:

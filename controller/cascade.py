@@ -78,7 +78,7 @@ class LawInfo:
 
 
 #: The gains origin of every law whose defaults come from the one tuning procedure.
-TUNED_ORIGIN = "tuned (tuned_gains.toml)"
+TUNED_ORIGIN = "tuned per target (tuned_gains.toml)"
 
 
 @dataclass(frozen=True, slots=True)

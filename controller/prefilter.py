@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -68,6 +67,10 @@ class PositionPrefilter:
             f[1, 2] = dt_s
             f[0, 2] = 0.5 * dt_s * dt_s
         self.F = f
+        # filterpy pulls in scipy.stats; only a Kalman pre-filter needs it
+        # lazy: ~0.45 s of start-up in every node process that flies without one
+        from filterpy.common import Q_discrete_white_noise
+
         self.Q = np.stack(
             [Q_discrete_white_noise(d, dt=dt_s, var=s**2) for s in self.noise.process_std]
         )  # (3,d,d)

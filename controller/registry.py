@@ -9,7 +9,10 @@ Three sources, one :class:`Entry` each, resolved by :func:`resolve` from what ``
   also known there by its label (the class's ``name``), so the rest of a run names it that way.
 
 :func:`make_controller` builds any of them; built-in laws without seed gains get the gains of the
-ONE tuning procedure (controller/tuning.py) stored in ``controller/tuned_gains.toml``; plug-ins
+ONE tuning procedure (controller/tuning.py) stored in ``controller/tuned_gains.toml``, tuned on
+each target's own plant and tuning scenario (section ``[<target>.<law>]``: the knobs depend on the
+plant the law flies, not only on its command, so the sim's attitude-loop-alone runs keep the free
+vehicle's knobs and the rig has its own); plug-ins
 (controller/plugins.py) fly behind the bench's output guard.
 """
 
@@ -91,6 +94,10 @@ CONTROLLERS: dict[str, Entry] = {c.name: _builtin(c) for c in LAWS}
 #: Built-in laws whose default gains come from the one tuning procedure (they declare a ``tuning_space``).
 TUNABLE: tuple[str, ...] = tuple(c.name for c in LAWS if c.tuning_space is not None and not c.tuned_as)
 
+#: The target whose tuned knobs a law flies when none is named (the simulated free vehicle).
+DEFAULT_TUNED_FOR = "sim"
+
+
 #: Plug-ins loaded in this process, by label (a file's law is found again by its label).
 _LOADED: dict[str, Entry] = {}
 
@@ -149,7 +156,9 @@ def _register(d: Declaration) -> Entry:
     return _LOADED[d.name]
 
 
-def flyable(spec: str, capability: Capability, gains: Mapping[str, Any]) -> Entry:
+def flyable(
+    spec: str, capability: Capability, gains: Mapping[str, Any], tuned_for: str = DEFAULT_TUNED_FOR
+) -> Entry:
     """The law ``spec`` names, checked to produce what ``capability`` needs and to take ``gains``.
 
     Raises
@@ -164,7 +173,7 @@ def flyable(spec: str, capability: Capability, gains: Mapping[str, Any]) -> Entr
     entry = resolve(spec)
     check_build(entry.name, entry.supports, capability, 1)
     if gains:
-        gains_record(entry.name, gains)
+        gains_record(entry.name, gains, tuned_for)
     return entry
 
 
@@ -226,12 +235,13 @@ def gains_from_knobs(name: str, knobs: Mapping[str, float]) -> Any:
     return entry.cls.gains_from_knobs(knobs)
 
 
-def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
-    """Knobs per law from ``tuned_gains.toml`` ({} if the file is absent)."""
+def load_tuned(tuned_for: str = DEFAULT_TUNED_FOR, path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
+    """Knobs per law tuned on target ``tuned_for`` (section ``[<target>.<law>]`` of
+    ``tuned_gains.toml``; {} if the file or the section is absent)."""
     if not path.exists():
         return {}
     with path.open("rb") as fh:
-        data = tomllib.load(fh)
+        data = tomllib.load(fh).get(tuned_for, {})
     return {
         k: {kk: float(vv) for kk, vv in v.items() if kk in space_of(k)}
         for k, v in data.items()
@@ -239,28 +249,29 @@ def load_tuned(path: Path = TUNED_PATH) -> dict[str, dict[str, float]]:
     }
 
 
-def default_gains(name: str) -> Any:
-    """The gains a law runs with when none are given (tuned where the seed gives none)."""
+def default_gains(name: str, tuned_for: str = DEFAULT_TUNED_FOR) -> Any:
+    """The gains a law flies target ``tuned_for`` with when none are given: where the seed gives
+    none, the knobs tuned on that target's tuning scenario (bench/tune.py), else the law's own."""
     entry = resolve(name)
     key = getattr(entry.cls, "tuned_as", "") or name  # a variant runs with its base law's knobs
     if key in TUNABLE:
-        tuned = load_tuned()
+        tuned = load_tuned(tuned_for)
         if key in tuned:
             return gains_from_knobs(name, tuned[key])
     return entry.cls.gains_type()
 
 
-def gains_record(name: str, table: Mapping[str, Any]) -> Any:
-    """Law ``name``'s default gains with the entries of ``table`` (TOML values: numbers, lists,
-    true/false, strings) set, converted to each field's type and checked by the record's own
-    declaration (``specs.param`` ranges, ``__post_init__``).
+def gains_record(name: str, table: Mapping[str, Any], tuned_for: str = DEFAULT_TUNED_FOR) -> Any:
+    """Law ``name``'s default gains on target ``tuned_for`` with the entries of ``table`` (TOML
+    values: numbers, lists, true/false, strings) set, converted to each field's type and checked by
+    the record's own declaration (``specs.param`` ranges, ``__post_init__``).
 
     Raises
     ------
     GainsError
         Naming the gain: unknown, wrong type or length, or out of range.
     """
-    base = default_gains(name)
+    base = default_gains(name, tuned_for)
     fields = {f.name: f for f in dataclasses.fields(base)}
     values: dict[str, Any] = {}
     for key, raw in table.items():
@@ -327,6 +338,7 @@ def make_controller(
     *,
     limits: CascadeLimits | None = None,
     held_thrust_n: float | None = None,
+    tuned_for: str = DEFAULT_TUNED_FOR,
 ) -> Law:
     """Build the law ``name`` for ``n`` vehicles.
 
@@ -345,6 +357,8 @@ def make_controller(
         a bad one -> :class:`GainsError`), or None for the defaults.
     limits, held_thrust_n
         See :class:`controller.cascade.CascadeController`.
+    tuned_for : str
+        The target (``bus.targets`` name) whose tuned knobs the default gains take.
 
     Raises
     ------
@@ -363,9 +377,9 @@ def make_controller(
     """
     entry = resolve(name)
     if gains is None:
-        g = default_gains(name)
+        g = default_gains(name, tuned_for)
     elif isinstance(gains, Mapping):
-        g = gains_record(name, gains)
+        g = gains_record(name, gains, tuned_for)
     else:
         g = gains
     if entry.plugin is not None:

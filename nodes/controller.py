@@ -334,7 +334,7 @@ def node_law(spec: str, scenario: Scenario, prog: str) -> str:
     """The label of the law ``spec`` names (a plug-in file is loaded here), checked to fly this
     scenario with its gains; anything wrong prints one line and exits 2, as ``bench`` does."""
     try:
-        return flyable(spec, Capability(scenario.capability), scenario.gains).name
+        return flyable(spec, Capability(scenario.capability), scenario.gains, scenario.target).name
     except (UnknownControllerError, PluginError, UnsupportedCapabilityError) as exc:
         problem = str(exc)
     except GainsError as exc:

@@ -430,8 +430,9 @@ class RemoteControllerSide:
             self._event(
                 t,
                 "watchdog",
-                f"no valid command for tick {k} (last command tick {self.stats.last_command_tick}, "
-                f"{waited:.3f} s since the last valid one; timeout {self.cfg.watchdog} s): "
+                f"no valid command for tick {k} (last command tick {self.stats.last_command_tick}; "
+                f"the last admitted answer, for that tick or an older one ({self.stats.stale_commands} "
+                f"stale so far), came {waited:.3f} s ago; timeout {self.cfg.watchdog} s): "
                 f"failsafe level hold "
                 f"with hover thrust for {self.cfg.failsafe_grace_s} s, then motors idle",
             )

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import PchipInterpolator
 
 from scenarios.model import Reference as ReferenceSpec
 
@@ -66,6 +65,9 @@ def sample(spec: ReferenceSpec, t: F) -> ReferenceSamples:
         acc = -amp * w * w * np.sin(arg)
     elif kind == "waypoints":
         wp = np.asarray(spec.waypoints, dtype=np.float64)
+        # lazy: scipy.interpolate costs ~0.4 s of start-up in every node process; only waypoints need it
+        from scipy.interpolate import PchipInterpolator
+
         # shape-preserving cubic (PCHIP): no overshoot, so the reference never leaves the range of
         # neighbouring waypoints (a clamped spline dipped below the ground on take-off/landing)
         spline = PchipInterpolator(wp[:, 0], wp[:, 1:], axis=0)

@@ -285,6 +285,7 @@ class LawControllerSide:
             n=n,
             gains=scenario.gains or None,
             limits=scenario.control_limits,
+            tuned_for=scenario.target,
         )
         self.events: list[Event] = []
         self.prefilter: Any = None

@@ -68,7 +68,9 @@ def test_tune_leaves_the_tracked_gains_alone_unless_asked_to_write(
     assert main(["tune", "--only", "ibsmc", "--budget", "2"]) == 0
     assert tracked.read_bytes() == before
     written = (tmp_path / "runs" / "tune" / "tuned_gains.toml").read_text()
-    assert "[ibsmc]" in written and "[rbssmc]" in written  # the whole table, the others as stored
+    # the whole table, the others as stored, every target's section
+    for section in ("[sim.ibsmc]", "[sim.rbssmc]", "[rig.ranftsmc]"):
+        assert section in written
     assert "unchanged (apply with `bench tune --write`)" in capsys.readouterr().out
     # --write: a copy stands in for the tracked file; a 2-run search never beats the stored 48-run one
     copy = tmp_path / "tracked.toml"
@@ -77,7 +79,7 @@ def test_tune_leaves_the_tracked_gains_alone_unless_asked_to_write(
     assert main(["tune", "--only", "ibsmc", "--budget", "2", "--write"]) == 0
     out = capsys.readouterr().out
     assert "ibsmc: kept the stored knobs" in out
-    stored = re.search(r"\[ibsmc\]\n(.*?)\n\n", copy.read_text(), re.S)
+    stored = re.search(r"\[sim\.ibsmc\]\n(.*?)\n\n", copy.read_text(), re.S)
     assert stored is not None and "budget = 48" in stored.group(1)
 
 

@@ -323,7 +323,10 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
     )  # fmt: skip
     try:
         svc = serve("--targets", "rig", "--mavlink", f"rig=udpin:127.0.0.1:{udp}")
-        r = svc.bench("alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", *ov, "--json")
+        # PID: a light law, so a loaded CI machine never starves the loop into the rig's own watchdog
+        # (a fresh-clone run beside a CPU-bound job saw FNHNTSMC's controller miss 0.2 s: #13)
+        job_argv = ["seed_5_1_3_1_rig_load", "--target", "rig", "--controller", "pid", *ov, "--json"]
+        r = svc.bench("alice", "submit", *job_argv)
         job = json.loads(r.stdout)["job"]
         svc.wait_state(job, {"waiting_operator"}, 30)
         assert svc.bench("operator", "arm", str(job)).returncode == 0
