@@ -120,6 +120,7 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
     for o in outcomes:
         m = o.metrics_for(0)
         row: dict[str, Any] = {"controller": o.controller, "exit": o.exit_reasons[0]}
+        row["exit_t_s"] = float(o.exit_times_s[0])
         row["tilt_limited_s"] = None if o.tilt_limited_s is None else float(o.tilt_limited_s[0])
         for a in axes:
             row[f"rmse_{a}"] = m[a]["rmse"]
@@ -147,18 +148,20 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
         head = ["controller", "exit", "settling [s] (ours)", "seed"] + [f"settle {a}" for a in axes]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in rows:
-            cells = [r["controller"], r["exit"], _g(r["settling_s"]), _g(r.get("seed_settling_s"))]
-            cells += [_g(r[f"settling_{a}"]) for a in axes]
+            done = r["exit"] == "completed"
+            cells = [r["controller"], _exit_cell(r), _g(r["settling_s"]) if done else NOT_COMPARABLE]
+            cells += [_g(r.get("seed_settling_s"))]
+            cells += [_g(r[f"settling_{a}"]) if done else NOT_COMPARABLE for a in axes]
             lines.append("| " + " | ".join(cells) + " |")
     else:
         metrics = ("rmse", "ise", "iadu")
         head = ["controller", "exit"] + [f"{k} {a}" for k in metrics for a in axes]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in rows:
-            cells = [r["controller"], r["exit"]]
+            cells = [r["controller"], _exit_cell(r)]
             for k in metrics:
                 for a in axes:
-                    ours = _g(r[f"{k}_{a}"])
+                    ours = _g(r[f"{k}_{a}"]) if r["exit"] == "completed" else NOT_COMPARABLE
                     seed = r.get(f"seed_{k}_{a}")
                     cells.append(ours if seed is None else f"{ours} (seed {_g(seed)})")
             lines.append("| " + " | ".join(cells) + " |")
@@ -166,8 +169,23 @@ def comparison_table(scenario: Scenario, outcomes: list[RunOutcome]) -> dict[str
     if bound:
         lines += ["", f"The controller tilt limit bound ({scenario.control_limits.max_tilt_deg:g} deg): "
                   + ", ".join(bound) + "."]  # fmt: skip
+    if any(r["exit"] != "completed" for r in rows):
+        why = f"the run ended before the scenario's {scenario.duration_s:g} s, so its metrics cover"
+        lines += [
+            "",
+            f"{NOT_COMPARABLE}: {why} another window and are not comparable (the JSON rows keep them).",
+        ]
     lines += ["", _ordering_note(headline(scenario)[0], rows)]
     return {"rows": rows, "markdown": "\n".join(lines)}
+
+
+#: What a metric cell of a run that ended early shows.
+NOT_COMPARABLE = "—"
+
+
+def _exit_cell(row: dict[str, Any]) -> str:
+    """ "completed", or the exit reason and when it came ("joint_limit at 0.10 s")."""
+    return "completed" if row["exit"] == "completed" else f"**{row['exit']}** at {row['exit_t_s']:.2f} s"
 
 
 def headline(sc: Scenario) -> tuple[str, str]:

@@ -2,6 +2,32 @@
 
 All take samples on a common time grid ``t`` (seconds, strictly increasing) and work per
 column when given 2-D arrays (``(K,)`` or ``(K, m)`` → scalar or ``(m,)``).
+
+The definitions, the seed's and the bench's (issue #19; the evidence is in docs/results.md,
+"Metric definitions"):
+
+* **ISE** = ∫ e² dt from the metrics start (``[metrics] start_s``, 0 in every shipped scenario) to
+  the end of the run, trapezoid rule on the true state at every control tick, in m² s (x, y, z)
+  or rad² s (φ, θ, ψ, the error wrapped). This is the seed's (§4.2): its Table 5 has ISE / RMSE²
+  = 80-81 s in 10 of 12 cells, the 80 s run. The seed states no window for Tables 6 and 7; the
+  bench integrates over the whole run (20 s, 60 s).
+* **RMSE** = √(mean e²) over the same ticks (seed §4.2).
+* **IADU** = Σ |Δu| over consecutive control ticks, the discrete ∫ |du/dt| dt of seed §4.2, for
+  u_z in N, the torques in N m (rig, Table 6), the body-rate set-points in rad/s (rates + thrust),
+  and, a bench choice since the seed defines none, the pitch / roll set-points in rad for x / y.
+  The seed states no unit, sample rate or filter; its Table 5 value (1.15) is below the 1.47 N
+  its own reference needs, so no seed-comparable IADU can be built from the text, and the bench
+  compares IADU between laws only, never with the seed's magnitude. Total variation grows with
+  the sample rate once noise reaches u: the bench's numbers are at the control rate (500 Hz,
+  100 Hz offboard).
+* **Settling (convergence) time** = the first time after which the error stays inside the band
+  max(``settling_band`` · |e(0)|, ``settling_abs``) to the end: 2 % with a floor of 0.05 m /
+  0.1 m / 0.005 rad in the seed's scenarios, a bench choice (the seed states no band). An error
+  outside its band at the end has none (NaN, "not settled").
+* **RPD** = |a_ref − a| / a_ref · 100 (seed, after IADU): the seed truncates its printed values.
+
+A run that ends early (``ExitReason`` other than completed) has no comparable value of any of
+these: bench/report.py shows its exit and time instead and never ranks it.
 """
 
 from __future__ import annotations

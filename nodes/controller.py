@@ -62,6 +62,7 @@ from nodes.transport import (
     undeclare,
 )
 from scenarios.model import Scenario
+from sides.pacing import LOOP_NICE, raise_priority
 from sides.protocol import PlantMeasurement
 from sides.sim import LawControllerSide
 
@@ -366,6 +367,9 @@ def _cli(argv: list[str] | None) -> int:
     why = "lockstep (no deadline to keep)" if args.mode != "realtime" else "--no-rt"
     if args.rt and args.mode == "realtime":
         why = "the law runs on a Zenoh thread (kept SCHED_OTHER)"
+        # before the session opens: its threads, the law's among them, inherit the nice value
+        nice_why_not = raise_priority(LOOP_NICE)
+        why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
     print(
         f"[controller] scheduling: {enter_realtime(0, enabled=False, off_reason=why).as_dict()}", flush=True
     )

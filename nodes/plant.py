@@ -81,7 +81,7 @@ from plant import params as pp
 from scenarios.model import Scenario
 from scenarios.references import sample as sample_reference
 from sides.paced import PacedSimPlantSide
-from sides.pacing import Pacer
+from sides.pacing import LOOP_NICE, Pacer, raise_priority
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
 from specs.argtypes import nonnegative_seconds, positive_seconds
@@ -930,6 +930,11 @@ def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node plant")
+    if args.rt and args.mode == "realtime":
+        # every thread (the loop, Zenoh's, a hardware adapter's) inherits it: call before any starts
+        nice_why_not = raise_priority(LOOP_NICE)
+        if nice_why_not:
+            print(f"[plant] scheduling: {nice_why_not}", flush=True)
     hardware = None
     entry = target_entry(args.target)
     if entry.hardware:

@@ -40,6 +40,8 @@ class RtStatus:
     cpus: tuple[int, ...]
     memory_locked: bool
     why_not: str = ""
+    #: The calling thread's nice value (``sides.pacing.raise_priority``).
+    nice: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -55,8 +57,9 @@ def enter_realtime(
     named in ``why_not``. ``enabled=False`` only reports, with ``off_reason`` as the reason."""
     reasons: list[str] = []
     cpus = tuple(sorted(os.sched_getaffinity(0)))
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
     if not enabled:
-        return RtStatus("SCHED_OTHER", 0, cpus, False, off_reason)
+        return RtStatus("SCHED_OTHER", 0, cpus, False, off_reason, nice)
     if cpu is not None and cpu in cpus and len(cpus) > 1:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -72,7 +75,7 @@ def enter_realtime(
             f"SCHED_FIFO: {exc.strerror} (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority})"
         )
     locked = _lock_memory(reasons)
-    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons))
+    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons), nice)
 
 
 def _lock_memory(reasons: list[str]) -> bool:

@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import time
+
+#: Nice value of every thread of a real-time run's plant, controller and emulator processes: the
+#: threads that stay SCHED_OTHER (the controller's law on its Zenoh thread, a hardware target's
+#: adapter threads, Zenoh's own) then get ~10x the CPU share of a normal process (a campaign or a
+#: test run on the same cores) without FIFO's risk of starving their own busy-waiting neighbours.
+#: Measured on 2 cores: in a fresh-clone CI run two real-time rig runs missed the rig's 0.2 s watchdog
+#: at nice 0 beside the other test worker; tests/test_up_rig.py beside two CPU hogs failed at nice 0
+#: and passed at -10. Engineering choice.
+LOOP_NICE = -10
 
 
 class Pacer:
@@ -29,3 +39,14 @@ class Pacer:
         while time.perf_counter() < goal:
             pass
         return time.perf_counter() - goal
+
+
+def raise_priority(nice: int = LOOP_NICE) -> str:
+    """Set the calling thread's nice value to ``nice``; the threads it starts afterwards inherit it
+    (so call it before the Zenoh session opens). Returns "" or why not (it needs root or
+    CAP_SYS_NICE; the run goes on at the nice value it has)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as exc:
+        return f"nice {nice}: {exc.strerror} (needs root or CAP_SYS_NICE)"
+    return ""

@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from scenarios.model import load_scenario
+from sides.pacing import LOOP_NICE, raise_priority
 from targets.registry import target_entry
 
 
@@ -38,10 +39,12 @@ def emulate_cli(argv: list[str] | None = None) -> int:
     if bad:
         print(f"emulator: unknown fault(s) {sorted(bad)} for target {scenario.target}", file=sys.stderr)
         return 2
+    # the emulator stands in for the hardware, which never waits behind the host's other work
+    why_not = raise_priority(LOOP_NICE)
     emu = entry.emulator(scenario, args.port, faults)
     print(
         f"emulator ({scenario.target}, {scenario.name}): sending to 127.0.0.1:{args.port} "
-        f"from udp {emu.link.local_port}",
+        f"from udp {emu.link.local_port}; nice {why_not or LOOP_NICE}",
         flush=True,
     )
 

@@ -50,3 +50,20 @@ def test_a_process_without_the_privilege_stays_sched_other_and_says_why() -> Non
     )
     d = _in_child(code)
     assert d["policy"] == "SCHED_OTHER" and "SCHED_FIFO" in d["why_not"]
+
+
+def test_a_raised_priority_is_inherited_by_the_threads_started_after_or_says_why_not() -> None:
+    # the controller's law runs on a Zenoh thread and a hardware target's adapter has its own:
+    # they get the loop's nice value only because they start after it is set
+    d = _in_child(
+        "import json, os, threading; from sides.pacing import LOOP_NICE, raise_priority;"
+        "why = raise_priority(LOOP_NICE); box = {};"
+        "t = threading.Thread(target=lambda: box.update(n=os.getpriority(os.PRIO_PROCESS, 0)));"
+        "t.start(); t.join();"
+        "print(json.dumps({'why': why, 'main': os.getpriority(os.PRIO_PROCESS, 0), 'thread': box['n'],"
+        "'want': LOOP_NICE}))"
+    )
+    if d["why"]:  # no privilege: the run goes on at its own nice value, and says why
+        assert "needs root or CAP_SYS_NICE" in d["why"] and d["main"] >= 0
+    else:
+        assert d["main"] == d["thread"] == d["want"] < 0

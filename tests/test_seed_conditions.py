@@ -226,3 +226,9 @@ def test_a_run_that_ended_early_is_never_ranked_nor_counted_as_agreeing() -> Non
     md = comparison_table(sc, outcomes)["markdown"]
     assert "Not ranked, the run ended early: finite_time (tilt_too_high)" in md
     assert "agrees" not in md.lower() and "fewer than two completed controllers" in md
+    # its row says when it ended, and shows no metric that could be read beside the others
+    t_end = outcomes[0].exit_times_s[0]
+    row = next(ln for ln in md.splitlines() if ln.startswith("| finite_time |"))
+    assert f"**tilt_too_high** at {t_end:.2f} s" in row
+    assert row.rstrip(" |").split(" | ")[2:] == ["—", "15", "—", "—", "—"], row
+    assert "not comparable" in md
