@@ -203,9 +203,14 @@ def _ordering_note(key: str, rows: list[dict[str, Any]]) -> str:
     seed_key = f"seed_{key}"
     ended = [f"{r['controller']} ({r['exit']})" for r in rows if r["exit"] != "completed"]
     unranked = f" Not ranked, the run ended early: {', '.join(ended)}." if ended else ""
-    both = [
-        r for r in rows if r["exit"] == "completed" and r.get(key) is not None and r.get(seed_key) is not None
-    ]
+    done = [r for r in rows if r["exit"] == "completed" and r.get(key) is not None]
+    both = [r for r in done if r.get(seed_key) is not None]
+    seedless = not any(r.get(seed_key) is not None for r in rows)  # an experiment without a seed table
+    if seedless and done:
+        ours = [r["controller"] for r in sorted(done, key=lambda r: r[key])]
+        return (
+            f"Ordering by {key} (best first, completed runs; the seed gives no numbers): {ours}." + unranked
+        )
     if len(both) < 2:
         return (
             "Seed comparison: fewer than two completed controllers with both our and the seed's number."

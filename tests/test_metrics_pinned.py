@@ -5,6 +5,9 @@ move (issue 12); a refactor that changes any metric, exit reason or exit time by
 A deliberate behaviour change regenerates them, and says why in its commit:
 
     .venv/bin/python tests/test_metrics_pinned.py --write
+
+and regenerates the tables of docs/results.md that quote them (``tools/results_tables.py``,
+``tools/isolation_tables.py``).
 """
 
 from __future__ import annotations
