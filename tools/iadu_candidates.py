@@ -16,7 +16,6 @@ The section replaces what stands between ``<!-- iadu-candidates:begin -->`` and
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from collections.abc import Callable
@@ -26,6 +25,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from doc_section import section_main  # noqa: E402
 
 from bench import seed_tables  # noqa: E402
 from metrics.runlog import RunLog  # noqa: E402
@@ -122,21 +124,7 @@ def section() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tools/iadu_candidates.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if docs/results.md differs")
-    args = ap.parse_args(argv)
-    text = RESULTS.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"{RESULTS}: no {BEGIN} ... {END} section", file=sys.stderr)
-        return 2
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    new = f"{head}{BEGIN}\n{section()}\n{END}{tail}"
-    if args.check:
-        return 0 if new == text else 1
-    RESULTS.write_text(new)
-    print(f"wrote {RESULTS}")
-    return 0
+    return section_main(argv, "tools/iadu_candidates.py", __doc__ or "", RESULTS, (BEGIN, END), section)
 
 
 if __name__ == "__main__":

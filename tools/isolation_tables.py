@@ -17,6 +17,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from doc_section import section_main  # noqa: E402
 
 from bench.isolate import isolation  # noqa: E402
 
@@ -51,21 +54,7 @@ def tables() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tools/isolation_tables.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if docs/results.md differs")
-    args = ap.parse_args(argv)
-    text = RESULTS.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"{RESULTS}: no {BEGIN} ... {END} section", file=sys.stderr)
-        return 2
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    new = f"{head}{BEGIN}\n{tables()}\n{END}{tail}"
-    if args.check:
-        return 0 if new == text else 1
-    RESULTS.write_text(new)
-    print(f"wrote {RESULTS}")
-    return 0
+    return section_main(argv, "tools/isolation_tables.py", __doc__ or "", RESULTS, (BEGIN, END), tables)
 
 
 if __name__ == "__main__":

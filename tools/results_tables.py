@@ -13,13 +13,15 @@ no metric. The section replaces what stands between ``<!-- seed-tables:begin -->
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+from doc_section import section_main  # noqa: E402
 
 from bench.report import NOT_COMPARABLE, comparison_table, conditions_markdown  # noqa: E402
 from scenarios.model import Scenario, load_scenario  # noqa: E402
@@ -135,21 +137,7 @@ def tables() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tools/results_tables.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if docs/results.md differs")
-    args = ap.parse_args(argv)
-    text = RESULTS.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"{RESULTS}: no {BEGIN} ... {END} section", file=sys.stderr)
-        return 2
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    new = f"{head}{BEGIN}\n{tables()}\n{END}{tail}"
-    if args.check:
-        return 0 if new == text else 1
-    RESULTS.write_text(new)
-    print(f"wrote {RESULTS}")
-    return 0
+    return section_main(argv, "tools/results_tables.py", __doc__ or "", RESULTS, (BEGIN, END), tables)
 
 
 if __name__ == "__main__":
