@@ -23,7 +23,7 @@ Capabilities:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -391,36 +391,27 @@ class CascadeController:
 
 
 # ----------------------------------------------------------------------------- row builders shared by laws
+def kernel_rows(*columns: float | Sequence[float]) -> FloatArray:
+    """The (3, ``K.PW``) kernel rows of one loop, row j for axis j: column c holds ``columns[c]``, one
+    value for every axis or a per-axis triple; the columns after the last stay 0. Every law's
+    ``pack_position`` / ``pack_attitude`` is one call of it (controller/laws/README.md)."""
+    r = np.zeros((3, K.PW))
+    for c, v in enumerate(columns):
+        r[:, c] = v
+    return r
+
+
 def homogeneous_rows(
     lg: HomogeneousLoopGains, g1: float, g2: float, gb1: float, gb2: float, alpha: float, beta: float
 ) -> FloatArray:
     """Kernel rows of a ``LAW_FNHNTSMC`` loop, the printed law: columns 13-15, the linear-core widths
     of the e1, e2 and s terms (``_kernel.lpow``), stay 0 (``controller/laws/fnhntsmc_lc.py`` sets them)."""
-    r = np.zeros((3, K.PW))
-    for j in range(3):
-        r[j, :13] = (
-            lg.k1[j],
-            lg.k2[j],
-            lg.k1_bar[j],
-            lg.k2_bar[j],
-            g1,
-            g2,
-            gb1,
-            gb2,
-            lg.k1_s[j],
-            lg.k2_s[j],
-            alpha,
-            beta,
-            lg.integral_limit,
-        )
-    return r
+    return kernel_rows(
+        lg.k1, lg.k2, lg.k1_bar, lg.k2_bar, g1, g2, gb1, gb2, lg.k1_s, lg.k2_s, alpha, beta, lg.integral_limit
+    )
 
 
 def backstepping_rows(lg: BacksteppingLoopGains, integral: bool) -> FloatArray:
-    r = np.zeros((3, K.PW))
-    for j in range(3):
-        if integral:
-            r[j, :5] = (lg.c1[j], lg.lam[j], lg.c2[j], lg.k_sw[j], lg.integral_limit)
-        else:
-            r[j, :3] = (lg.c1[j], lg.c2[j], lg.k_sw[j])
-    return r
+    if integral:
+        return kernel_rows(lg.c1, lg.lam, lg.c2, lg.k_sw, lg.integral_limit)
+    return kernel_rows(lg.c1, lg.c2, lg.k_sw)

@@ -10,10 +10,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from controller import _kernel as K
-from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo
+from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo, kernel_rows
 from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
 from controller.tuning import BANDWIDTH_SPACE, scale3
@@ -107,17 +105,12 @@ class CntsmcCtc(CascadeController):
     tuning_space = BANDWIDTH_SPACE
 
     def pack_position(self, gains: CntsmcCtcGains) -> FloatArray:
-        pos = np.zeros((3, K.PW))
         p = gains.position
-        for j in range(3):
-            pos[j, :7] = (p.k1[j], p.k2[j], p.gamma1, p.gamma2, p.eta[j], p.t_gain[j], p.integral_limit)
-        return pos
+        return kernel_rows(p.k1, p.k2, p.gamma1, p.gamma2, p.eta, p.t_gain, p.integral_limit)
 
     def pack_attitude(self, gains: CntsmcCtcGains) -> FloatArray:
-        att = np.zeros((3, K.PW))
-        for j in range(3):
-            att[j, :5] = (*gains.attitude.k(j), gains.attitude.eta_limit)
-        return att
+        a = gains.attitude
+        return kernel_rows(*zip(a.k(0), a.k(1), a.k(2), strict=True), a.eta_limit)
 
     @classmethod
     def gains_from_knobs(cls, knobs: Mapping[str, float]) -> Any:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller import _kernel as K
-from controller.cascade import CascadeController, LawInfo
+from controller.cascade import CascadeController, LawInfo, kernel_rows
 from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
 from specs import check_ranges, param
@@ -147,32 +147,18 @@ class Pid(CascadeController):
 
     def pack_position(self, gains: PidGains) -> FloatArray:
         g = gains
-        pos = np.zeros((3, K.PW))
-        for j in range(3):
-            xy = j < 2
-            pos[j, :9] = (
-                g.xy_p if xy else g.z_p,
-                g.xy_vel_p if xy else g.z_vel_p,
-                g.xy_vel_i if xy else g.z_vel_i,
-                g.xy_vel_d if xy else g.z_vel_d,
-                g.xy_vel_max,
-                g.z_vel_max_up,
-                g.z_vel_max_dn,
-                g.vel_int_limit,
-                1.0 / (2.0 * np.pi * g.vel_deriv_lp_hz),
-            )
-        return pos
+        return kernel_rows(
+            (g.xy_p, g.xy_p, g.z_p),
+            (g.xy_vel_p, g.xy_vel_p, g.z_vel_p),
+            (g.xy_vel_i, g.xy_vel_i, g.z_vel_i),
+            (g.xy_vel_d, g.xy_vel_d, g.z_vel_d),
+            g.xy_vel_max,
+            g.z_vel_max_up,
+            g.z_vel_max_dn,
+            g.vel_int_limit,
+            1.0 / (2.0 * np.pi * g.vel_deriv_lp_hz),
+        )
 
     def pack_attitude(self, gains: PidGains) -> FloatArray:
-        g = gains
-        att = np.zeros((3, K.PW))
-        for j in range(3):
-            att[j, :6] = (
-                g.att_p[j],
-                g.rate_p[j],
-                g.rate_i[j],
-                g.rate_d[j],
-                self.limits.max_rates_rad_s[j],
-                g.rate_int_limit[j],
-            )
-        return att
+        g, max_rates = gains, self.limits.max_rates_rad_s
+        return kernel_rows(g.att_p, g.rate_p, g.rate_i, g.rate_d, max_rates, g.rate_int_limit)

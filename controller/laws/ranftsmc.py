@@ -11,10 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from controller import _kernel as K
-from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo
+from controller.cascade import TUNED_ORIGIN, CascadeController, LawInfo, kernel_rows
 from controller.gains import Triple, check_triples
 from controller.interface import FloatArray
 from controller.tuning import BANDWIDTH_SPACE, scale3
@@ -61,10 +59,7 @@ class RanftsmcGains:
 
 
 def nftsm_rows(lg: RanftsmcLoopGains) -> FloatArray:
-    r = np.zeros((3, K.PW))
-    for j in range(3):
-        r[j, :8] = (lg.a[j], lg.b[j], lg.gamma, lg.p_over_q, lg.mu, lg.leak, lg.k_max, lg.k0)
-    return r
+    return kernel_rows(lg.a, lg.b, lg.gamma, lg.p_over_q, lg.mu, lg.leak, lg.k_max, lg.k0)
 
 
 class Ranftsmc(CascadeController):
