@@ -23,9 +23,10 @@ from bench.output import (
     scenario_from_args,
 )
 from bench.tune import main as tune_main
+from bus.targets import TARGET_NAMES
 from controller.bounds import settling_time_bounds
 from controller.plugins import PluginError
-from controller.registry import available, resolve
+from controller.registry import available, load_tuned, resolve
 from scenarios.model import Scenario
 from sides.runner import run
 
@@ -128,16 +129,19 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_controllers(args: argparse.Namespace) -> int:
     """Every law: built-in, installed plug-ins (entry points) with where they come from."""
     rows: list[dict[str, Any]] = []
+    tuned = {target: load_tuned(target) for target in TARGET_NAMES}
     for e in available():
         if isinstance(e, PluginError):
             rows.append({"name": None, "error": str(e)})
             continue
+        key = getattr(e.cls, "tuned_as", "") or e.name  # a variant flies its base law's knobs
         rows.append(
             {
                 "name": e.name,
                 "description": e.description,
                 "source": e.source,
                 "gains": e.gains_origin,
+                "tuned_for": [target for target in TARGET_NAMES if key in tuned[target]],
                 "supports": sorted(c.value for c in e.supports),
                 "origin": e.origin,
                 "batched": e.batched,
@@ -151,6 +155,9 @@ def cmd_controllers(args: argparse.Namespace) -> int:
                 print(f"{'(broken)':12s} {r['error']}")
                 continue
             print(f"{r['name']:12s} {r['description']}\n{'':12s} source: {r['source']}; gains: {r['gains']}")
+            if r["tuned_for"]:
+                where = ", ".join(r["tuned_for"])
+                print(f"{'':12s} knobs tuned on: {where} (bench tune; elsewhere its own gains)")
             if r["origin"] != "built-in":
                 print(f"{'':12s} plug-in: {r['origin']}; flies: {', '.join(r['supports'])}")
     return EXIT_OK

@@ -111,8 +111,12 @@ def test_bounds_controllers_and_scenarios_list(capsys: pytest.CaptureFixture[str
     assert code == 0 and {"attitude", "position"} <= d.keys()
     assert all(v > 0 for v in d["position"]["total"])
     assert main(["controllers", "--json"]) == 0
-    names = {r["name"] for r in json.loads(capsys.readouterr().out)}
-    assert {"fnhntsmc", "pid", "ibsmc", "cntsmc_ctc", "finite_time", "ranftsmc", "rbssmc"} <= names
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    assert {"fnhntsmc", "pid", "ibsmc", "cntsmc_ctc", "finite_time", "ranftsmc", "rbssmc"} <= rows.keys()
+    # which targets a law has knobs tuned on (#19): the seed's and PX4's gains need none
+    assert rows["ranftsmc"]["tuned_for"] == ["sim", "rig", "flight"]
+    assert rows["fnhntsmc"]["tuned_for"] == rows["fnhntsmc_lc"]["tuned_for"] == ["sim", "rig"]
+    assert rows["pid"]["tuned_for"] == [] == rows["finite_time"]["tuned_for"]
     assert main(["scenarios", "--json"]) == 0
     assert any(s["name"] == "seed_4_2_trajectory" for s in json.loads(capsys.readouterr().out))
     assert main(["bounds", "--controller", "pid"]) == 2

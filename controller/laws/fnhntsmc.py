@@ -143,7 +143,7 @@ class Fnhntsmc(CascadeController):
         "fnhntsmc",
         "Fixed-time non-switching homogeneous NTSMC + EFESO (seed §3.1-3.3, eqs. 64-76)",
         "seed §3.1-3.3, eqs. (34)-(36), (64)-(68), (71), (73)-(76); gains §4",
-        "seed §4; attitude EFESO (not in the seed) tuned (tuned_gains.toml); position kbar = k",
+        "seed §4; attitude EFESO (not in the seed) tuned per target (tuned_gains.toml); position kbar = k",
     )
     gains_type = FnhntsmcGains
     kernel_laws = (K.LAW_FNHNTSMC, K.LAW_FNHNTSMC)
