@@ -60,7 +60,7 @@ class Entry:
     cls: type[Any]
     description: str
     source: str
-    gains_origin: str  # "seed §4", "PX4 defaults", "tuned (tuned_gains.toml)", "plug-in defaults"
+    gains_origin: str  # "seed §4", "PX4 defaults", "tuned per target (tuned_gains.toml)", "plug-in defaults"
     name: str = ""
     supports: frozenset[Capability] = frozenset()
     gains_type: type[Any] = object
