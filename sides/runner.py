@@ -207,48 +207,65 @@ def fly(
 
 
 class _Block:
-    """Up to ``size`` ticks of ``n`` vehicles, kept as references and stacked once per block.
-
-    Controllers and sensors hand out fresh arrays every tick, so keeping references is safe; the
-    plant's state is updated in place, so it is copied.
+    """Up to ``size`` ticks of ``n`` vehicles, written into buffers allocated once (no per-tick list
+    of arrays to stack and free per block); :meth:`view` hands out slices of them, which the block's
+    consumers copy before :meth:`reset` reuses the buffers. The log's vehicle-0 extras (``log``) keep
+    references: controllers and sensors hand out fresh arrays every tick.
     """
 
     def __init__(self, size: int, n: int, log: bool) -> None:
         self.cap, self.n, self.log = size, n, log
         self.k0 = 0
-        self.t: list[float] = []
-        self.states: list[F] = []
+        self._i = 0
+        self._t = np.empty(size)
+        self._state: F | None = None  # (cap, n, state size), allocated at the first tick
+        self._thrust = np.empty((size, n))
+        self._torque = np.empty((size, n, 3))
+        self._rates_sp = np.empty((size, n, 3))
+        self._euler_sp = np.empty((size, n, 3))
+        self._alive = np.empty((size, n), dtype=bool)
         self.cmds: list[Command] = []
         self.meas: list[PlantMeasurement] = []
         self.infos: list[StepInfo] = []
-        self.alive: list[NDArray[np.bool_]] = []
 
     @property
     def size(self) -> int:
-        return len(self.t)
+        return self._i
 
     def add(self, t: float, state: F, cmd: Command, pm: PlantMeasurement, alive: NDArray[np.bool_]) -> None:
-        self.t.append(t)
-        self.states.append(state.copy())
-        self.cmds.append(cmd)
-        self.meas.append(pm)
-        self.alive.append(alive.copy())
+        i = self._i
+        if self._state is None:
+            self._state = np.empty((self.cap, *state.shape))
+        self._t[i] = t
+        self._state[i] = state  # the plant updates its state in place: this is the copy
+        self._thrust[i] = cmd.thrust_n
+        self._torque[i] = cmd.torque_nm
+        self._rates_sp[i] = cmd.rates_sp_rad_s
+        self._euler_sp[i] = cmd.euler_sp_rad
+        self._alive[i] = alive
+        if self.log:
+            self.cmds.append(cmd)
+            self.meas.append(pm)
+        self._i = i + 1
 
     def add_info(self, info: StepInfo) -> None:
-        self.infos.append(info)
+        if self.log:
+            self.infos.append(info)
 
     def view(self) -> dict[str, F]:
-        c = self.cmds
+        k = self._i
+        assert self._state is not None
         out: dict[str, F] = {
-            "t": np.asarray(self.t),
-            "state": np.stack(self.states),
-            "thrust": np.stack([x.thrust_n for x in c]),
-            "torque": np.stack([x.torque_nm for x in c]),
-            "rates_sp": np.stack([x.rates_sp_rad_s for x in c]),
-            "euler_sp": np.stack([x.euler_sp_rad for x in c]),
-            "active": np.stack(self.alive),
+            "t": self._t[:k],
+            "state": self._state[:k],
+            "thrust": self._thrust[:k],
+            "torque": self._torque[:k],
+            "rates_sp": self._rates_sp[:k],
+            "euler_sp": self._euler_sp[:k],
+            "active": self._alive[:k],
         }
         if self.log:
+            c = self.cmds
             m = [p.measurement for p in self.meas]
             out["meas_position_ned_m"] = np.stack([x.position_ned_m[0] for x in m])
             out["meas_euler_rad"] = np.stack([x.euler_rad[0] for x in m])
@@ -264,7 +281,8 @@ class _Block:
 
     def reset(self, k0: int) -> None:
         self.k0 = k0
-        for lst in (self.t, self.states, self.cmds, self.meas, self.infos, self.alive):
+        self._i = 0
+        for lst in (self.cmds, self.meas, self.infos):
             lst.clear()
 
 
