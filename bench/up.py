@@ -27,7 +27,6 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -65,6 +64,7 @@ from bus import (
 from bus.config import connect_config
 from bus.errors import BusError, ConfigError, NobodyListening
 from bus.jobs import OPERATOR_PROMPT
+from bus.ports import free_port
 from nodes.plant import operator_confirm_key, outcome_from_record
 from nodes.transport import (
     PeerWatch,
@@ -98,9 +98,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- processes
 def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_port()  # reserved until this process exits: never handed to another run meanwhile
 
 
 class NodeProcess:
@@ -536,9 +534,7 @@ def _raise_interrupt(*_: object) -> None:
 
 
 def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return free_port()  # free for UDP too (bus.ports checks both)
 
 
 def _hardware_problem(args: argparse.Namespace, scenario: Any, entry: TargetEntry) -> str | None:

@@ -97,7 +97,7 @@ def loopback_endpoint(port: int, proto: str = "tcp") -> str:
     Parameters
     ----------
     port : int
-        TCP port, 1..65535 (tests take theirs from ``tests/ports.py``).
+        TCP port, 1..65535 (``bench up`` and the tests take theirs from ``bus/ports.py``).
     proto : str
         Link protocol, ``tcp`` by default.
     """

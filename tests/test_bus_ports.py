@@ -1,4 +1,4 @@
-"""tests/ports.py: ports are unique across concurrent processes and bindable when handed out."""
+"""bus/ports.py: ports are unique across concurrent processes and bindable when handed out."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import ports
+from bus import ports
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parent.parent  # the repository root, for the children
 # Each child reserves 40 ports, reports them, and holds them until its stdin closes.
 TAKE = (
-    "import sys; sys.path.insert(0, {here!r}); import ports; "
+    "import sys; sys.path.insert(0, {here!r}); from bus import ports; "
     "print(' '.join(str(ports.free_port()) for _ in range(40)), flush=True); sys.stdin.read()"
 )
 
