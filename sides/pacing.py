@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
 #: Nice value of every thread of a real-time run's plant, controller and emulator processes: the
 #: threads that stay SCHED_OTHER (the controller's law on its Zenoh thread, a hardware target's
@@ -12,12 +11,8 @@ from pathlib import Path
 #: test run on the same cores) without FIFO's risk of starving their own busy-waiting neighbours.
 #: Measured on 2 cores: in a fresh-clone CI run two real-time rig runs missed the rig's 0.2 s watchdog
 #: at nice 0 beside the other test worker; tests/test_up_rig.py beside two CPU hogs failed at nice 0
-#: and passed at -10. With the kernel's session groups (autogroup) the session's group needs it too:
-#: the rig tests beside the twenty-job service test and two hogs in other sessions failed with the
-#: thread nice alone and passed twice with the group's. Engineering choice.
+#: and passed at -10. Engineering choice.
 LOOP_NICE = -10
-AUTOGROUP_ENABLED = Path("/proc/sys/kernel/sched_autogroup_enabled")
-AUTOGROUP = Path("/proc/self/autogroup")
 
 
 class Pacer:
@@ -48,21 +43,10 @@ class Pacer:
 
 def raise_priority(nice: int = LOOP_NICE) -> str:
     """Set the calling thread's nice value to ``nice``; the threads it starts afterwards inherit it
-    (so call it before the Zenoh session opens). Where the kernel groups tasks by session
-    (``sched_autogroup_enabled`` = 1, the default of desktop and many server kernels), the CPU is
-    shared between sessions first and a nice value only ranks threads inside their own session, so
-    the session's group gets ``nice`` too (``/proc/self/autogroup``): it holds the run's own
-    processes (``bench up`` starts its nodes in its session). Returns "" or why not (it needs root
-    or CAP_SYS_NICE; the run goes on at the priority it has)."""
+    (so call it before the Zenoh session opens). Returns "" or why not (it needs root or
+    CAP_SYS_NICE; the run goes on at the nice value it has)."""
     try:
         os.setpriority(os.PRIO_PROCESS, 0, nice)
     except OSError as exc:
         return f"nice {nice}: {exc.strerror} (needs root or CAP_SYS_NICE)"
-    try:
-        if AUTOGROUP_ENABLED.read_text().strip() == "1":
-            AUTOGROUP.write_text(f"{nice}\n")
-    except FileNotFoundError:
-        pass  # a kernel without CONFIG_SCHED_AUTOGROUP: the thread's nice is all there is
-    except OSError as exc:
-        return f"session (autogroup) nice {nice}: {exc.strerror}"
     return ""

@@ -60,17 +60,10 @@ def test_a_raised_priority_is_inherited_by_the_threads_started_after_or_says_why
         "why = raise_priority(LOOP_NICE); box = {};"
         "t = threading.Thread(target=lambda: box.update(n=os.getpriority(os.PRIO_PROCESS, 0)));"
         "t.start(); t.join();"
-        "from sides.pacing import AUTOGROUP;"
-        "group = AUTOGROUP.read_text() if AUTOGROUP.exists() else '';"
         "print(json.dumps({'why': why, 'main': os.getpriority(os.PRIO_PROCESS, 0), 'thread': box['n'],"
-        "'want': LOOP_NICE, 'group': group}))"
+        "'want': LOOP_NICE}))"
     )
     if d["why"]:  # no privilege: the run goes on at its own nice value, and says why
-        assert "needs root or CAP_SYS_NICE" in d["why"] or "autogroup" in d["why"]
+        assert "needs root or CAP_SYS_NICE" in d["why"] and d["main"] >= 0
     else:
         assert d["main"] == d["thread"] == d["want"] < 0
-        # with sessions grouped by the scheduler, the session's group gets it too (else nice ranks
-        # the run only inside its own session, and another session's work takes half the CPU)
-        enabled = Path("/proc/sys/kernel/sched_autogroup_enabled")
-        if enabled.exists() and enabled.read_text().strip() == "1":
-            assert d["group"].split()[-1] == str(d["want"]), d["group"]
