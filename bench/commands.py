@@ -26,7 +26,7 @@ from bench.tune import main as tune_main
 from bus.targets import TARGET_NAMES
 from controller.bounds import settling_time_bounds
 from controller.plugins import PluginError
-from controller.registry import available, load_tuned, resolve
+from controller.registry import available, load_tuned, resolve, tuned_key
 from scenarios.model import Scenario
 from sides.runner import run
 
@@ -134,7 +134,7 @@ def cmd_controllers(args: argparse.Namespace) -> int:
         if isinstance(e, PluginError):
             rows.append({"name": None, "error": str(e)})
             continue
-        key = getattr(e.cls, "tuned_as", "") or e.name  # a variant flies its base law's knobs
+        key = tuned_key(e.name)
         rows.append(
             {
                 "name": e.name,

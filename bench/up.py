@@ -97,10 +97,6 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- processes
-def _free_port() -> int:
-    return free_port()  # reserved until this process exits: never handed to another run meanwhile
-
-
 class NodeProcess:
     """One node's subprocess with its log file."""
 
@@ -280,12 +276,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"bench up: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    hub = _free_port()
+    hub = free_port()  # each reserved until this process exits (bus/ports.py)
 
     def link() -> list[str]:
         if args.connect:
             return ["--connect", args.connect] + (["--secure", args.secure] if args.secure else [])
-        return ["--zenoh", f"{_free_port()}:{hub}"]
+        return ["--zenoh", f"{free_port()}:{hub}"]
 
     common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--mode", mode]
     # the controller node's name, also its identity under --secure (a lab user's own, bench serve)
@@ -321,7 +317,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if hardware:
         url = args.mavlink
         if args.emulate:
-            udp = _free_udp_port()
+            udp = free_port()  # free for UDP too
             assert entry.emulator_url is not None
             url = entry.emulator_url(udp)
             emulator_argv = ["-m", "targets.emulate", "--scenario", args.scenario]
@@ -531,10 +527,6 @@ def _grace_s(node: str, hardware: bool, failed_early: bool, interrupted: bool, t
 
 def _raise_interrupt(*_: object) -> None:
     raise KeyboardInterrupt
-
-
-def _free_udp_port() -> int:
-    return free_port()  # free for UDP too (bus.ports checks both)
 
 
 def _hardware_problem(args: argparse.Namespace, scenario: Any, entry: TargetEntry) -> str | None:

@@ -249,11 +249,16 @@ def load_tuned(tuned_for: str = DEFAULT_TUNED_FOR, path: Path = TUNED_PATH) -> d
     }
 
 
+def tuned_key(name: str) -> str:
+    """The law whose tuned knobs law ``name`` flies: itself, or the base law of a variant."""
+    return getattr(resolve(name).cls, "tuned_as", "") or name
+
+
 def default_gains(name: str, tuned_for: str = DEFAULT_TUNED_FOR) -> Any:
     """The gains a law flies target ``tuned_for`` with when none are given: where the seed gives
     none, the knobs tuned on that target's tuning scenario (bench/tune.py), else the law's own."""
     entry = resolve(name)
-    key = getattr(entry.cls, "tuned_as", "") or name  # a variant runs with its base law's knobs
+    key = tuned_key(name)
     if key in TUNABLE:
         tuned = load_tuned(tuned_for)
         if key in tuned:
