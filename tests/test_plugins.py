@@ -319,6 +319,11 @@ def test_tune_searches_the_knobs_a_plugin_declares_and_writes_a_gains_file(
     )
     assert main(["tune", "--only", "pid"]) == 2  # PX4 defaults, not tuned
     assert "not tuned" in capsys.readouterr().err
+    # gains are tuned for one target, one it can fly (pd.py flies no rates + thrust)
+    assert main(["tune", "--only", "pd.py:Pd", "--target", "flight"]) == 2
+    assert "does not fly the flight target's rates_thrust" in capsys.readouterr().err
+    assert main(["tune", "--only", "pd.py:Pd", "--target", "sim", "--target", "rig"]) == 2
+    assert "name one --target" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- the output guard
