@@ -465,17 +465,10 @@ def cmd_up(args: argparse.Namespace) -> int:
                     os.killpg(p.proc.pid, signal.SIGTERM)
         return 130
     finally:
-        t_stop = time.monotonic()
-        for p in procs.values():
-            p.stop(
-                grace_s=_grace_s(p.name, hardware, failed_early, interrupted, t_stop),
-                term_s=1.0 if interrupted else 3.0,
-            )
-            p.close()
-        if emulator is not None:  # last: the plant's disarm must reach it
-            emulator.stop(grace_s=0.0)
-            emulator.close()
+        old_int = _defer_interrupts()
+        _stop_nodes(procs, emulator, hardware=hardware, failed_early=failed_early, interrupted=interrupted)
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
     rc = _report(args, scenario, out, procs, health, notes, outcome_json, print_summary, emit_json)
     if args.view and not args.json:
         _view_after_the_run(out / "recorder", args.view)
@@ -527,6 +520,42 @@ def _grace_s(node: str, hardware: bool, failed_early: bool, interrupted: bool, t
 
 def _raise_interrupt(*_: object) -> None:
     raise KeyboardInterrupt
+
+
+def _defer_interrupts() -> Any:
+    """From here on SIGTERM and Ctrl-C only say that the nodes are being stopped; returns the
+    SIGINT handler to restore.
+
+    A service's cancel that lands just after the run ended used to raise in the middle of the
+    stop loop: the nodes after it were never stopped, the emulator never closed, and the log
+    ended in a traceback. Every wait below is bounded (then SIGTERM, then SIGKILL)."""
+
+    def stopping(*_: object) -> None:
+        print("bench up: already stopping the nodes (each within its grace, then SIGKILL)", file=sys.stderr)
+
+    signal.signal(signal.SIGTERM, stopping)
+    return signal.signal(signal.SIGINT, stopping)
+
+
+def _stop_nodes(
+    procs: dict[str, NodeProcess],
+    emulator: NodeProcess | None,
+    *,
+    hardware: bool,
+    failed_early: bool,
+    interrupted: bool,
+) -> None:
+    """Let every node finish within its grace (then SIGTERM, SIGKILL); the emulator goes last."""
+    t_stop = time.monotonic()
+    for p in procs.values():
+        p.stop(
+            grace_s=_grace_s(p.name, hardware, failed_early, interrupted, t_stop),
+            term_s=1.0 if interrupted else 3.0,
+        )
+        p.close()
+    if emulator is not None:  # last: the plant's disarm must reach it
+        emulator.stop(grace_s=0.0)
+        emulator.close()
 
 
 def _hardware_problem(args: argparse.Namespace, scenario: Any, entry: TargetEntry) -> str | None:

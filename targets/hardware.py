@@ -157,6 +157,7 @@ class _HardwareSide:
         self.quads = [true_params(scenario)]
         self.events: list[Event] = []
         self.rejected_commands = 0
+        self.commands_sent = 0  # passed on to the adapter
         self.end_reason: str | None = None
         self.end_mono: float | None = None  # when the run's end was decided (time.monotonic)
         self.plant = _TelemetryState()
@@ -274,6 +275,40 @@ class _HardwareSide:
     def exit_message(self, reason: str) -> str:
         return ExitReason.message_of(reason)
 
+    # -- commands ---------------------------------------------------------------------------
+    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+        """Pass a valid command to the target while the run lasts. An invalid one is counted and
+        never sent: the target's own command watchdog keeps running."""
+        setpoint = self._setpoint(cmd)
+        if setpoint is None:
+            self.rejected_commands += 1
+            return self._info
+        if self._alive and self.end_reason is None:
+            self._send(*setpoint)
+            self.last_command_t_s = t_s
+        return self._info
+
+    def _setpoint(self, cmd: Command) -> tuple[F, float] | None:
+        """The command as the target takes it (its vector, its thrust), None if it is not valid."""
+        raise NotImplementedError
+
+    def _send(self, vector: F, thrust: float) -> None:
+        raise NotImplementedError
+
+    def link_stats(self, wall_s: float) -> dict[str, Any]:
+        """Command and telemetry rates over the run [Hz] (for the outcome's ``loop.hardware``)."""
+        w = max(wall_s, 1e-9)
+        return {
+            "target": self.scenario.target,
+            "url": self.hw.url,
+            "command_rate_hz": self.commands_sent / w,
+            **self._link_stats(w),
+        }
+
+    def _link_stats(self, w: float) -> dict[str, Any]:
+        """The target's own link figures over a run of ``w`` wall seconds."""
+        raise NotImplementedError
+
     def _measurement(self, pos: F, euler: F, rates: F, fresh: bool) -> PlantMeasurement:
         meas = Measurement(
             position_ned_m=pos.reshape(1, 3).copy(),
@@ -318,7 +353,6 @@ class RigPlantSide(_HardwareSide):
             raise HardwareError(f"rig at {hw.url}: {exc}") from exc
         self._armed = False
         self._disarm_seen_t: float | None = None
-        self.commands_sent = 0
 
     def arm(self) -> None:
         """Arm and enter OFFBOARD (zero controls, thrust ramp from now); start the run clock."""
@@ -357,27 +391,21 @@ class RigPlantSide(_HardwareSide):
         self.plant.state = _row17(np.zeros(3), np.zeros(3), euler, rates)
         return self._measurement(np.full(3, np.nan), euler, rates, False)
 
-    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+    def _setpoint(self, cmd: Command) -> tuple[F, float] | None:
         torque = np.asarray(cmd.torque_nm[0], dtype=float)
         thrust = float(cmd.thrust_n[0])
         if not (np.all(np.isfinite(torque)) and math.isfinite(thrust) and thrust >= 0.0):
-            self.rejected_commands += 1  # never reaches the rig; the adapter's watchdog keeps running
-            return self._info
-        if self._alive and self.end_reason is None:
-            self.adapter.send_torque(torque, self.scale.normalize_thrust(thrust), time.monotonic())
-            self.commands_sent += 1
-            self.last_command_t_s = t_s
-        return self._info
+            return None
+        return torque, thrust
 
-    def link_stats(self, wall_s: float) -> dict[str, Any]:
-        """Command and telemetry rates over the run [Hz] (for the outcome's ``loop.hardware``)."""
+    def _send(self, torque: F, thrust: float) -> None:
+        self.adapter.send_torque(torque, self.scale.normalize_thrust(thrust), time.monotonic())
+        self.commands_sent += 1
+
+    def _link_stats(self, w: float) -> dict[str, Any]:
         a = self.adapter
-        w = max(wall_s, 1e-9)
         return {
-            "target": self.scenario.target,
-            "url": self.hw.url,
             "firmware": ".".join(map(str, self.firmware)),
-            "command_rate_hz": self.commands_sent / w,
             "attitude_rate_hz": a.rx_counts.get("ATTITUDE", 0) / w,
             "imu_rate_hz": a.rx_counts.get("HIGHRES_IMU", 0) / w,
             "bad_packets": a.bad_packets,
@@ -467,7 +495,6 @@ class FlightPlantSide(_HardwareSide):
         self._armed = False
         self._adapter_events: list[tuple[str, str]] = []
         self.max_thrust = pp.max_thrust_n(self.quads[0])
-        self.commands_sent = 0
         try:
             self._run(self.adapter.connect(timeout_s=connect_timeout_s), connect_timeout_s + 5)
             self._run(self.adapter.preflight(timeout_s=preflight_timeout_s), preflight_timeout_s + 5)
@@ -562,25 +589,19 @@ class FlightPlantSide(_HardwareSide):
             euler, rates = np.nan_to_num(euler), np.nan_to_num(rates)
         return self._measurement(pos, euler, rates, fresh)
 
-    def actuate(self, t_s: float, cmd: Command, *, advance: bool = True) -> StepInfo:
+    def _setpoint(self, cmd: Command) -> tuple[F, float] | None:
         rates = np.asarray(cmd.rates_sp_rad_s[0], dtype=float)
         thrust = float(cmd.thrust_normalized[0])
         if not (np.all(np.isfinite(rates)) and math.isfinite(thrust)):
-            self.rejected_commands += 1
-            return self._info
-        if self._alive and self.end_reason is None:
-            self._submit(rates, float(np.clip(thrust, 0.0, 1.0)))
-            self.last_command_t_s = t_s
-        return self._info
+            return None
+        return rates, float(np.clip(thrust, 0.0, 1.0))
 
-    def link_stats(self, wall_s: float) -> dict[str, Any]:
-        """Set-point and telemetry rates over the run [Hz] (for the outcome's ``loop.hardware``)."""
+    def _send(self, rates: F, thrust: float) -> None:
+        self._submit(rates, thrust)
+
+    def _link_stats(self, w: float) -> dict[str, Any]:
         a = self.adapter
-        w = max(wall_s, 1e-9)
         return {
-            "target": self.scenario.target,
-            "url": self.hw.url,
-            "command_rate_hz": self.commands_sent / w,
             "setpoints_sent": a.commands_sent,
             "telemetry_counts": dict(a.update_counts),
             "exit_reason": a.exit_reason.name if a.exit_reason is not None else None,

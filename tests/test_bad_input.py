@@ -102,6 +102,7 @@ def test_a_node_given_a_bad_scenario_exits_2_without_a_traceback() -> None:
     assert "rates.controler_hz" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.realtime
 def test_the_plant_node_exits_1_after_a_watchdog_outcome(free_port: Callable[[], int]) -> None:
     # no controller at all: the real-time watchdog trips, the failsafe flies its grace period, exit 1
     r = subprocess.run(

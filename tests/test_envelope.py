@@ -59,6 +59,7 @@ def test_a_run_inside_the_envelope_still_completes(capsys: pytest.CaptureFixture
 
 @pytest.mark.sockets
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_the_flight_target_takes_the_vehicle_back_when_it_leaves_the_envelope(tmp_path: Path) -> None:
     # 5 cm from the take-off reference is more than the emulated climb keeps: off_track, HOLD, rc 1
     r = subprocess.run(

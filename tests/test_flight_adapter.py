@@ -22,7 +22,7 @@ from flight.adapter import (
 from flight.mavlink_vehicle import FlightMode
 from flight.px4_emulator import FlightScenario, Px4Emulator
 
-pytestmark = pytest.mark.sockets
+pytestmark = [pytest.mark.sockets, pytest.mark.realtime]
 
 
 def run(coro):  # noqa: ANN001, ANN201 - tiny asyncio runner for sync pytest

@@ -22,6 +22,8 @@ from flight.mavlink_vehicle import (
 from flight.px4_control import RateController
 from flight.px4_emulator import FlightScenario, Px4Emulator
 
+pytestmark = pytest.mark.realtime  # on the wall clock: one at a time (tests/conftest.py)
+
 
 def free_port() -> int:
     """A free loopback UDP port (tests/ports.py if present, else bind port 0)."""

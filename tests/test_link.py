@@ -157,6 +157,7 @@ def test_lockstep_through_a_delaying_lossy_duplicating_reordering_link_equals_th
 
 @pytest.mark.sockets
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_in_real_time_a_link_slower_than_the_loop_never_gets_a_command_flown(
     free_port: Callable[[], int], tmp_path: Path
 ) -> None:

@@ -36,6 +36,7 @@ def test_a_second_holder_is_refused_naming_the_first_and_a_dead_holder_frees_it(
     hold_link("/dev/ttyACM7").release()
 
 
+@pytest.mark.realtime
 def test_bench_up_on_a_link_another_flight_holds_is_refused_before_anything_arms(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -138,6 +138,7 @@ def _descendants(pid: int) -> list[int]:
 
 @pytest.mark.sockets
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_ctrl_c_on_bench_up_with_the_live_view_stops_every_child_and_closes_the_recording(
     tmp_path: Path,
 ) -> None:

@@ -94,6 +94,7 @@ def test_a_forged_far_future_command_and_a_forged_jumped_state_change_nothing(
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_commands_from_states_older_than_one_period_are_never_flown(free_port: Callable[[], int]) -> None:
     """A controller that answers every state 30 ms late (15 periods at 500 Hz, the 6 Mbit/s cap
     case): each answer is counted stale, none is applied, the watchdog ends the run."""

@@ -232,6 +232,7 @@ def test_killed_controller_trips_watchdog_and_failsafe_takes_over_at_next_tick(f
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_realtime_mode_flies_hover_and_measures_latency(free_port) -> None:  # type: ignore[no-untyped-def]
     overrides = ["duration_s=1.5"]
     cfg = plant_node.PlantNodeConfig(mode="realtime", watchdog_s=0.5)

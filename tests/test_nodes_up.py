@@ -164,6 +164,7 @@ def _up_and_signal(
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(tmp_path: Path) -> None:
     # issue #14 item 5: on the old main this run ended rc 0 with `recording: {}` and no warning.
     # A 0.5 s watchdog: a scheduling stall of the loaded CI machine must not end this run, whose
@@ -182,6 +183,7 @@ def test_a_recorder_that_dies_mid_run_makes_the_recording_partial_and_the_rc_1(t
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_path: Path) -> None:
     # issue #14 item 5: on the old main the recorded states stopped at the watchdog tick
     import pyarrow.parquet as pq
@@ -197,6 +199,7 @@ def test_the_failsafe_period_after_a_dead_controller_is_in_the_recording(tmp_pat
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_path: Path) -> None:
     # issue #14 item 7: SIGSTOP/SIGCONT of the controller flooded its log with tracebacks; the
     # 1.5 s stop is well past the 0.1 s watchdog: the plant fails safe meanwhile. PID: FNHNTSMC's
@@ -211,6 +214,7 @@ def test_a_stopped_and_continued_controller_leaves_no_traceback_in_its_log(tmp_p
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies_on_from_the_current_state(
     tmp_path: Path,
 ) -> None:
@@ -225,3 +229,39 @@ def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies
     assert loop["dropped"] > 0  # the backlog queued during the stall was skipped, not answered
     events = json.loads((tmp_path / "plant_outcome.json").read_text())["events"]
     assert any(e["kind"] == "level_hold" for e in events)
+
+
+class _NodeThatGetsCancelled:
+    """A node whose stop() is where a service's SIGTERM (a cancel just after the run) lands."""
+
+    def __init__(self, name: str, stopped: list[str]) -> None:
+        self.name, self._stopped = name, stopped
+
+    def stop(self, grace_s: float = 5.0, term_s: float = 3.0) -> int:
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGINT)
+        self._stopped.append(self.name)
+        return 0
+
+    def close(self) -> None:
+        self._stopped.append(self.name + " closed")
+
+
+def test_a_signal_while_bench_up_stops_its_nodes_still_stops_every_one_and_the_emulator(capsys) -> None:  # type: ignore[no-untyped-def]
+    stopped: list[str] = []
+    procs = {n: _NodeThatGetsCancelled(n, stopped) for n in ("plant", "controller", "recorder")}
+    term = signal.signal(signal.SIGTERM, up._raise_interrupt)  # as cmd_up has it during the run
+    try:
+        old_int = up._defer_interrupts()
+        up._stop_nodes(
+            procs,  # type: ignore[arg-type]
+            _NodeThatGetsCancelled("emulator", stopped),  # type: ignore[arg-type]
+            hardware=True,
+            failed_early=False,
+            interrupted=False,
+        )
+    finally:
+        signal.signal(signal.SIGTERM, term)
+        signal.signal(signal.SIGINT, old_int)
+    assert stopped == [x for n in ("plant", "controller", "recorder", "emulator") for x in (n, n + " closed")]
+    assert capsys.readouterr().err.count("already stopping the nodes") == 8

@@ -405,6 +405,7 @@ def test_declaration_errors_name_the_class_and_the_attribute() -> None:
 
 @pytest.mark.sockets
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_a_file_plugin_flies_the_emulated_rig_through_bench_up(user_dir: Path) -> None:
     r = _bench(
         # about the plug-in on the rig path, not the deadline: a 1 s watchdog rides out a loaded CI host

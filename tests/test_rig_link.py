@@ -17,7 +17,7 @@ from gimbal_rig.adapter import ArmNotConfirmed, CutReason, RigAdapter, RigLimits
 from gimbal_rig.emulator import RigEmulator
 from plant.params import RigParams
 
-pytestmark = pytest.mark.sockets
+pytestmark = [pytest.mark.sockets, pytest.mark.realtime]
 SCALE = actuator_scale_from_params(RigParams())
 
 

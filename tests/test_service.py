@@ -137,6 +137,7 @@ def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> No
     assert listing["counts"]["completed"] == 20
 
 
+@pytest.mark.realtime
 def test_a_rig_job_waits_for_the_operator_who_alone_may_arm_it_and_result_files_download(  # type: ignore[no-untyped-def]
     serve, tmp_path: Path
 ) -> None:
@@ -181,6 +182,7 @@ def _wait_armed(svc: Serve, job: int) -> None:
         time.sleep(0.1)
 
 
+@pytest.mark.realtime
 def test_cancel_stops_a_running_rig_job_and_disarms_its_target(serve) -> None:  # type: ignore[no-untyped-def]
     svc = serve("--targets", "rig")
     # PID, the lightest law: on two loaded cores a starved real-time controller can end the run in
@@ -202,6 +204,7 @@ def test_cancel_stops_a_running_rig_job_and_disarms_its_target(serve) -> None:  
     assert result["status"]["rc"] == 130 and result["result"] is None  # an interrupted run reports nothing
 
 
+@pytest.mark.realtime
 def test_a_killed_service_restarts_with_the_running_job_aborted_and_the_queue_kept(  # type: ignore[no-untyped-def]
     serve, tmp_path: Path
 ) -> None:
@@ -309,6 +312,7 @@ def test_a_remote_job_is_flown_by_the_submitters_own_controller_node(serve) -> N
     assert_metrics_equal_in_process(obj, "hover_smoke", ["duration_s=0.5", 'controller="pid"'])
 
 
+@pytest.mark.realtime
 def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_confirms(  # type: ignore[no-untyped-def]
     serve, tmp_path: Path
 ) -> None:

@@ -22,7 +22,7 @@ from test_up_rig import (
     wait_for_line,
 )
 
-pytestmark = [pytest.mark.sockets, pytest.mark.slow]
+pytestmark = [pytest.mark.sockets, pytest.mark.slow, pytest.mark.realtime]
 #: 100 Hz as on the seed's companion computer (§5.2); MAVSDK telemetry arrives at 50 Hz.
 RATE = "rates.controller_hz=100"
 
