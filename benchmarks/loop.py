@@ -5,6 +5,7 @@ Run by hand (not part of the test suite)::
     .venv/bin/python benchmarks/loop.py                  # 500 Hz and 1 kHz, 20 s each
     .venv/bin/python benchmarks/loop.py --duration 60    # the 60 s
     .venv/bin/python benchmarks/loop.py --rates 1000 --view   # with the live web viewer
+    .venv/bin/python benchmarks/loop.py --no-recorder    # what the recorder costs the loop
 
 For each control rate it first measures the raw Zenoh ping-pong between two processes
 (``benchmarks/pingpong.py``, the floor), then runs ``bench up hover_smoke --realtime --json``
@@ -101,6 +102,7 @@ def run_rate(
     if view:
         argv += ["--view", "web"]
     argv += extra or []
+    argv += _EXTRA
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     parent = psutil.Process()  # this one: the remote controller of --netns is ours, not bench up's
     cpu: dict[str, list[float]] = {"plant": [], "controller": [], "recorder": []}
@@ -200,6 +202,7 @@ def across_namespaces(rate: int, tmp: Path) -> Iterator[tuple[Pair, list[str], l
 
 
 _DURATION = [20.0]  # the run length the remote controller must load (same scenario digest)
+_EXTRA: list[str] = []  # bench up flags every run gets (--no-recorder)
 
 
 def main() -> int:
@@ -209,6 +212,9 @@ def main() -> int:
     ap.add_argument("--pingpong-n", type=int, default=3000)
     ap.add_argument("--view", action="store_true", help="also stream to the live web viewer")
     ap.add_argument(
+        "--no-recorder", action="store_true", help="without the recorder (what it costs the loop)"
+    )
+    ap.add_argument(
         "--lockstep", action="store_true", help="also time the default lockstep session (80 s at 500 Hz)"
     )
     ap.add_argument(
@@ -217,6 +223,8 @@ def main() -> int:
     )  # fmt: skip
     args = ap.parse_args()
     _DURATION[0] = args.duration
+    if args.no_recorder:
+        _EXTRA.append("--no-recorder")
     lines = []
     if args.lockstep:
         lines.append(lockstep_session())

@@ -38,12 +38,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     Two real-time runs at once on this 2-core machine put two spinning plants, two controllers
     and two emulators at nice -10 on the same cores, and one of them misses its watchdog: a
     fresh-clone CI run ended the cancel test's rig job in the watchdog at 1.29 s, beside a
-    flight test's real-time run (#13). Beside lockstep tests at nice 0 the loop keeps its
-    deadlines. The group is one work unit; put first, it runs beside the rest of the suite
-    instead of after it.
+    flight test's real-time run (#13). One at a time, beside lockstep tests at nice 0, they
+    passed in fresh-clone runs. The group is one work unit; put first, it runs beside the rest of the suite
+    instead of after it, and the other long (``slow``) tests come next, so that the last
+    minutes are not one long test on one worker (a fresh-clone run took 628 s with the slow
+    ones in file order, against 1 035 worker-seconds of tests).
     """
     realtime = [item for item in items if item.get_closest_marker("realtime") is not None]
     for item in realtime:
         item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP))
-    first = set(map(id, realtime))
-    items[:] = realtime + [item for item in items if id(item) not in first]
+    rest = [item for item in items if item.get_closest_marker("realtime") is None]
+    slow = [item for item in rest if item.get_closest_marker("slow") is not None]
+    quick = [item for item in rest if item.get_closest_marker("slow") is None]
+    items[:] = realtime + slow + quick  # the long ones early: the short ones fill the tail

@@ -248,6 +248,7 @@ def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
         assert [r.requester for r in plant.requests] == ["operator"]
 
 
+@pytest.mark.slow
 def test_sessions_without_valid_credentials_cannot_connect(acl_router: str) -> None:
     with pytest.raises(zenoh.ZError):
         as_user(acl_router, "controller", password="wrong")

@@ -68,6 +68,7 @@ def test_a_closed_recording_is_read_in_place_and_whole(closed: bytes, tmp_path: 
     assert len(temporal_columns(path)[THRUST][0]) == 60
 
 
+@pytest.mark.slow
 def test_truncation_at_every_offset_of_the_tail_returns_the_complete_prefix(
     closed: bytes, tmp_path: Path
 ) -> None:

@@ -113,6 +113,7 @@ def serve(secure: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
         s.stop()
 
 
+@pytest.mark.slow
 def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> None:  # type: ignore[no-untyped-def]
     svc = serve("--workers", "2")
     jobs = [(who, seed) for seed in range(10) for who in ("alice", "bob")]
@@ -248,6 +249,7 @@ def test_a_killed_service_restarts_with_the_running_job_aborted_and_the_queue_ke
     assert again.wait_state(sim, {"completed", "failed"})["state"] == "completed"
 
 
+@pytest.mark.slow
 def test_unauthenticated_unauthorised_and_impersonating_requests_are_refused_clearly(  # type: ignore[no-untyped-def]
     serve, secure: Path
 ) -> None:
@@ -282,6 +284,7 @@ def test_unauthenticated_unauthorised_and_impersonating_requests_are_refused_cle
     assert r.returncode == 2 and "nosuchlaw" in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_a_remote_job_is_flown_by_the_submitters_own_controller_node(serve) -> None:  # type: ignore[no-untyped-def]
     svc = serve()
     ov = ["--set", "duration_s=0.5"]
