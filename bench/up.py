@@ -65,7 +65,7 @@ from bus.config import connect_config
 from bus.errors import BusError, ConfigError, NobodyListening
 from bus.jobs import OPERATOR_PROMPT
 from bus.ports import free_port
-from nodes.plant import operator_confirm_key, outcome_from_record
+from nodes.plant import outcome_from_record
 from nodes.transport import (
     PeerWatch,
     control,
@@ -607,7 +607,7 @@ class _OperatorPrompts:
     def __init__(self, session: Any, vehicle: str) -> None:
 
         self._session = session
-        self._key = operator_confirm_key(vehicle)
+        self._key = VehicleTopics(vehicle).operator_confirm
         self._seen: set[str] = set()
         self._lock = threading.Lock()
         self._tty = threading.Lock()
@@ -639,7 +639,11 @@ class _OperatorPrompts:
             if line.strip() not in ("", step):  # Enter on the terminal, or the step's name (bench serve)
                 print(f">>> {step} NOT confirmed (got {line.strip()[:40]!r})", file=sys.stderr, flush=True)
                 return
-            self._session.put(self._key, step.encode("ascii", "replace"))
+            try:
+                self._session.put(self._key, step.encode("ascii", "replace"))
+            except zenoh.ZError:  # the run ended (its session closed) while the operator acted
+                print(f">>> {step} NOT sent: the run had already ended", file=sys.stderr, flush=True)
+                return
             print(f">>> {step} confirmed", file=sys.stderr, flush=True)
 
     def close(self) -> None:

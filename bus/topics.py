@@ -160,6 +160,13 @@ class VehicleTopics:
         """``bench/<vehicle>/cmd``."""
         return key(self.vehicle, "cmd")
 
+    @property
+    def operator_confirm(self) -> str:
+        """``bench/<vehicle>/operator/confirm``: the kind of a scripted operator step the operator
+        confirmed, as plain ASCII (``bench up`` puts it; the plant records the moment as its own
+        event, so the recorder does not take this key as telemetry)."""
+        return f"{ROOT}/{self.vehicle}/operator/confirm"
+
     def event(self, node: str) -> str:
         """``bench/<vehicle>/event/<node>``: the events one node publishes (its own key, so the
         ACL can let only that node write it; ``every_node("event")`` reads them all)."""

@@ -791,7 +791,7 @@ def _main(
                 max(ctrl._t_now, 0.0), "operator_prompt", f"{kind}: {text}"
             )
             confirm_sub = session.declare_subscriber(
-                operator_confirm_key(vehicle),
+                topics.operator_confirm,
                 lambda smp: hw_side.confirm_step(smp.payload.to_bytes()[:32].decode("ascii", "replace")),
             )
         hb = Heartbeat(
@@ -872,11 +872,6 @@ def _rt_off_reason(cfg: PlantNodeConfig, hardware: bool) -> str:
     if hardware:
         return "hardware target (its adapter threads must not wait behind the loop)"
     return "--no-rt"
-
-
-def operator_confirm_key(vehicle: str) -> str:
-    """Key on which ``bench up`` puts the kind of an operator step the operator confirmed."""
-    return f"bench/{vehicle}/operator/confirm"
 
 
 #: Loop statistics of outcomes returned by :func:`main` in this process (tests read it).

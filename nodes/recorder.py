@@ -1,6 +1,7 @@
 """The telemetry recorder node: every topic of one vehicle -> Parquet parts + Rerun ``.rrd``.
 
-It subscribes to ``bench/<vehicle>/**`` and, from its own loop thread (the Zenoh callback only
+It subscribes to ``bench/<vehicle>/**`` (but the operator's confirmations of scripted steps, which
+the plant records as its own events) and, from its own loop thread (the Zenoh callback only
 queues the raw bytes):
 
 - decodes each payload (rejects counted by reason, logged once per burst);
@@ -172,6 +173,7 @@ class Recorder:
         prefix = f"bench/{topics.vehicle}/"
         self._prefix = prefix
         self._answers = topics.cmd
+        self._confirm = topics.operator_confirm  # not telemetry: the plant records each as its event
         if rrd:
             self.stream = self._open_rrd(scenario, controller or scenario.controller, view)
         self.control = NodeControl(
@@ -316,6 +318,8 @@ class Recorder:
             while taken < _DRAIN_BATCH and (sample := try_recv()) is not None:
                 taken += 1
                 key = str(sample.key_expr)
+                if key == self._confirm:
+                    continue
                 data = sample.payload.to_bytes()
                 recv = time.monotonic_ns()
                 n += not key.startswith(health)

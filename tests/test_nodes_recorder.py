@@ -179,6 +179,23 @@ def test_recorder_reports_gaps_and_counts_garbage(tmp_path: Path, free_port) -> 
     assert out["summary"]["rejected"] == 1
 
 
+def test_an_operators_confirmation_is_not_taken_for_a_malformed_message(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    # the plant records each confirmation as its own event; the relayed ASCII step kind is no
+    # telemetry (a real-link rig run counted it as 1 rejected message before)
+    port = free_port()
+    th, out = _record_in_thread(tmp_path, port, rrd=False)
+    with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+        _wait_ready(session)
+        _publish(session, range(50))
+        session.put(TOPICS.operator_confirm, b"load_attached")
+        _publish(session, range(50, 100))
+        _exit_event(session, 0.2)
+        th.join(60)
+    summary = out["summary"]
+    assert summary["rejected"] == 0 and summary["total_gaps"] == 0, summary
+    assert summary["streams"]["state:state"]["count"] == 100
+
+
 @pytest.mark.slow
 def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
     port = free_port()

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -265,3 +267,22 @@ def test_a_signal_while_bench_up_stops_its_nodes_still_stops_every_one_and_the_e
         signal.signal(signal.SIGINT, old_int)
     assert stopped == [x for n in ("plant", "controller", "recorder", "emulator") for x in (n, n + " closed")]
     assert capsys.readouterr().err.count("already stopping the nodes") == 8
+
+
+class _ClosedSession:
+    def put(self, key: str, payload: bytes) -> None:
+        raise zenoh.ZError("session closed")
+
+
+def test_an_operator_step_confirmed_after_the_run_ended_says_so_and_raises_nothing(  # type: ignore[no-untyped-def]
+    monkeypatch, capsys
+) -> None:
+    # a real-link rig job: the run ended in link_lost while bench serve relayed the operator's
+    # Enter; the prompt thread's put on the closed session used to end in a traceback
+    prompts = up._OperatorPrompts.__new__(up._OperatorPrompts)
+    prompts._session, prompts._tty = _ClosedSession(), threading.Lock()
+    prompts._key = VehicleTopics("uav1").operator_confirm
+    monkeypatch.setattr(sys, "stdin", io.StringIO("load_attached\n"))
+    prompts._ask("load_attached", "attach the 140 g load")
+    err = capsys.readouterr().err
+    assert ">>> load_attached NOT sent: the run had already ended" in err and "confirmed" not in err
