@@ -65,18 +65,20 @@ class DaskEngine:
 
     def __init__(self, address: str | None, workers: int) -> None:
         try:  # lazy: distributed (tornado, dask) takes ~1 s to import; only --engine dask needs it
+            import dask
             from distributed import Client, LocalCluster
         except ImportError as exc:  # a declared dependency: a broken install
             raise UsageError(f"--engine dask: the 'distributed' package does not import ({exc})") from None
         self._cluster: Any = None
         if address is None:
-            self._cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,  # no bokeh, no web server
-                host="127.0.0.1",
-            )
+            with dask.config.set(local_cluster_config()):
+                self._cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,  # no bokeh, no web server
+                    host="127.0.0.1",
+                )
             self.client = Client(self._cluster)
         else:
             if plain_tcp_off_loopback(address):
@@ -110,6 +112,24 @@ class DaskEngine:
         self.client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+def local_cluster_config() -> dict[str, Any]:
+    """Dask settings of the LocalCluster ``bench campaign --engine dask`` starts (docs/campaigns.md).
+
+    Measured at 10^4 PID samples (16 shards of 625, 2 workers, quiet machine, single runs): the
+    shards computed 30-40 % slower in a default worker than in the local pool (123.6 s against
+    88.4 s), none at 125 vehicles a shard. Without the nanny's ``MALLOC_TRIM_THRESHOLD_=65536``
+    (which pins glibc's mmap threshold, so the per-tick arrays of a large shard are mmapped and
+    unmapped every tick) 106.6 s; with the workers' statistical profiler also off (a GIL grab every
+    10 ms) 100.6 s.
+    """
+    # lazy: only --engine dask imports dask
+    import dask
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}
 
 
 def make_engine(name: str, address: str | None, workers: int) -> LocalEngine | DaskEngine:

@@ -22,7 +22,7 @@ from bench.campaign import ROW_COLUMNS, ShardJob, concat, fly_shard, plan_shards
 from bench.campaign_run import Progress
 from bench.campaign_store import from_table
 from bench.cli import main
-from bench.engines import plain_tcp_off_loopback
+from bench.engines import DaskEngine, plain_tcp_off_loopback
 from bench.recording import read_parquet
 from scenarios.model import load_scenario
 from sides.sim import SimPlantSide
@@ -207,6 +207,23 @@ def test_the_dask_engine_on_a_two_worker_cluster_gives_the_local_rows(
         from_table(pq.read_table(tmp_path / "dask" / "samples.parquet")),
         from_table(pq.read_table(tmp_path / "local" / "samples.parquet")),
     )
+
+
+def test_the_local_cluster_workers_run_without_the_malloc_trim_and_the_profiler() -> None:
+    # each cost a 625-vehicle shard 10-15 % in a worker (bench/engines.py: local_cluster_config)
+    def settings() -> tuple[str | None, bool]:  # nested: cloudpickle sends it by value
+        import os
+
+        import dask
+
+        profile = bool(dask.config.get("distributed.worker.profile.enabled"))
+        return os.environ.get("MALLOC_TRIM_THRESHOLD_"), profile
+
+    engine = DaskEngine(None, 1)
+    try:
+        assert set(engine.client.run(settings).values()) == {(None, False)}
+    finally:
+        engine.close()
 
 
 def test_address_without_dask_and_an_unreachable_scheduler_are_usage_errors(
