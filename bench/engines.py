@@ -65,13 +65,12 @@ class DaskEngine:
 
     def __init__(self, address: str | None, workers: int) -> None:
         try:  # lazy: distributed (tornado, dask) takes ~1 s to import; only --engine dask needs it
-            import dask
             from distributed import Client, LocalCluster
         except ImportError as exc:  # a declared dependency: a broken install
             raise UsageError(f"--engine dask: the 'distributed' package does not import ({exc})") from None
         self._cluster: Any = None
         if address is None:
-            with dask.config.set(local_cluster_config()):
+            with local_cluster_settings():
                 self._cluster = LocalCluster(
                     n_workers=workers,
                     threads_per_worker=1,
@@ -114,8 +113,9 @@ class DaskEngine:
             self._cluster.close()
 
 
-def local_cluster_config() -> dict[str, Any]:
-    """Dask settings of the LocalCluster ``bench campaign --engine dask`` starts (docs/campaigns.md).
+def local_cluster_settings() -> Any:
+    """A ``dask.config.set`` context with the settings of the LocalCluster that
+    ``bench campaign --engine dask`` starts (docs/campaigns.md).
 
     Measured at 10^4 PID samples (16 shards of 625, 2 workers, quiet machine, single runs): the
     shards computed 30-40 % slower in a default worker than in the local pool (123.6 s against
@@ -129,7 +129,9 @@ def local_cluster_config() -> dict[str, Any]:
 
     env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
     env.pop("MALLOC_TRIM_THRESHOLD_", None)
-    return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}
+    return dask.config.set(
+        {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}
+    )
 
 
 def make_engine(name: str, address: str | None, workers: int) -> LocalEngine | DaskEngine:

@@ -210,7 +210,7 @@ def test_the_dask_engine_on_a_two_worker_cluster_gives_the_local_rows(
 
 
 def test_the_local_cluster_workers_run_without_the_malloc_trim_and_the_profiler() -> None:
-    # each cost a 625-vehicle shard 10-15 % in a worker (bench/engines.py: local_cluster_config)
+    # each cost a 625-vehicle shard 10-15 % in a worker (bench/engines.py: local_cluster_settings)
     def settings() -> tuple[str | None, bool]:  # nested: cloudpickle sends it by value
         import os
 
