@@ -23,6 +23,12 @@ from tests.ports import free_port
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 pytestmark = pytest.mark.sockets
+# The rig jobs here test the service (operator steps, arming, cancel, restart), not the loop's
+# deadlines (benchmarks/loop.py measures those, #13): at 100 Hz a command has 10 ms to answer its
+# state instead of 2 ms, so the suite's other worker cannot starve a 14 s job into the rig's
+# watchdog, as it did at 500 Hz in a fresh-clone CI run (401 of 5003 answers stale)
+RIG_RATE = ("--set", "rates.controller_hz=100")
+RIG_JOB = ("seed_5_1_3_1_rig_load", "--target", "rig", *RIG_RATE)
 
 
 @pytest.fixture(scope="module")
@@ -145,9 +151,7 @@ def test_a_rig_job_waits_for_the_operator_who_alone_may_arm_it_and_result_files_
     svc = serve("--targets", "sim,rig")
     r = svc.bench("bob", "submit", "seed_5_1_3_1_rig_load", "--target", "rig")
     assert r.returncode == 2 and "identity 'bob' may not submit jobs on the rig" in r.stderr, r.stderr
-    r = svc.bench(
-        "alice", "submit", "seed_5_1_3_1_rig_load", "--target", "rig", "--set", "duration_s=2", "--json"
-    )
+    r = svc.bench("alice", "submit", *RIG_JOB, "--set", "duration_s=2", "--json")
     assert r.returncode == 0, r.stderr
     job = json.loads(r.stdout)["job"]
     assert svc.wait_state(job, {"waiting_operator"}, 30)["state"] == "waiting_operator"
@@ -188,7 +192,7 @@ def test_cancel_stops_a_running_rig_job_and_disarms_its_target(serve) -> None:  
     svc = serve("--targets", "rig")
     # PID, the lightest law: on two loaded cores a starved real-time controller can end the run in
     # the rig's own watchdog before the cancel lands (seen once in a fresh-clone CI run, #13)
-    rig = ("seed_5_1_3_1_rig_load", "--target", "rig", "--controller", "pid", "--json")
+    rig = (*RIG_JOB, "--controller", "pid", "--json")
     job = json.loads(svc.bench("alice", "submit", *rig).stdout)["job"]
     svc.wait_state(job, {"waiting_operator"}, 30)
     assert svc.bench("operator", "arm", str(job)).returncode == 0
@@ -217,7 +221,7 @@ def test_a_killed_service_restarts_with_the_running_job_aborted_and_the_queue_ke
         assert r.returncode == 0, r.stderr
         return int(json.loads(r.stdout)["job"])
 
-    rig = ("seed_5_1_3_1_rig_load", "--target", "rig")
+    rig = RIG_JOB
     running = submit(svc, "alice", *rig)
     svc.wait_state(running, {"waiting_operator"}, 30)
     assert svc.bench("operator", "arm", str(running)).returncode == 0
@@ -323,7 +327,7 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
     the operator who armed it); here the link's far end is the rig emulator started by hand."""
     udp = free_port()
     ov = ["--set", "duration_s=14"]  # long enough for three client calls after the step's prompt at 2 s
-    emulator = [sys.executable, "-m", "targets.emulate", "--scenario", "seed_5_1_3_1_rig_load", *ov]
+    emulator = [sys.executable, "-m", "targets.emulate", "--scenario", RIG_JOB[0], *ov, *RIG_RATE]
     emu = subprocess.Popen(
         [*emulator, "--port", str(udp)],
         cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
@@ -332,7 +336,7 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
         svc = serve("--targets", "rig", "--mavlink", f"rig=udpin:127.0.0.1:{udp}")
         # PID: a light law, so a loaded CI machine never starves the loop into the rig's own watchdog
         # (a fresh-clone run beside a CPU-bound job saw FNHNTSMC's controller miss 0.2 s: #13)
-        job_argv = ["seed_5_1_3_1_rig_load", "--target", "rig", "--controller", "pid", *ov, "--json"]
+        job_argv = [*RIG_JOB, "--controller", "pid", *ov, "--json"]
         r = svc.bench("alice", "submit", *job_argv)
         job = json.loads(r.stdout)["job"]
         svc.wait_state(job, {"waiting_operator"}, 30)

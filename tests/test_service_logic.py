@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from bench.cli import main
 from bench.service import server
 from bench.service.jobs import check, scenario_source
 from bench.service.rights import Rights
@@ -155,3 +156,25 @@ def test_a_hardware_job_whose_owner_flies_a_remote_job_does_not_block_the_target
     queued = [r for r in svc.store.queued(hardware=True) if r.target == "rig"]
     taken = next(r for r in queued if svc._claim(r, "waiting_operator", reason="x"))
     assert taken.id == second and svc.store.get(first).state == "queued"  # type: ignore[union-attr]
+
+
+def test_a_failed_job_says_its_runs_verdict_not_the_logs_last_line(
+    svc: Service, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a real run's result: PID at hover leaves a 1 cm envelope (off_track, rc 1)
+    assert main(["run", "hover_smoke", "--controller", "pid", "--set", "duration_s=3",
+                 "--set", "limits.max_error_m=0.01", "--json"]) == 1  # fmt: skip
+    (tmp_path / "result.json").write_text(capsys.readouterr().out)
+    (tmp_path / "log.txt").write_text(">>> OPERATOR: load_attached: attach it\n>>> load_attached confirmed\n")
+    job = _running(svc)
+    proc = types.SimpleNamespace(result_path=tmp_path / "result.json", log_path=tmp_path / "log.txt")
+    svc._conclude(job, proc, 1)  # type: ignore[arg-type]
+    rec = svc.store.get(job)
+    assert rec is not None and rec.state == "failed" and rec.exit_reason == "off_track"
+    assert rec.reason.startswith("off_track at ") and "limits.max_error_m" in rec.reason, rec.reason
+    (tmp_path / "result.json").unlink()  # no result (a refused scenario): the log's last error line
+    (tmp_path / "log.txt").write_text("bench up: error: scenario x.toml: key 'duration_s' ...\nbye\n")
+    job = _running(svc)
+    svc._conclude(job, proc, 2)  # type: ignore[arg-type]
+    rec = svc.store.get(job)
+    assert rec is not None and rec.reason.startswith("bench up: error: scenario x.toml")

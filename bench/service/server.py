@@ -298,8 +298,8 @@ class Service:
         elif rc == 0:
             self._finish(job, "completed", rc=rc, exit_reason=exit_reason)
         else:
-            tail = _last_error(proc.log_path)
-            self._finish(job, "failed", rc=rc, exit_reason=exit_reason, reason=tail)
+            why = _failure(result, proc.log_path)
+            self._finish(job, "failed", rc=rc, exit_reason=exit_reason, reason=why)
 
     def _relay(self, job: int, line: str) -> None:
         """A log line of the job; an operator step it asks for is kept until ``bench confirm``
@@ -574,6 +574,22 @@ def _read_result(path: Path) -> dict[str, Any] | None:
     except ValueError:
         return None
     return obj if isinstance(obj, dict) else None
+
+
+def _failure(result: dict[str, Any] | None, log: Path) -> str:
+    """Why a job that exited non-zero failed: its run's verdict, when and why the run ended
+    (its first ``exit`` event) and the recording's warnings; the log's last error line when the
+    run left no result (a refused scenario, a crash)."""
+    if result is None:
+        return _last_error(log)
+    parts = []
+    verdict = result.get("exit_reason")
+    ends = [e for e in result.get("events") or [] if isinstance(e, dict) and e.get("kind") == "exit"]
+    if verdict and verdict != "completed":
+        why = f" at {ends[0].get('t_s', 0.0):.3f} s: {ends[0].get('message', '')}" if ends else ""
+        parts.append(f"{verdict}{why}")
+    parts += [str(w) for w in result.get("warnings") or []]
+    return "; ".join(parts)[:500] if parts else _last_error(log)
 
 
 def _last_error(log: Path) -> str:
