@@ -8,12 +8,17 @@ Run by hand (not part of the test suite)::
     .venv/bin/python benchmarks/loop.py --no-recorder    # what the recorder costs the loop
 
 For each control rate it first measures the raw Zenoh ping-pong between two processes
-(``benchmarks/pingpong.py``, the floor), then runs ``bench up hover_smoke --realtime --json``
-with ``rates.controller_hz`` set (physics at max(1 kHz, rate)), sampling the CPU of the plant,
-controller and recorder processes with psutil. Latency is measured by the plant from the
-``t_mono_ns`` stamp of each state to the moment the command for that tick is applied.
+(``benchmarks/pingpong.py``, the floor), back to back and one control period apart (a paced
+loop's floor: on a VM a message that lands on an idle CPU costs a wake-up), then runs
+``bench up hover_smoke --realtime --json`` with ``rates.controller_hz`` set (physics at
+max(1 kHz, rate)), sampling the CPU of the plant, controller and recorder processes with
+psutil. Latency is measured by the plant from the ``t_mono_ns`` stamp of each state to the
+moment the command for that tick is applied.
 Prints one JSON line per rate: ``rate_hz``, ``latency_p50_us``, ``latency_p99_us``,
-``latency_max_us``, ``missed_deadlines``, ``dropped``, ``raw_pingpong_p50_us`` (+ details).
+``latency_max_us``, ``missed_deadlines``, ``dropped``, ``raw_pingpong_p50_us``,
+``paced_pingpong_p50_us`` (+ details). This process holds the CPU wake-up latency request the
+real-time nodes make (``nodes.realtime.hold_cpu_wakeup_latency``), so the ping-pong floors are
+measured as the loop runs.
 """
 
 from __future__ import annotations
@@ -34,17 +39,22 @@ import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the namespace helper the tests use too
+sys.path.insert(0, str(ROOT))
 from netns import Pair, veth_pair  # noqa: E402
 
+from nodes.realtime import hold_cpu_wakeup_latency  # noqa: E402
 
-def pingpong_p50(n: int, pair: Pair | None = None) -> float | None:
-    """The raw Zenoh ping-pong floor: on loopback, or from namespace a to b over the veth."""
+
+def pingpong_p50(n: int, pair: Pair | None = None, gap_us: float = 0.0) -> float | None:
+    """The raw Zenoh ping-pong floor: on loopback, or from namespace a to b over the veth;
+    ``gap_us`` apart (a paced loop's idle time between ticks) or back to back."""
     where: list[str] = []
     if pair is not None:
         where = [*pair.exec_in(pair.a)]
     extra = [] if pair is None else ["--host", pair.ip_a, "--pong-prefix", " ".join(pair.exec_in(pair.b))]
+    pingpong = [sys.executable, str(ROOT / "benchmarks" / "pingpong.py"), "-n", str(n), f"--gap-us={gap_us}"]
     r = subprocess.run(
-        [*where, sys.executable, str(ROOT / "benchmarks" / "pingpong.py"), "-n", str(n), *extra],
+        [*where, *pingpong, *extra],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -222,6 +232,9 @@ def main() -> int:
         help="root: plant + recorder in one network namespace, the controller in another (mutual TLS, veth)",
     )  # fmt: skip
     args = ap.parse_args()
+    why_not = hold_cpu_wakeup_latency()  # as the loop's nodes do: the floors under the same idle
+    if why_not:
+        print(f"loop benchmark: {why_not}", file=sys.stderr)
     _DURATION[0] = args.duration
     if args.no_recorder:
         _EXTRA.append("--no-recorder")
@@ -233,9 +246,11 @@ def main() -> int:
             if args.netns:
                 with across_namespaces(rate, Path(tmp)) as (pair, where, extra):
                     raw = pingpong_p50(args.pingpong_n, pair)
+                    paced = pingpong_p50(args.pingpong_n // 3, pair, 1e6 / rate)
                     r = run_rate(rate, args.duration, args.view, Path(tmp) / "run", where, extra)
             else:
                 raw = pingpong_p50(args.pingpong_n)
+                paced = pingpong_p50(args.pingpong_n // 3, None, 1e6 / rate)
                 r = run_rate(rate, args.duration, args.view, Path(tmp))
         loop = r["loop"]
         line = {
@@ -246,6 +261,7 @@ def main() -> int:
             "missed_deadlines": loop["missed_deadlines"],
             "dropped": loop["dropped"],
             "raw_pingpong_p50_us": raw,
+            "paced_pingpong_p50_us": paced,
             "late_commands": loop["late_commands"],
             "rejected": loop["rejected"],
             "recorder_gaps": loop["recorder_gaps"],
@@ -258,7 +274,7 @@ def main() -> int:
         }
         print(
             f"{rate} Hz: latency p50 {line['latency_p50_us']:.0f} p99 {line['latency_p99_us']:.0f} "
-            f"max {line['latency_max_us']:.0f} us (raw ping-pong p50 {raw} us); "
+            f"max {line['latency_max_us']:.0f} us (raw ping-pong p50 {raw} us, {paced} us one tick apart); "
             f"missed {line['missed_deadlines']}, "
             f"late {line['late_commands']}, dropped {line['dropped']}, "
             f"recorder gaps {line['recorder_gaps']}; "

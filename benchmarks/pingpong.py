@@ -84,8 +84,13 @@ def pong(target: str) -> None:
         sys.stdin.read()  # parent closes stdin when done
 
 
-def ping(n: int, warmup: int, payload_bytes: int, host: str | None = None, prefix: str = "") -> list[float]:
+def ping(
+    n: int, warmup: int, payload_bytes: int, host: str | None = None, prefix: str = "", gap_us: float = 0.0
+) -> list[float]:
     """Parent: run ``warmup + n`` round trips; return the last ``n`` round-trip times [us].
+
+    ``gap_us``: sleep this long between round trips (a paced loop's idle time between ticks;
+    0: back to back, the hot path's floor).
 
     ``host``: listen on that address instead of loopback (the pong connects to it); ``prefix``:
     a command the pong runs under (e.g. ``ip netns exec B``)."""
@@ -121,6 +126,8 @@ def ping(n: int, warmup: int, payload_bytes: int, host: str | None = None, prefi
                 pass
             rtts: list[float] = []
             for i in range(warmup + n):
+                if gap_us > 0:
+                    time.sleep(gap_us / 1e6)
                 t0 = time.perf_counter_ns()
                 pub.put(payload)
                 sub.recv()
@@ -242,16 +249,19 @@ def main() -> int:
     parser.add_argument("--pong", metavar="PORT|ENDPOINT", help=argparse.SUPPRESS)
     parser.add_argument("--host", help="listen on this address, not loopback (across namespaces)")
     parser.add_argument("--pong-prefix", default="", help="the pong's command prefix: 'ip netns exec B'")
+    parser.add_argument(
+        "--gap-us", type=float, default=0.0, help="[us] idle time between round trips (a paced loop's)"
+    )
     args = parser.parse_args()
     if args.pong is not None:
         pong(args.pong)
         return 0
-    rtts = sorted(ping(args.n, args.warmup, args.payload, args.host, args.pong_prefix))
+    rtts = sorted(ping(args.n, args.warmup, args.payload, args.host, args.pong_prefix, args.gap_us))
     p50 = statistics.median(rtts)
     p99 = rtts[min(len(rtts) - 1, math.ceil(0.99 * len(rtts)) - 1)]
     codec = codec_times()
     print(
-        f"raw zenoh ping-pong, {args.n} round trips, {args.payload} B payload, "
+        f"raw zenoh ping-pong, {args.n} round trips, {args.payload} B payload, {args.gap_us:g} us apart, "
         f"eclipse-zenoh {version('eclipse-zenoh')}:"
     )
     print(f"  p50 {p50:8.1f} us   p99 {p99:8.1f} us   max {rtts[-1]:8.1f} us   min {rtts[0]:8.1f} us")
@@ -267,6 +277,7 @@ def main() -> int:
                 "benchmark": "pingpong",
                 "n": args.n,
                 "payload_bytes": args.payload,
+                "gap_us": args.gap_us,
                 "raw_pingpong_p50_us": round(p50, 1),
                 "raw_pingpong_p99_us": round(p99, 1),
                 "raw_pingpong_max_us": round(rtts[-1], 1),

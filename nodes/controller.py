@@ -44,7 +44,7 @@ from controller.interface import Capability, Measurement
 from controller.plugins import PluginError
 from controller.registry import GainsError, UnknownControllerError, flyable
 from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
-from nodes.realtime import enter_realtime
+from nodes.realtime import enter_realtime, hold_cpu_wakeup_latency
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -370,6 +370,7 @@ def _cli(argv: list[str] | None) -> int:
         # before the session opens: its threads, the law's among them, inherit the nice value
         nice_why_not = raise_priority(LOOP_NICE)
         why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
+        hold_cpu_wakeup_latency()  # the scheduling line below says whether the kernel took it
     print(
         f"[controller] scheduling: {enter_realtime(0, enabled=False, off_reason=why).as_dict()}", flush=True
     )

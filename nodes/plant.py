@@ -58,7 +58,7 @@ from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
-from nodes.realtime import PLANT_PRIORITY, enter_realtime
+from nodes.realtime import PLANT_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -930,6 +930,7 @@ def _cli(argv: list[str] | None) -> int:
         nice_why_not = raise_priority(LOOP_NICE)
         if nice_why_not:
             print(f"[plant] scheduling: {nice_why_not}", flush=True)
+        hold_cpu_wakeup_latency()  # the loop's scheduling line says whether the kernel took it
     hardware = None
     entry = target_entry(args.target)
     if entry.hardware:

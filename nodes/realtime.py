@@ -15,6 +15,14 @@ threads may busy-wait). Measured on this 2-core machine, this design beat a plan
 polling channels (its sleeps stretch under load, so commands arrived late) and a controller
 loop thread blocked on a channel (one more wake-up per tick). The kernel's RT throttling
 (``sched_rt_runtime_us``, 95 % by default) keeps a runaway loop from locking the machine.
+
+:func:`hold_cpu_wakeup_latency` asks the kernel's PM QoS (``/dev/cpu_dma_latency``, as
+``cyclictest`` does) for a CPU wake-up latency of 0 while the node process lives: idle CPUs
+then stay in their polling idle state instead of halting, so a message that lands on an idle
+CPU is taken at once. It takes nothing from a runnable thread (the polling is the idle loop's),
+and the kernel drops the request when the process exits. On this 2-vCPU machine (cpuidle
+driver ``haltpoll``) the raw back-to-back Zenoh ping-pong went 121 -> 67 us, and the 500 Hz
+hover's latency p50 656-931 -> 376-577 us over four alternating pairs (``docs/nodes.md``).
 """
 
 from __future__ import annotations
@@ -29,6 +37,13 @@ from typing import Any
 #: (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
 PLANT_PRIORITY = 40
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: [us] The CPU wake-up latency a real-time node asks for: 0, idle CPUs poll (engineering choice,
+#: the usual one of real-time Linux measurements).
+CPU_WAKEUP_LATENCY_US = 0
+_PM_QOS = "/dev/cpu_dma_latency"
+#: The process's PM QoS request once made: ([us] held, or None if refused; why not). Its file
+#: descriptor stays open until the process exits (closing it withdraws the request).
+_held: tuple[int | None, str] | None = None
 
 
 @dataclass(frozen=True)
@@ -42,6 +57,9 @@ class RtStatus:
     why_not: str = ""
     #: The calling thread's nice value (``sides.pacing.raise_priority``).
     nice: int = 0
+    #: [us] The CPU wake-up latency this process holds the kernel to (PM QoS); None: none
+    #: requested, or refused (``why_not`` says why).
+    cpu_wakeup_latency_us: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -58,8 +76,9 @@ def enter_realtime(
     reasons: list[str] = []
     cpus = tuple(sorted(os.sched_getaffinity(0)))
     nice = os.getpriority(os.PRIO_PROCESS, 0)
+    qos = held_cpu_wakeup_latency(reasons)
     if not enabled:
-        return RtStatus("SCHED_OTHER", 0, cpus, False, off_reason, nice)
+        return RtStatus("SCHED_OTHER", 0, cpus, False, "; ".join([off_reason, *reasons]), nice, qos)
     if cpu is not None and cpu in cpus and len(cpus) > 1:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -75,7 +94,37 @@ def enter_realtime(
             f"SCHED_FIFO: {exc.strerror} (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority})"
         )
     locked = _lock_memory(reasons)
-    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons), nice)
+    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons), nice, qos)
+
+
+def hold_cpu_wakeup_latency(us: int = CPU_WAKEUP_LATENCY_US) -> str:
+    """Ask the kernel's PM QoS for ``us`` of CPU wake-up latency until this process exits (a
+    node's command line calls it once, for a real-time run with ``--rt``). Returns "" or why not
+    (``/dev/cpu_dma_latency`` is root's; the run goes on without the request)."""
+    global _held
+    if _held is None:
+        try:
+            fd = os.open(_PM_QOS, os.O_WRONLY | os.O_CLOEXEC)
+        except OSError as exc:
+            _held = (None, f"CPU wake-up latency: {_PM_QOS}: {exc.strerror}")
+        else:
+            try:
+                os.write(fd, int(us).to_bytes(4, "little", signed=True))
+                _held = (int(us), "")  # the descriptor stays open: the request lasts the process
+            except OSError as exc:
+                os.close(fd)
+                _held = (None, f"CPU wake-up latency: writing {_PM_QOS}: {exc.strerror}")
+    return _held[1]
+
+
+def held_cpu_wakeup_latency(reasons: list[str] | None = None) -> int | None:
+    """[us] The wake-up latency this process holds the kernel to (None: not requested, or
+    refused, whose reason is then appended to ``reasons``)."""
+    if _held is None:
+        return None
+    if _held[0] is None and reasons is not None:
+        reasons.append(_held[1])
+    return _held[0]
 
 
 def _lock_memory(reasons: list[str]) -> bool:

@@ -67,3 +67,40 @@ def test_a_raised_priority_is_inherited_by_the_threads_started_after_or_says_why
         assert "needs root or CAP_SYS_NICE" in d["why"] and d["main"] >= 0
     else:
         assert d["main"] == d["thread"] == d["want"] < 0
+
+
+@pytest.mark.skipif(
+    os.geteuid() != 0 or not Path("/dev/cpu_dma_latency").exists(), reason="PM QoS requests are root's"
+)
+def test_the_cpu_wakeup_latency_request_holds_while_the_process_lives_and_is_reported() -> None:
+    # the child holds the request and waits on stdin; the kernel's aggregate is 0 meanwhile
+    code = (
+        "import json, sys; from nodes.realtime import enter_realtime, hold_cpu_wakeup_latency;"
+        "why = hold_cpu_wakeup_latency(); again = hold_cpu_wakeup_latency();"
+        "print(json.dumps({'why': why, 'again': again, **enter_realtime(40, enabled=False).as_dict()}),"
+        "flush=True); sys.stdin.read()"
+    )
+    child = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert child.stdout is not None and child.stdin is not None
+        d = json.loads(child.stdout.readline())
+        held = int.from_bytes(Path("/dev/cpu_dma_latency").read_bytes()[:4], "little", signed=True)
+        assert (d["why"], d["again"], d["cpu_wakeup_latency_us"], held) == ("", "", 0, 0)
+        assert d["why_not"] == "--no-rt"  # disabled scheduling still reports the request in force
+    finally:
+        if child.stdin is not None:
+            child.stdin.close()
+        child.wait(30)
+
+
+def test_a_refused_cpu_wakeup_latency_request_is_a_reason_not_an_error() -> None:
+    # a user without the right to /dev/cpu_dma_latency (here: a path that cannot open)
+    d = _in_child(
+        "import json; import nodes.realtime as rt; rt._PM_QOS = '/nonexistent/cpu_dma_latency';"
+        "why = rt.hold_cpu_wakeup_latency();"
+        "print(json.dumps({'why': why, **rt.enter_realtime(40, enabled=False).as_dict()}))"
+    )
+    assert d["why"].startswith("CPU wake-up latency: /nonexistent/cpu_dma_latency: No such file")
+    assert d["cpu_wakeup_latency_us"] is None and d["why"] in d["why_not"]
