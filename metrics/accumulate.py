@@ -3,11 +3,18 @@
 A campaign of 1000 vehicles cannot keep every tick of every vehicle, so the runner feeds
 errors and inputs tick by tick into :class:`MetricAccumulator`. Its results equal the batch
 functions of :mod:`metrics.paper` on the same samples (``tests/test_bench_metrics.py``).
+
+A block is folded in by one jitted pass (:func:`_fold_block`) that keeps the arithmetic of the
+NumPy expressions it replaced, term for term and in the same order (each block's sums run over
+its ticks in order, then add to the totals), so every metric is bit-identical to them
+(``tests/test_metrics_pinned.py``); it took 11 % of a PID campaign's time as ~15 NumPy passes
+over (B, n, 6) temporaries.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 F = NDArray[np.float64]
@@ -52,33 +59,18 @@ class MetricAccumulator:
         reported), ``active`` (B, n): False once a vehicle has ended (its later ticks are ignored)."""
         if t.shape[0] == 0:
             return
+        t, e, u = (np.ascontiguousarray(a, dtype=np.float64) for a in (t, e, u))
+        active = np.ascontiguousarray(active, dtype=np.bool_)
         if self._prev is None:
             self._t0 = float(t[0])
             self._band = np.maximum(self.band_frac * np.abs(e[0]), self.abs_floor)
-            tt, ee, uu, aa = t, e, u, active
+            prev = (0.0, e[0], u[0])  # not read: no pair before the first tick
         else:
-            pt, pe, pu = self._prev
-            tt = np.concatenate([[pt], t])
-            ee = np.concatenate([pe[None], e])
-            uu = np.concatenate([pu[None], u])
-            aa = np.concatenate([active[:1], active])
-        act = active[:, :, None]
-        pair = aa[1:, :, None] & aa[:-1, :, None]
-        e2 = ee * ee
-        dt = np.diff(tt)[:, None, None]
-        self._ise += np.sum(np.where(pair, 0.5 * (e2[1:] + e2[:-1]) * dt, 0.0), axis=0)
-        self._iadu += np.sum(np.where(pair, np.abs(np.diff(uu, axis=0)), 0.0), axis=0)
-        self._sum_sq += np.sum(np.where(act, e * e, 0.0), axis=0)
-        self.count += np.sum(active, axis=0)
-        outside = (np.abs(e) > self._band) & act  # (B, n, m)
-        any_out = outside.any(axis=0)
-        last_out = t.shape[0] - 1 - np.argmax(outside[::-1], axis=0)  # (n, m) index of last outside tick
-        self._last_outside_t = np.where(any_out, t[last_out], self._last_outside_t)
-        # is the vehicle's last active tick of this block outside the band?
-        any_active = np.asarray(active.any(axis=0), dtype=bool)
-        last_act = t.shape[0] - 1 - np.argmax(active[::-1], axis=0)  # (n,)
-        out_at_last = np.asarray(outside)[last_act, np.arange(self.n)]  # (n, m)
-        self._outside_last = np.where(any_active[:, None], out_at_last, self._outside_last)
+            prev = self._prev
+        _fold_block(
+            t, e, u, active, self._prev is not None, *prev, self._band,
+            self._ise, self._iadu, self._sum_sq, self.count, self._last_outside_t, self._outside_last,
+        )  # fmt: skip
         self._ticks.append(t.copy())
         self._prev = (float(t[-1]), e[-1].copy(), u[-1].copy())
 
@@ -90,3 +82,76 @@ class MetricAccumulator:
         settle = np.where(np.isneginf(self._last_outside_t), self._t0, ticks[np.clip(idx, 0, len(ticks) - 1)])
         settle = np.where(self._outside_last, np.nan, settle)
         return {"ise": self._ise.copy(), "rmse": rmse, "iadu": self._iadu.copy(), "settling_time": settle}
+
+
+@njit(cache=True)
+def _fold_block(
+    t: F,
+    e: F,
+    u: F,
+    active: NDArray[np.bool_],
+    has_prev: bool,
+    pt: float,
+    pe: F,
+    pu: F,
+    band: F,
+    ise: F,
+    iadu: F,
+    sum_sq: F,
+    count: F,
+    last_outside_t: F,
+    outside_last: NDArray[np.bool_],
+) -> None:
+    """Fold ticks ``t`` (B,) with errors ``e`` and inputs ``u`` (B, n, m) and ``active`` (B, n)
+    into the totals, in place. The tick pairs are (previous block's last tick, t[0]) when
+    ``has_prev`` (active as at t[0]) and (t[b], t[b + 1]); each block's ISE, IADU and squared-error
+    sums run over the block's ticks in order and are then added to the totals, as NumPy's
+    ``np.sum(..., axis=0)`` followed by ``+=`` did."""
+    nb, n, m = e.shape
+    s_ise = np.zeros((n, m))
+    s_iadu = np.zeros((n, m))
+    s_sq = np.zeros((n, m))
+    s_count = np.zeros(n)
+    any_active = np.zeros(n, dtype=np.bool_)
+    for b in range(nb):
+        if b > 0 or has_prev:
+            if b > 0:
+                dt = t[b] - t[b - 1]
+                e_prev, u_prev = e[b - 1], u[b - 1]
+            else:
+                dt = t[0] - pt
+                e_prev, u_prev = pe, pu
+            for i in range(n):
+                if not (active[b, i] and (active[b - 1, i] if b > 0 else active[0, i])):
+                    continue
+                for j in range(m):
+                    a2 = e[b, i, j] * e[b, i, j]
+                    p2 = e_prev[i, j] * e_prev[i, j]
+                    s_ise[i, j] += 0.5 * (a2 + p2) * dt
+                    s_iadu[i, j] += abs(u[b, i, j] - u_prev[i, j])
+        for i in range(n):
+            if not active[b, i]:
+                continue
+            s_count[i] += 1.0
+            any_active[i] = True
+            for j in range(m):
+                s_sq[i, j] += e[b, i, j] * e[b, i, j]
+    for i in range(n):
+        count[i] += s_count[i]
+        for j in range(m):
+            ise[i, j] += s_ise[i, j]
+            iadu[i, j] += s_iadu[i, j]
+            sum_sq[i, j] += s_sq[i, j]
+    for i in range(n):
+        last_act = -1
+        for b in range(nb - 1, -1, -1):
+            if active[b, i]:
+                last_act = b
+                break
+        for j in range(m):
+            for b in range(nb - 1, -1, -1):  # the last tick outside the band, if any
+                if active[b, i] and abs(e[b, i, j]) > band[i, j]:
+                    last_outside_t[i, j] = t[b]
+                    break
+            if any_active[i]:
+                outside_last[i, j] = abs(e[last_act, i, j]) > band[i, j]
