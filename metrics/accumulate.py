@@ -22,6 +22,15 @@ F = NDArray[np.float64]
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 
 
+def warm_up() -> None:
+    """Load (or compile) the block kernel now. A real-time run must not pay for it at its first
+    block: a rig plant node, whose process runs no other jitted code, stalled 0.3 s at tick 256
+    (its first block) and met the rig's 0.2 s watchdog."""
+    acc = MetricAccumulator(1)
+    z = np.zeros((2, 1, 6))
+    acc.add_block(np.array([0.0, 1.0]), z, z, np.ones((2, 1), dtype=bool))
+
+
 def tracked_axes(attitude_only: bool) -> tuple[str, ...]:
     """The axes a run is judged on: attitude on attitude-only targets, else position."""
     return AXES[3:] if attitude_only else AXES[:3]

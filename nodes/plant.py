@@ -56,6 +56,7 @@ from bus.messages import ControlReplyMsg
 from bus.targets import TARGET_NAMES
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
+from metrics.accumulate import warm_up as warm_metrics
 from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
 from nodes.realtime import PLANT_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
@@ -776,6 +777,7 @@ def _main(
     else:
         plant = target_entry("sim").side(scenario, Pacer() if cfg.mode == "realtime" else None)
     name = controller or scenario.controller
+    warm_metrics()  # before READY: never inside the paced loop (a first-block stall met the watchdog)
     with zenoh.open(conf) as session:
         control = NodeControl(
             session,
