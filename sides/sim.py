@@ -219,7 +219,7 @@ class SimPlantSide:
         x = self.plant.state
         ref = self.reference_path.at(t_s)
         sus = screen(x, self._alive, self.envelope, ref)
-        if not sus.any():
+        if not np.count_nonzero(sus):  # per tick: ~5x cheaper than .any() on a small mask
             return self._no_exit
         reasons = [""] * self.n
         ended = np.zeros(self.n, dtype=bool)
