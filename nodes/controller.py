@@ -62,7 +62,7 @@ from nodes.transport import (
     undeclare,
 )
 from scenarios.model import Scenario
-from sides.pacing import LOOP_NICE, raise_priority
+from sides.pacing import LOOP_NICE, freeze_heap, raise_priority
 from sides.protocol import PlantMeasurement
 from sides.sim import LawControllerSide
 
@@ -302,6 +302,7 @@ def main(
     """
     name = controller or scenario.controller
     warm_up(scenario, name)
+    freeze_heap()  # after the warm-up: a full collection of the start-up heap stalled the law 0.1-0.3 s
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
         cn = ControllerNode(session, topics, scenario, name, node, plant, realtime=realtime)

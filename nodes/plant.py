@@ -82,7 +82,7 @@ from plant import params as pp
 from scenarios.model import Scenario
 from scenarios.references import sample as sample_reference
 from sides.paced import PacedSimPlantSide
-from sides.pacing import LOOP_NICE, Pacer, raise_priority
+from sides.pacing import LOOP_NICE, Pacer, freeze_heap, raise_priority
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
 from specs.argtypes import nonnegative_seconds, positive_seconds
@@ -778,6 +778,7 @@ def _main(
         plant = target_entry("sim").side(scenario, Pacer() if cfg.mode == "realtime" else None)
     name = controller or scenario.controller
     warm_metrics()  # before READY: never inside the paced loop (a first-block stall met the watchdog)
+    freeze_heap()  # and no full collection of the start-up heap inside it either
     with zenoh.open(conf) as session:
         control = NodeControl(
             session,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 
@@ -39,6 +40,16 @@ class Pacer:
         while time.perf_counter() < goal:
             pass
         return time.perf_counter() - goal
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object alive now into the garbage collector's permanent
+    generation (``gc.freeze``), so its later full passes scan only what the run allocates. A
+    real-time process calls it once it is set up, before its loop. Measured in the rig path's
+    processes (2026-12-21): full collections of the start-up heap (modules, JIT caches, Zenoh)
+    took 40-285 ms each, longer than the loop's 0.1-0.2 s watchdog."""
+    gc.collect()
+    gc.freeze()
 
 
 def raise_priority(nice: int = LOOP_NICE) -> str:

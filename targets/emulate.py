@@ -13,7 +13,7 @@ import sys
 import numpy as np
 
 from scenarios.model import load_scenario
-from sides.pacing import LOOP_NICE, raise_priority
+from sides.pacing import LOOP_NICE, freeze_heap, raise_priority
 from targets.registry import target_entry
 
 
@@ -50,6 +50,7 @@ def emulate_cli(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, lambda *_: emu._stop.set())
     try:
+        freeze_heap()  # the hardware it stands in for never pauses for a garbage collection
         emu.run()
     except KeyboardInterrupt:
         pass

@@ -104,3 +104,18 @@ def test_a_refused_cpu_wakeup_latency_request_is_a_reason_not_an_error() -> None
     )
     assert d["why"].startswith("CPU wake-up latency: /nonexistent/cpu_dma_latency: No such file")
     assert d["cpu_wakeup_latency_us"] is None and d["why"] in d["why_not"]
+
+
+def test_a_frozen_heap_leaves_the_start_up_objects_out_of_later_collections() -> None:
+    # the start-up heap (modules, JIT caches) goes to the permanent generation; what the run
+    # allocates is still collected, cycles included
+    d = _in_child(
+        "import gc, json, weakref\n"
+        "import numpy, zenoh\n"
+        "from sides.pacing import freeze_heap\n"
+        "before = gc.get_freeze_count(); freeze_heap(); frozen = gc.get_freeze_count()\n"
+        "class C: pass\n"
+        "c = C(); c.me = c; w = weakref.ref(c); del c; gc.collect()\n"
+        "print(json.dumps({'before': before, 'frozen': frozen, 'cycle_collected': w() is None}))"
+    )
+    assert d["before"] == 0 and d["frozen"] > 10_000 and d["cycle_collected"], d
