@@ -1,4 +1,5 @@
-"""Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory.
+"""Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory; and the
+process's CPU wake-up latency request (PM QoS).
 
 :func:`enter_realtime` is called by the plant and controller nodes on the thread that runs
 their loop, after their Zenoh session is open: Zenoh's other threads stay SCHED_OTHER and

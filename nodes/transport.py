@@ -479,7 +479,8 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
         "--rt",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="real time: SCHED_FIFO, a pinned CPU and locked memory where permitted (nodes/realtime.py)",
+        help="real time: SCHED_FIFO, a pinned CPU, locked memory and a 0 us CPU wake-up latency request "
+        "where permitted (nodes/realtime.py)",
     )
 
 
