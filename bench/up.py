@@ -79,6 +79,7 @@ from nodes.transport import (
 )
 from scenarios.model import scenario_digest
 from scenarios.schema import SchemaError
+from targets.emulate import STREAMING as EMULATOR_STREAMING
 from targets.registry import TargetEntry, target_entry
 
 
@@ -117,6 +118,18 @@ class NodeProcess:
 
     def alive(self) -> bool:
         return self.proc.poll() is None
+
+    def wait_for_line(self, text: str, timeout_s: float) -> bool:
+        """Until a line of the log contains ``text`` (True), the process exits or ``timeout_s``."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            with contextlib.suppress(OSError):
+                if text in self.log.read_text(errors="replace"):
+                    return True
+            if not self.alive():
+                return False
+            time.sleep(0.05)
+        return False
 
     def tail(self, n: int = 12) -> str:
         try:
@@ -396,6 +409,16 @@ def cmd_up(args: argparse.Namespace) -> int:
             remote_plant = _RemotePlant(session, args.vehicle, out) if "plant" in args.remote else None
             if emulator_argv is not None:
                 emulator = NodeProcess("emulator", emulator_argv, out / "logs" / "emulator.log")
+                # the plant's link times out on a silent emulator: start it once the emulator
+                # streams (its physics' first JIT load, on a fresh install, takes tens of seconds)
+                if not emulator.wait_for_line(EMULATOR_STREAMING, args.ready_timeout_s):
+                    print(
+                        f"bench up: error: the emulator did not start streaming within "
+                        f"{args.ready_timeout_s:g} s; log {emulator.log}:\n{emulator.tail()}",
+                        file=sys.stderr,
+                    )
+                    failed_early = True
+                    return EXIT_BAD_RUN
             for node, argv in argvs.items():
                 if node not in remote_nodes:
                     procs[node] = NodeProcess(node, argv, out / "logs" / f"{node}.log")

@@ -85,6 +85,7 @@ from sides.paced import PacedSimPlantSide
 from sides.pacing import LOOP_NICE, Pacer, freeze_heap, raise_priority
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
 from sides.runner import RunOutcome, fly
+from sides.sim import warm_up_plant
 from specs.argtypes import nonnegative_seconds, positive_seconds
 from specs.px4 import MPC_THR_HOVER
 from targets.hardware import HardwareConfig, HardwareError
@@ -778,6 +779,8 @@ def _main(
         plant = target_entry("sim").side(scenario, Pacer() if cfg.mode == "realtime" else None)
     name = controller or scenario.controller
     warm_metrics()  # before READY: never inside the paced loop (a first-block stall met the watchdog)
+    if hw_side is None:
+        warm_up_plant(scenario)  # nor the physics' first compile (a fresh install's cache is empty)
     freeze_heap()  # and no full collection of the start-up heap inside it either
     with zenoh.open(conf) as session:
         control = NodeControl(

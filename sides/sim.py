@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from bus.exit import ExitReason
 from bus.targets import target_capability
+from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, Measurement, NominalModel, Reference
 from controller.prefilter import PositionPrefilter, PrefilterNoise
 from controller.registry import make_controller
@@ -42,6 +43,20 @@ F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 __all__ = ["VARY", "LawControllerSide", "SimPlantSide", "build_sides", "nominal_model"]
+
+
+def warm_up_plant(scenario: Scenario) -> None:
+    """Load (or compile) the simulated plant's jitted kernels now, on a throwaway copy of the
+    scenario's plant: sensors, the physics in its multi-step and single-step forms, the input
+    sanitiser, the exit screen and the level-hold law. A paced loop or an emulator must not
+    compile on its first tick: on a fresh install's empty cache the README's first real-time hover
+    ended in the watchdog at tick 0."""
+    side = SimPlantSide(scenario, 1)
+    pm = side.measure(0.0)
+    cmd = failsafe_command(pm.measurement, nominal_model(scenario), side.capability, 0.0, idle=False)
+    side.actuate(0.0, cmd)
+    side.check_exit(0.0)
+    side.plant.step(0.0, side.dt_physics, side._u)  # the emulators step one physics step at a time
 
 
 def nominal_model(scenario: Scenario) -> NominalModel:

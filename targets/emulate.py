@@ -14,7 +14,11 @@ import numpy as np
 
 from scenarios.model import load_scenario
 from sides.pacing import LOOP_NICE, freeze_heap, raise_priority
+from sides.sim import warm_up_plant
 from targets.registry import target_entry
+
+#: What the emulator's first line says once it streams (``bench up`` starts the plant after it).
+STREAMING = ": sending to"
 
 
 def emulate_cli(argv: list[str] | None = None) -> int:
@@ -41,9 +45,12 @@ def emulate_cli(argv: list[str] | None = None) -> int:
         return 2
     # the emulator stands in for the hardware, which never waits behind the host's other work
     why_not = raise_priority(LOOP_NICE)
+    # its physics loaded before it streams: on a fresh install's empty JIT cache that takes longer
+    # than the adapter's heartbeat timeout; bench up starts the plant after the line below
+    warm_up_plant(scenario)
     emu = entry.emulator(scenario, args.port, faults)
     print(
-        f"emulator ({scenario.target}, {scenario.name}): sending to 127.0.0.1:{args.port} "
+        f"emulator ({scenario.target}, {scenario.name}){STREAMING} 127.0.0.1:{args.port} "
         f"from udp {emu.link.local_port}; nice {why_not or LOOP_NICE}",
         flush=True,
     )

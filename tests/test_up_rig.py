@@ -216,3 +216,27 @@ def test_a_controller_stall_shorter_than_the_watchdog_is_flown_through_on_the_pl
     assert rec["loop"]["level_holds"] >= 1 and rec["loop"]["level_hold_ticks"] >= 100
     kinds = [e["kind"] for e in rec["events"]]
     assert "level_hold" in kinds and "motors_cut" not in kinds and "watchdog" not in kinds
+
+
+@pytest.mark.sockets
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("hover_smoke", "--realtime"),  # the README's first real-time line
+        ("seed_5_1_2_rig_case2", "--target", "rig", "--emulate", "--controller", "pid"),
+    ],
+    ids=["sim", "rig"],
+)
+def test_a_first_real_time_run_on_an_empty_jit_cache_completes(tmp_path: Path, argv: tuple[str, ...]) -> None:
+    # a fresh install: every jitted kernel compiles in this run. The plant node, the controller and
+    # the emulator load theirs before the loop (before READY, before streaming), so no compile lands
+    # on a tick: without that the hover met the watchdog at tick 0 and the rig its link timeout
+    env = {**ENV, "NUMBA_CACHE_DIR": str(tmp_path / "empty-jit-cache")}
+    r = subprocess.run(
+        bench_up(tmp_path / "run", *argv, "--set", "duration_s=1"),
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    assert r.returncode == 0, run_report(r)
+    assert json.loads(r.stdout)["exit_reason"] == "completed"
+    assert any((tmp_path / "empty-jit-cache").rglob("*.nbi")), "the run did not use the empty cache"
