@@ -210,3 +210,15 @@ def test_a_controller_stall_in_flight_is_flown_through_on_the_plants_level_hold(
     assert rec["exit_reasons"] == ["completed"], rec["events"][-6:]
     assert rec["loop"]["level_holds"] >= 1 and rec["loop"]["level_hold_ticks"] >= 20  # 30 ticks at 100 Hz
     assert "watchdog" not in [e["kind"] for e in rec["events"]]
+
+
+@pytest.mark.sockets
+def test_an_emulator_that_never_streams_is_one_error_naming_its_log_and_nothing_flies(tmp_path: Path) -> None:
+    # the emulator refuses an unknown fault and exits before it streams: bench up says so with the
+    # emulator's own words instead of starting a plant that would time out on a silent link
+    flight = ("takeoff_hover_land", "--target", "flight", "--emulate")
+    argv = bench_up(tmp_path, *flight, "--emulator-fault", "no=x")
+    r = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "the emulator did not start streaming" in r.stderr and "unknown fault(s) ['no']" in r.stderr
+    assert "emulator.log" in r.stderr and not (tmp_path / "plant_outcome.json").exists()
