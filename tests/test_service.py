@@ -321,12 +321,12 @@ def test_a_remote_job_is_flown_by_the_submitters_own_controller_node(serve) -> N
 
 @pytest.mark.realtime
 def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_confirms(  # type: ignore[no-untyped-def]
-    serve, tmp_path: Path
+    serve, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """`--mavlink rig=URL`: the service flies the link as real hardware (bench up --arm --confirmed-by
     the operator who armed it); here the link's far end is the rig emulator started by hand."""
     udp = free_port()
-    ov = ["--set", "duration_s=14"]  # long enough for three client calls after the step's prompt at 2 s
+    ov = ["--set", "duration_s=10"]  # long enough for three client calls after the step's prompt at 2 s
     emulator = [sys.executable, "-m", "targets.emulate", "--scenario", RIG_JOB[0], *ov, *RIG_RATE]
     emu = subprocess.Popen(
         [*emulator, "--port", str(udp)],
@@ -340,21 +340,23 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
         r = svc.bench("alice", "submit", *job_argv)
         job = json.loads(r.stdout)["job"]
         svc.wait_state(job, {"waiting_operator"}, 30)
+        alice, op = svc.as_("alice"), svc.as_("operator")  # their sessions open before the run flies
         assert svc.bench("operator", "arm", str(job)).returncode == 0
         t_end = time.monotonic() + 90
         while not (st := svc.status(job)).get("prompt"):
             assert st["state"] == "running" and time.monotonic() < t_end, st
             time.sleep(0.2)
         assert st["prompt"]["step"] == "load_attached" and "140 g" in st["prompt"]["text"]
-        # in-process clients: the run goes on while we ask, so no interpreter start-up per request
-        with ServiceClient(svc.endpoint, "alice", str(svc.secure)) as alice:
-            with pytest.raises(Refused, match="may not confirm the operator steps"):
-                alice.ask("confirm", {"job": job})
-        with ServiceClient(svc.endpoint, "operator", str(svc.secure)) as op:
-            with pytest.raises(Refused, match="waits for 'load_attached'"):
-                op.ask("confirm", {"job": job, "step": "fan_on"})
-        r = svc.bench("operator", "confirm", str(job))
-        assert r.returncode == 0 and "load_attached confirmed by operator" in r.stdout, r.stderr
+        # in process, the CLI too: the run flies on while we ask, and an interpreter's start-up per
+        # request beside it (~1 s of CPU) was when a loaded CI run's controller fell 0.2 s silent
+        with pytest.raises(Refused, match="may not confirm the operator steps"):
+            alice.ask("confirm", {"job": job})
+        with pytest.raises(Refused, match="waits for 'load_attached'"):
+            op.ask("confirm", {"job": job, "step": "fan_on"})
+        capsys.readouterr()
+        rc = bench_rc(svc.client("operator", "confirm", str(job)))
+        out = capsys.readouterr()
+        assert rc == 0 and "load_attached confirmed by operator" in out.out, out.err
         st = svc.wait_state(job, {"completed", "failed"})
         assert st["state"] == "completed" and st["prompt"] is None, st
         result = json.loads(svc.bench("alice", "result", str(job), "--json").stdout)["result"]
