@@ -23,7 +23,7 @@ then stay in their polling idle state instead of halting, so a message that land
 CPU is taken at once. It takes nothing from a runnable thread (the polling is the idle loop's),
 and the kernel drops the request when the process exits. On this 2-vCPU machine (cpuidle
 driver ``haltpoll``) the raw back-to-back Zenoh ping-pong went 121 -> 67 us, and the 500 Hz
-hover's latency p50 656-931 -> 376-577 us over four alternating pairs (``docs/nodes.md``).
+hover's latency p50 558-931 -> 376-577 us over four alternating pairs (``docs/nodes.md``).
 """
 
 from __future__ import annotations

@@ -42,7 +42,7 @@ from specs.px4 import MPC_THR_HOVER
 F = NDArray[np.float64]
 B = NDArray[np.bool_]
 
-__all__ = ["VARY", "LawControllerSide", "SimPlantSide", "build_sides", "nominal_model"]
+__all__ = ["VARY", "LawControllerSide", "SimPlantSide", "build_sides", "nominal_model", "warm_up_plant"]
 
 
 def warm_up_plant(scenario: Scenario) -> None:
