@@ -121,7 +121,6 @@ def _fold_block(
     s_iadu = np.zeros((n, m))
     s_sq = np.zeros((n, m))
     s_count = np.zeros(n)
-    any_active = np.zeros(n, dtype=np.bool_)
     for b in range(nb):
         if b > 0 or has_prev:
             if b > 0:
@@ -142,7 +141,6 @@ def _fold_block(
             if not active[b, i]:
                 continue
             s_count[i] += 1.0
-            any_active[i] = True
             for j in range(m):
                 s_sq[i, j] += e[b, i, j] * e[b, i, j]
     for i in range(n):
@@ -162,5 +160,5 @@ def _fold_block(
                 if active[b, i] and abs(e[b, i, j]) > band[i, j]:
                     last_outside_t[i, j] = t[b]
                     break
-            if any_active[i]:
+            if last_act >= 0:  # active in this block: is its last active tick outside the band?
                 outside_last[i, j] = abs(e[last_act, i, j]) > band[i, j]

@@ -32,7 +32,7 @@ class PacedSimPlantSide(SimPlantSide):
 
     def check_exit(self, t_s: float) -> ExitCheck:
         ex = super().check_exit(t_s)
-        if self.end_reason is not None and not ex.alive_mask_ended.any():
+        if self.end_reason is not None and not np.count_nonzero(ex.alive_mask_ended):
             return ExitCheck(np.ones(self.n, dtype=bool), [self.end_reason] * self.n)
         return ex
 

@@ -226,7 +226,7 @@ class _Block:
         self._euler_sp = np.empty((size, n, 3))
         self._alive = np.empty((size, n), dtype=bool)
         self._log3 = {name: np.empty((size, 3)) for name in _LOG3} if log else {}
-        self._sat = np.empty(size, dtype=bool)
+        self._sat = np.empty(size if log else 0, dtype=bool)
 
     @property
     def size(self) -> int:
