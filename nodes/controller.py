@@ -371,6 +371,7 @@ def _cli(argv: list[str] | None) -> int:
         # before the session opens: its threads, the law's among them, inherit the nice value
         nice_why_not = raise_priority(LOOP_NICE)
         why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
+    if args.rt:  # lockstep too: a lockstep tick is a round trip, and its wake-ups are most of it
         hold_cpu_wakeup_latency()  # the scheduling line below says whether the kernel took it
     print(
         f"[controller] scheduling: {enter_realtime(0, enabled=False, off_reason=why).as_dict()}", flush=True

@@ -129,8 +129,9 @@ def command_from_msgs(
 
 def _nan_ok(v: F) -> tuple[float, float, float]:
     """Telemetry vector: NaN allowed, infinities become NaN (the codec refuses them)."""
-    a, b, c = (float(x) if math.isfinite(x) else math.nan for x in v[:3])
-    return (a, b, c)
+    a, b, c = v[:3].tolist()  # Python floats first: math.isfinite on NumPy scalars costs 5x more
+    isf = math.isfinite
+    return (a if isf(a) else math.nan, b if isf(b) else math.nan, c if isf(c) else math.nan)
 
 
 def reference_msg(seq: int, tick: int, t_sim_us: int, t_mono_ns: int, r: Reference) -> ReferenceMsg:

@@ -60,6 +60,12 @@ def test_bench_up_flies_hover_smoke_and_prints_the_run_json_with_loop(tmp_path: 
     assert loop["recorder_gaps"] == 0 and loop["rejected"] == 0
     assert loop["exit_codes"] == {"plant": 0, "controller": 0, "recorder": 0}
     assert Path(obj["recording"]["rrd"]).exists()
+    # lockstep too holds the CPU wake-up latency request (a lockstep tick is a round trip), or says why not
+    may = os.geteuid() == 0 and Path("/dev/cpu_dma_latency").exists()
+    for node in ("plant", "controller"):
+        sched = loop["scheduling"][node]
+        assert sched["policy"] == "SCHED_OTHER" and sched["why_not"].startswith("lockstep"), sched
+        assert sched["cpu_wakeup_latency_us"] == (0 if may else None), sched
 
 
 def test_bench_up_refuses_a_target_the_scenario_was_not_written_for(capsys) -> None:  # type: ignore[no-untyped-def]

@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import plant.quadrotor as quadrotor_mod
 from plant import (
@@ -232,6 +234,24 @@ def test_params_reject_unphysical_inertia_and_too_weak_rotors() -> None:
 def test_euler_quaternion_round_trip() -> None:
     e = np.random.default_rng(1).uniform([-3, -1.5, -3], [3, 1.5, 3], size=(100, 3))
     np.testing.assert_allclose(euler_from_quat(quat_from_euler(e)), e, atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(*[st.floats(-2.0, 2.0, allow_nan=False) for _ in range(4)]).filter(
+            lambda q: sum(c * c for c in q) > 1e-6
+        ),
+        min_size=1,
+        max_size=8,
+    )
+)
+def test_the_plants_jitted_euler_angles_are_euler_from_quat(quats: list[tuple[float, ...]]) -> None:
+    # the node's truth block uses the jitted form every tick: the same arithmetic, but libm's atan2 /
+    # asin, where NumPy may take its own SIMD loops (AVX-512 here): 1 ulp apart at most
+    quad = Quadrotor(nominal(), len(quats))
+    quad.state[:, QUAT] = np.array(quats)  # not normalised: both normalise
+    np.testing.assert_array_max_ulp(quad.euler(), euler_from_quat(quad.state[:, QUAT]), maxulp=1)
 
 
 def test_wind_pushes_hovering_vehicle_downwind() -> None:
