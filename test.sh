@@ -6,7 +6,7 @@ echo "[test] ruff check";   ruff check .
 echo "[test] ruff format --check"; ruff format --check .
 echo "[test] mypy";         mypy bus specs controller plant metrics scenarios flight gimbal_rig dashboards sides targets nodes bench
 echo "[test] pytest"
-python -m pytest -n "${BENCH_TEST_WORKERS:-2}" --dist loadgroup "$@"
+python -m pytest -n "${BENCH_TEST_WORKERS:-2}" --dist loadgroup --durations=20 "$@"
 if [ "$#" -eq 0 ]; then  # the whole suite: also every README command line, as written, alone
   echo "[test] README commands (tools/readme_commands.py)"
   python tools/readme_commands.py
