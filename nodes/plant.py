@@ -936,8 +936,6 @@ def _cli(argv: list[str] | None) -> int:
         nice_why_not = raise_priority(LOOP_NICE)
         if nice_why_not:
             print(f"[plant] scheduling: {nice_why_not}", flush=True)
-    if args.rt:  # lockstep too: a lockstep tick is a round trip, and its wake-ups are most of it
-        hold_cpu_wakeup_latency()  # the loop's scheduling line says whether the kernel took it
     hardware = None
     entry = target_entry(args.target)
     if entry.hardware:
@@ -969,6 +967,8 @@ def _cli(argv: list[str] | None) -> int:
         truth=not args.no_truth and hardware is None,
         rt=args.rt,
     )
+    if args.rt:  # lockstep too: a lockstep tick is a round trip, and its wake-ups are most of it
+        hold_cpu_wakeup_latency()  # the loop's scheduling line says whether the kernel took it
     if hardware is not None:
         try:
             o = main(

@@ -100,7 +100,8 @@ def enter_realtime(
 
 def hold_cpu_wakeup_latency(us: int = CPU_WAKEUP_LATENCY_US) -> str:
     """Ask the kernel's PM QoS for ``us`` of CPU wake-up latency until this process exits (a
-    node's command line calls it once, for a real-time run with ``--rt``). Returns "" or why not
+    node's command line calls it once with ``--rt``, in real time and in lockstep: a lockstep tick is
+    a round trip, its wake-ups most of it). Returns "" or why not
     (``/dev/cpu_dma_latency`` is root's; the run goes on without the request)."""
     global _held
     if _held is None:

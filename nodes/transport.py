@@ -480,7 +480,7 @@ def add_common_args(p: argparse.ArgumentParser, *, default_node: str) -> None:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="real time: SCHED_FIFO, a pinned CPU, locked memory and a 0 us CPU wake-up latency request "
-        "where permitted (nodes/realtime.py)",
+        "where permitted; lockstep: the wake-up latency request (nodes/realtime.py)",
     )
 
 

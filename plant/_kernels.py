@@ -580,19 +580,6 @@ SC_EZ = 7  # position error xi_e, vertical [m]
 NSC = 8
 
 
-@njit(cache=True, error_model="numpy")
-def euler_rows(x, out):  # type: ignore[no-untyped-def]
-    """ZYX Euler angles ``out`` (N, 3) of the quaternions of the states ``x`` (N, 17): the arithmetic
-    of :func:`plant.state.euler_from_quat` (normalised, pitch argument clipped), in one call."""
-    for i in range(x.shape[0]):
-        w, a, b, c = x[i, 6], x[i, 7], x[i, 8], x[i, 9]
-        n = math.sqrt(w * w + a * a + b * b + c * c)
-        w, a, b, c = w / n, a / n, b / n, c / n
-        out[i, 0] = math.atan2(2.0 * (w * a + b * c), 1.0 - 2.0 * (a * a + b * b))
-        out[i, 1] = math.asin(min(max(2.0 * (w * b - c * a), -1.0), 1.0))
-        out[i, 2] = math.atan2(2.0 * (w * c + a * b), 1.0 - 2.0 * (b * b + c * c))
-
-
 @njit(cache=True, inline="always", error_model="numpy")
 def _noise(rs, i, mode):  # type: ignore[no-untyped-def]
     if mode == 0:

@@ -205,13 +205,6 @@ class _RigidBodyPlant:
         """The disturbance model advanced inside :meth:`step`."""
         return self._dist
 
-    def euler(self) -> FloatArray:
-        """(N, 3) ZYX Euler angles of the true attitude [rad], as :func:`plant.state.euler_from_quat`
-        of the state's quaternions (one jitted call: a node asks for them every tick)."""
-        out = np.empty((self.state.shape[0], 3))
-        K.euler_rows(self.state, out)
-        return out
-
     @property
     def param_rows(self) -> FloatArray:
         """(N, NP) effective kernel parameters (a copy; changes with the load)."""

@@ -14,6 +14,9 @@ the plant integrates the quaternion (no small-angle approximation, no gimbal loc
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -85,6 +88,32 @@ def euler_from_quat(q: ArrayLike) -> FloatArray:
     out[..., 1] = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
     out[..., 2] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return out
+
+
+def euler_of(q: Sequence[float]) -> tuple[float, float, float]:
+    """:func:`euler_from_quat` of one quaternion (w, x, y, z), bit for bit, in about 2 us instead
+    of 14 (a node's truth block asks for it every tick).
+
+    The same arithmetic in the same order on Python floats, and NumPy's own ``arctan2`` /
+    ``arcsin`` (which may take SIMD loops that differ from libm's by an ulp): so equal to the last
+    bit, not merely close (tested with Hypothesis).
+
+    Examples
+    --------
+    >>> euler_of((1.0, 0.0, 0.0, 0.0))
+    (0.0, 0.0, 0.0)
+    """
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if n == 0.0:  # IEEE division by zero (inf, NaN), which Python floats refuse: NumPy's own path
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a, b, c = euler_from_quat(np.array([w, x, y, z])).tolist()
+        return (a, b, c)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return (float(roll), float(pitch), float(yaw))
 
 
 def rotation_matrix(q: ArrayLike) -> FloatArray:

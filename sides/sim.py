@@ -30,7 +30,7 @@ from plant.exit_screen import sanitize_inputs, screen
 from plant.quadrotor import Quadrotor, StepInfo
 from plant.rig import GimbalRig
 from plant.sensors import MeasuredState, Sensors
-from plant.state import POS, RATES, ROTORS, VEL, make_state
+from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat, euler_of, make_state
 from scenarios.model import Scenario, true_params
 from scenarios.references import ReferenceSamples
 from scenarios.references import sample as sample_reference
@@ -48,15 +48,14 @@ __all__ = ["VARY", "LawControllerSide", "SimPlantSide", "build_sides", "nominal_
 def warm_up_plant(scenario: Scenario) -> None:
     """Load (or compile) the simulated plant's jitted kernels now, on a throwaway copy of the
     scenario's plant: sensors, the physics in its multi-step and single-step forms, the input
-    sanitiser, the exit screen, the truth's attitude and the level-hold law. A paced loop or an
-    emulator must not compile on its first tick: on a fresh install's empty cache the README's
-    first real-time hover ended in the watchdog at tick 0."""
+    sanitiser, the exit screen and the level-hold law. A paced loop or an emulator must not
+    compile on its first tick: on a fresh install's empty cache the README's first real-time hover
+    ended in the watchdog at tick 0."""
     side = SimPlantSide(scenario, 1)
     pm = side.measure(0.0)
     cmd = failsafe_command(pm.measurement, nominal_model(scenario), side.capability, 0.0, idle=False)
     side.actuate(0.0, cmd)
     side.check_exit(0.0)
-    side.truth()  # the node's truth block
     side.plant.step(0.0, side.dt_physics, side._u)  # the emulators step one physics step at a time
 
 
@@ -229,7 +228,11 @@ class SimPlantSide:
 
     def truth(self) -> Truth:
         x = self.plant.state
-        return Truth(x[:, POS], x[:, VEL], self.plant.euler(), x[:, RATES], x[:, ROTORS])
+        if self.n == 1:  # a node's every tick: 2 us instead of 14, the same bits
+            euler = np.array([euler_of(x[0, QUAT].tolist())])
+        else:
+            euler = euler_from_quat(x[:, QUAT])
+        return Truth(x[:, POS], x[:, VEL], euler, x[:, RATES], x[:, ROTORS])
 
     def check_exit(self, t_s: float) -> ExitCheck:
         x = self.plant.state

@@ -65,7 +65,9 @@ def _on_states(free_port: Callable[[], int], plant_port: int, act: Callable[[Any
 def test_a_forged_far_future_command_and_a_forged_jumped_state_change_nothing(
     free_port: Callable[[], int],
 ) -> None:
-    overrides = ["duration_s=3"]
+    # 10 s: the forger's session must join and act while the run flies; a 3 s lockstep run is over in
+    # 0.4 s now that lockstep holds the CPU wake-up latency request (a fresh-clone CI run saw none)
+    overrides = ["duration_s=10"]
     s = load_scenario("hover_smoke", overrides)
     k_last = int(round(s.duration_s * s.rates.controller_hz))
     topics = VehicleTopics("uav1")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from nodes.realtime import RtStatus, enter_realtime
+from nodes.realtime import RtStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,8 +24,13 @@ def _in_child(code: str) -> dict:  # type: ignore[type-arg]
 
 
 def test_disabled_reports_the_current_scheduling_and_why() -> None:
-    st = enter_realtime(40, cpu=0, enabled=False)
-    assert st == RtStatus("SCHED_OTHER", 0, st.cpus, False, "--no-rt")
+    # in a fresh interpreter: a node's command line run in this process may hold the PM QoS request
+    d = _in_child(
+        "import json; from nodes.realtime import enter_realtime;"
+        "print(json.dumps(enter_realtime(40, cpu=0, enabled=False).as_dict()))"
+    )
+    st = RtStatus(**{**d, "cpus": tuple(d["cpus"])})
+    assert st == RtStatus("SCHED_OTHER", 0, st.cpus, False, "--no-rt", st.nice)
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")

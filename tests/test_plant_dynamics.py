@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from plant import (
 )
 from plant.mixer import inverse_mix, mix
 from plant.params import hover_rotor_speed_rad_s, max_torque_nm
-from plant.state import POS, QUAT, RATES, euler_from_quat, quat_from_euler, rotation_matrix
+from plant.state import POS, QUAT, RATES, euler_from_quat, euler_of, quat_from_euler, rotation_matrix
 
 DT = 1e-3
 
@@ -236,22 +237,19 @@ def test_euler_quaternion_round_trip() -> None:
     np.testing.assert_allclose(euler_from_quat(quat_from_euler(e)), e, atol=1e-12)
 
 
-@settings(max_examples=200, deadline=None)
-@given(
-    st.lists(
-        st.tuples(*[st.floats(-2.0, 2.0, allow_nan=False) for _ in range(4)]).filter(
-            lambda q: sum(c * c for c in q) > 1e-6
-        ),
-        min_size=1,
-        max_size=8,
-    )
+_COMPONENT = st.one_of(
+    st.floats(-2.0, 2.0, allow_nan=False), st.sampled_from([0.0, -0.0, math.nan, math.inf, -math.inf])
 )
-def test_the_plants_jitted_euler_angles_are_euler_from_quat(quats: list[tuple[float, ...]]) -> None:
-    # the node's truth block uses the jitted form every tick: the same arithmetic, but libm's atan2 /
-    # asin, where NumPy may take its own SIMD loops (AVX-512 here): 1 ulp apart at most
-    quad = Quadrotor(nominal(), len(quats))
-    quad.state[:, QUAT] = np.array(quats)  # not normalised: both normalise
-    np.testing.assert_array_max_ulp(quad.euler(), euler_from_quat(quad.state[:, QUAT]), maxulp=1)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.tuples(_COMPONENT, _COMPONENT, _COMPONENT, _COMPONENT))
+def test_the_single_quaternion_euler_angles_are_euler_from_quat_bit_for_bit(q: tuple[float, ...]) -> None:
+    # the node's truth block takes this path every tick; the recording must equal bench run's log
+    with np.errstate(invalid="ignore", divide="ignore"):
+        want = euler_from_quat(np.array([q]))[0]
+    np.testing.assert_array_equal(np.array(euler_of(q)), want)  # NaN == NaN here, bits elsewhere
+    assert np.array(euler_of(q)).tobytes() == want.tobytes() or np.isnan(want).any()
 
 
 def test_wind_pushes_hovering_vehicle_downwind() -> None:
