@@ -459,7 +459,7 @@ def bench_acl(
             [f"{ROOT}/**"],
         ),
         rule("ready_query", "ingress", ["query"], [f"{b}/ready/*"]),
-        rule("state_put", "ingress", ["put"], [f"{b}/state"]),
+        rule("state_put", "ingress", ["put"], [f"{b}/state", f"{b}/log"]),
         rule("command_put", "ingress", ["put"], [f"{b}/cmd"]),
         rule("control_query", "ingress", ["query"], [f"{b}/ctl/*"]),
         rule("operator_put", "ingress", ["put"], [f"{b}/operator/confirm"]),

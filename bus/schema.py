@@ -27,6 +27,7 @@ from bus.codec import (
 )
 from bus.messages import MESSAGE_TYPES, ControlVerb, NodeState
 from bus.topics import ROOT
+from bus.validate import LOG_MAX_FRAMES
 
 #: Unit of a field from the suffix of its name (units are in every field name: docs/frames.md),
 #: longest suffix first.
@@ -149,12 +150,16 @@ def wire_schema() -> dict[str, Any]:
             "total_size": f"{HEADER_SIZE} + body_len + {TRAILER_SIZE}",
             "answers": "a payload on the cmd key is a command frame, optionally followed by the "
             "ObserverMsg and the ReferenceMsg of the same tick, concatenated (at most 3 frames)",
+            "log": "a payload on the log key is the plant's block of ticks: the frames of every state it "
+            "published and every answer it admitted since its last block, concatenated in that order "
+            f"(at most {LOG_MAX_FRAMES} frames)",
             "max_text_bytes": MAX_TEXT_BYTES,
         },
         "enums": {e.__name__: {m.name: int(m.value) for m in e} for e in (NodeState, ControlVerb)},
         "keys": {
             "state": f"{ROOT}/<vehicle>/state",
             "cmd": f"{ROOT}/<vehicle>/cmd",
+            "log": f"{ROOT}/<vehicle>/log",
             **{
                 k: f"{ROOT}/<vehicle>/{k}/<node>"
                 for k in ("event", "health", "alive", "outcome", "ctl", "ready")

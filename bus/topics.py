@@ -3,9 +3,12 @@
 Layout (``<vehicle>`` and ``<node>`` follow :data:`NAME_PATTERN`)::
 
     bench/<vehicle>/state            StateMsg           plant/rig/flight adapter -> all
-    bench/<vehicle>/cmd              one answer a tick  controller -> plant, recorder: a Torque- or
+    bench/<vehicle>/cmd              one answer a tick  controller -> plant: a Torque- or
                                                         RateCommandMsg, then the ObserverMsg and the
                                                         ReferenceMsg of its tick, back to back
+    bench/<vehicle>/log              a block of ticks   plant -> recorder: every state it published
+                                                        and every answer it admitted since the last
+                                                        block, their frames back to back (~20 ms)
     bench/<vehicle>/event            EventMsg           any node -> recorder
     bench/<vehicle>/health/<node>    HealthMsg          each node, heartbeat
     bench/<vehicle>/ctl/<node>       queryable: ControlRequestMsg -> ControlReplyMsg
@@ -33,10 +36,10 @@ NAME_PATTERN = r"[a-z][a-z0-9_-]{0,31}"
 _NAME_RE = re.compile(NAME_PATTERN)
 
 #: Per-vehicle topics without a node part.
-VehicleTopic = Literal["state", "cmd"]
+VehicleTopic = Literal["state", "cmd", "log"]
 #: Per-node topics (``bench/<vehicle>/<kind>/<node>``).
 NodeTopic = Literal["health", "ctl", "ready", "alive", "event", "outcome"]
-_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd"})
+_VEHICLE_TOPICS: frozenset[str] = frozenset({"state", "cmd", "log"})
 _NODE_TOPICS: frozenset[str] = frozenset({"health", "ctl", "ready", "alive", "event", "outcome"})
 
 
@@ -76,7 +79,7 @@ def key(vehicle: str, kind: VehicleTopic) -> str:
     ----------
     vehicle : str
         Vehicle name (:func:`validate_name`).
-    kind : {"state", "cmd"}
+    kind : {"state", "cmd", "log"}
         Topic kind.
     """
     validate_name(vehicle)
@@ -159,6 +162,13 @@ class VehicleTopics:
     def cmd(self) -> str:
         """``bench/<vehicle>/cmd``."""
         return key(self.vehicle, "cmd")
+
+    @property
+    def log(self) -> str:
+        """``bench/<vehicle>/log``: the plant's blocks of ticks for the recorder (each state it
+        published, each answer it admitted, frames back to back), one message every ~20 ms instead
+        of two a tick: the recorder's deliveries were most of its CPU (docs/nodes.md)."""
+        return key(self.vehicle, "log")
 
     @property
     def operator_confirm(self) -> str:

@@ -54,6 +54,7 @@ from bus.errors import BusError
 from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
 from bus.targets import TARGET_NAMES
+from bus.validate import LOG_MAX_FRAMES, MAX_ANSWER_FRAMES
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.accumulate import warm_up as warm_metrics
@@ -93,6 +94,13 @@ from targets.link_lock import LinkBusy, hold_link
 from targets.registry import target_entry
 
 _LOG = logging.getLogger("nodes.plant")
+#: [s] Ticks gathered into one block for the recorder (``bench/<vehicle>/log``): 10 at 500 Hz.
+#: Engineering choice: short enough that a plant killed mid-run loses at most this much of the
+#: recording's tail (the recording is partial then, and says so), long enough that the recorder
+#: takes 50 messages a second instead of a thousand.
+LOG_BLOCK_S = 0.02
+#: A block is sent early past this many records (each at most 3 frames: within LOG_MAX_FRAMES).
+_LOG_MAX_RECORDS = LOG_MAX_FRAMES // MAX_ANSWER_FRAMES - 1
 
 
 @dataclass
@@ -304,6 +312,13 @@ class RemoteControllerSide:
         self._pub_state = session.declare_publisher(
             topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
+        # the recorder's copy of every state sent and answer admitted, a block every LOG_BLOCK_S
+        self._pub_log = session.declare_publisher(
+            topics.log, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._log: list[bytes] = []
+        self._log_states = 0
+        self._log_block_ticks = max(1, round(LOG_BLOCK_S / dt))
         self.peer_watch = PeerWatch(session, topics, cfg.peers)
         self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
         control.on_arm = self.on_arm
@@ -326,6 +341,7 @@ class RemoteControllerSide:
                 self._dropped += 1
             self._cmd, self._cmd_obs, self._cmd_applied = answer.command, answer.observer, False
             self._last_cmd_bytes = data
+            self._log.append(data)
             self._last_valid_ns = time.monotonic_ns()
             self._cond.notify_all()
 
@@ -469,8 +485,21 @@ class RemoteControllerSide:
         data = encode(msg)
         with self._cond:  # before the put: its answer may arrive before put() returns
             self.states.published(k, msg.t_mono_ns)
+            self._log.append(data)
+            self._log_states += 1
+            full = self._log_states >= self._log_block_ticks or len(self._log) >= _LOG_MAX_RECORDS
         self._pub_state.put(data)
+        if full:  # after the state's put: the block is off the round trip's path
+            self.flush_log()
         return msg, data
+
+    def flush_log(self) -> None:
+        """Publish the states and answers gathered since the last block (the run's end calls it
+        too, before the exit event: the recorder stops shortly after that event)."""
+        with self._cond:
+            block, self._log, self._log_states = self._log, [], 0
+        if block:
+            self._pub_log.put(b"".join(block))
 
     def _watch_peers(self, t: float) -> None:
         """A peer whose liveliness token went away: say so now (the recorder's death makes the
@@ -619,7 +648,7 @@ class RemoteControllerSide:
 
     def close(self) -> None:
         self.peer_watch.close()
-        for d in (self._sub_cmd, self._pub_state):
+        for d in (self._sub_cmd, self._pub_state, self._pub_log):
             try:
                 undeclare(d)
             except Exception:
@@ -836,7 +865,10 @@ def _main(
             )
             print(f"[plant] scheduling: {rt.as_dict()}", flush=True)
             ctrl.start_clock()
-            outcome = fly(scenario, name, plant, ctrl, record=False)
+            try:
+                outcome = fly(scenario, name, plant, ctrl, record=False)
+            finally:
+                ctrl.flush_log()  # the last ticks' block, before the exit event (or the error)
             ctrl._watch_peers(float(outcome.exit_times_s[0]))  # a death in the last ticks
             outcome.events.extend(ev for ev in ctrl.events if ev not in outcome.events)
             if hw_side is not None:

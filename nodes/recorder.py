@@ -1,8 +1,12 @@
 """The telemetry recorder node: every topic of one vehicle -> Parquet parts + Rerun ``.rrd``.
 
-It subscribes to ``bench/<vehicle>/**`` (but the operator's confirmations of scripted steps, which
-the plant records as its own events) and, from its own loop thread (the Zenoh callback only
-queues the raw bytes):
+It subscribes to the plant's blocks of ticks (``bench/<vehicle>/log``: every state the plant
+published and every answer it admitted, frames back to back, a block every ~20 ms) and to the
+node keys (``bench/<vehicle>/*/*/**``: events, heartbeats, outcomes; not the operator's
+confirmations of scripted steps, which the plant records as its own events). It does not
+subscribe to the per-tick ``state`` and ``cmd`` keys: their two deliveries a tick were 15 of its
+16 % of a core at 1 kHz (docs/nodes.md), so an answer the plant refused is counted in the plant's
+loop statistics and not recorded here. From its own loop thread (no Python callback per sample):
 
 - decodes each payload (rejects counted by reason, logged once per burst);
 - appends one row per message to a per-message-type table and writes the pending rows as a new
@@ -52,7 +56,7 @@ from bus import (
 from bus.batch import BatchDecoder, batch_decoder
 from bus.codec import split_frames
 from bus.errors import RejectError
-from bus.validate import MAX_ANSWER_FRAMES
+from bus.validate import LOG_MAX_FRAMES
 from dashboards.live import start_live_view
 from dashboards.record import HealthSeries, RrdStream
 from dashboards.view import optimize_rrd
@@ -179,9 +183,12 @@ class Recorder:
         self.control = NodeControl(
             session, topics, node, start_needs_arm=False, ready_message=lambda: ready_message(scenario)
         )
-        # no Python callback per sample: the loop thread drains a FIFO channel in batches. Full,
-        # it makes Zenoh wait (back-pressure) rather than drop: a slow recorder lags, never loses
-        self._sub = session.declare_subscriber(f"{prefix}**", zenoh.handlers.FifoChannel(_FIFO_SIZE))
+        # no Python callback per sample: the loop thread drains FIFO channels in batches. Full,
+        # they make Zenoh wait (back-pressure) rather than drop: a slow recorder lags, never loses.
+        # The per-tick state and cmd keys are not subscribed: the plant's log blocks carry them
+        self._state_key, self._log_key = topics.state, topics.log
+        self._sub_log = session.declare_subscriber(topics.log, zenoh.handlers.FifoChannel(_FIFO_SIZE))
+        self._sub = session.declare_subscriber(f"{prefix}*/*/**", zenoh.handlers.FifoChannel(_FIFO_SIZE))
         self.heartbeat = Heartbeat(
             session, topics, node, self.control, self.counters, LatencyWindow(10), self.rejects, lambda: 0.0
         )
@@ -305,45 +312,69 @@ class Recorder:
         self.joiner.add_block(dec, rec, wall)
 
     def _drain(self) -> int:
-        """Handle every sample waiting in the channel; return how many were not heartbeats.
+        """Handle every sample waiting in the channels; return how many were not heartbeats.
 
-        Per-tick messages are grouped by key and layout and decoded a group at a time; the rest
-        (and anything malformed) one by one, in arrival order."""
+        A log block is cut into its frames, each taken as if it had come on its own key (a state
+        on ``state``, an answer's frames on ``cmd``: the streams, tables and gap counts are those
+        of the wire), all stamped with the block's arrival. Per-tick messages are grouped by key
+        and layout and decoded a group at a time; the rest (and anything malformed) one by one,
+        in arrival order."""
         n = 0
         health = self._prefix + "health/"
-        try_recv = self._sub.try_recv
         while True:
             groups: dict[tuple[str, bytes], tuple[BatchDecoder, list[bytes], list[int]]] = {}
             taken = 0
-            while taken < _DRAIN_BATCH and (sample := try_recv()) is not None:
-                taken += 1
-                key = str(sample.key_expr)
-                if key == self._confirm:
-                    continue
-                data = sample.payload.to_bytes()
-                recv = time.monotonic_ns()
-                n += not key.startswith(health)
-                frames = [data]
-                if key == self._answers:  # command + observer record + reference of one tick
+            for sub in (self._sub_log, self._sub):
+                try_recv = sub.try_recv
+                while taken < _DRAIN_BATCH and (sample := try_recv()) is not None:
+                    taken += 1
+                    key = str(sample.key_expr)
+                    if key == self._confirm:
+                        continue
+                    data = sample.payload.to_bytes()
+                    recv = time.monotonic_ns()
+                    n += not key.startswith(health)
+                    if key != self._log_key:
+                        self._take(groups, key, data, batch_decoder(data), recv)
+                        continue
                     try:
-                        frames = split_frames(data, MAX_ANSWER_FRAMES)
+                        frames = split_frames(data, LOG_MAX_FRAMES)
                     except RejectError as exc:
                         self.rejects.reject(exc, detail=key)
                         continue
-                for frame in frames:
-                    dec = batch_decoder(frame)
-                    if dec is None:
-                        self._handle(key, frame, recv)
-                        continue
-                    g = groups.get((key, dec.prefix))
-                    if g is None:
-                        g = groups[(key, dec.prefix)] = (dec, [], [])
-                    g[1].append(frame)
-                    g[2].append(recv)
+                    for frame in frames:
+                        dec = batch_decoder(frame)
+                        if dec is None:  # no per-tick layout: decoded (and refused) on its own
+                            self._take(groups, key, frame, None, recv)
+                        else:
+                            self._take(
+                                groups,
+                                self._state_key if dec.cls is StateMsg else self._answers,
+                                frame,
+                                dec,
+                                recv,
+                            )
             for (key, _), (dec, payloads, recvs) in groups.items():
                 self._handle_block(key, dec, payloads, recvs)
             if taken < _DRAIN_BATCH:
                 return n
+
+    def _take(
+        self,
+        groups: dict[tuple[str, bytes], tuple[BatchDecoder, list[bytes], list[int]]],
+        key: str,
+        frame: bytes,
+        dec: BatchDecoder | None,
+        recv: int,
+    ) -> None:
+        if dec is None:
+            self._handle(key, frame, recv)
+            return
+        g = groups.get((key, dec.prefix))
+        if g is None:
+            g = groups[(key, dec.prefix)] = (dec, [], [])
+        g[1].append(frame)
+        g[2].append(recv)
 
     def _flush(self, final: bool = False) -> None:
         block = self.joiner.take(final)
@@ -403,10 +434,11 @@ class Recorder:
         }
 
     def close(self, exit_reason: str | None = None) -> dict[str, Any]:
-        try:
-            undeclare(self._sub)
-        except Exception:
-            pass
+        for sub in (self._sub_log, self._sub):
+            try:
+                undeclare(sub)
+            except Exception:
+                pass
         self._flush(final=True)  # after an interrupt too: what arrived is written (no-op if done)
         if self.stream is not None:
             self.stream.close(exit_reason=exit_reason)

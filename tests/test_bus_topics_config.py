@@ -30,7 +30,7 @@ TLS = TlsFiles(root_ca_certificate="ca.crt", certificate="router.crt", private_k
 
 def test_vehicle_topics_follow_the_documented_layout() -> None:
     t = VehicleTopics("uav1")
-    assert (t.state, t.cmd) == ("bench/uav1/state", "bench/uav1/cmd")
+    assert (t.state, t.cmd, t.log) == ("bench/uav1/state", "bench/uav1/cmd", "bench/uav1/log")
     assert t.event("plant") == "bench/uav1/event/plant"  # each node writes its own event key
     assert t.alive("recorder") == "bench/uav1/alive/recorder"
     assert t.every_node("event") == "bench/uav1/event/*"
@@ -151,7 +151,8 @@ def test_bench_acl_gives_command_keys_to_controllers_and_ctl_to_operators_only()
                 grants.setdefault(rule, set()).update(subjects[subject])
     assert "bench/*/cmd" in rules["command_put"]["key_exprs"] and grants["command_put"] == {"ctrl"}
     assert "bench/*/ctl/*" in rules["control_query"]["key_exprs"] and grants["control_query"] == {"op"}
-    assert grants["state_put"] == {"sim"}
+    assert grants["state_put"] == {"sim"}  # the per-tick states and the recorder's blocks of them
+    assert rules["state_put"]["key_exprs"] == ["bench/*/state", "bench/*/log"]
     assert grants["deliver"] == {"ctrl", "op", "sim", "rec"}
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
-from test_nodes_loop import _assert_same_metrics, _fly_remote
+from test_nodes_loop import HELPER, _assert_same_metrics, _fly_remote, ready_as_peer
 
 from bus import StateMsg, TorqueCommandMsg, VehicleTopics, encode
 from bus.codec import decode
@@ -57,6 +57,7 @@ def _on_states(free_port: Callable[[], int], plant_port: int, act: Callable[[Any
                 done.set()
 
         sub = session.declare_subscriber(VehicleTopics("uav1").state, on_state)
+        ready_as_peer(session)  # the plant's first tick waits for this subscriber
         done.wait(120)
         del sub
 
@@ -65,9 +66,7 @@ def _on_states(free_port: Callable[[], int], plant_port: int, act: Callable[[Any
 def test_a_forged_far_future_command_and_a_forged_jumped_state_change_nothing(
     free_port: Callable[[], int],
 ) -> None:
-    # 10 s: the forger's session must join and act while the run flies; a 3 s lockstep run is over in
-    # 0.4 s now that lockstep holds the CPU wake-up latency request (a fresh-clone CI run saw none)
-    overrides = ["duration_s=10"]
+    overrides = ["duration_s=3"]
     s = load_scenario("hover_smoke", overrides)
     k_last = int(round(s.duration_s * s.rates.controller_hz))
     topics = VehicleTopics("uav1")
@@ -88,7 +87,7 @@ def test_a_forged_far_future_command_and_a_forged_jumped_state_change_nothing(
 
         _on_states(free_port, plant_port, act)
 
-    cfg = plant_node.PlantNodeConfig(mode="lockstep", watchdog_s=5.0)
+    cfg = plant_node.PlantNodeConfig(mode="lockstep", watchdog_s=5.0, peers=("controller", HELPER))
     remote, loop = _fly_remote("hover_smoke", overrides, free_port, cfg, during=forge)
     _assert_same_metrics(remote, run(s, record=False))
     assert loop["watchdog_tick"] is None

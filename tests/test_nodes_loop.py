@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from bus import StateMsg, TorqueCommandMsg, VehicleTopics, encode
+from bus import NodeState, StateMsg, TorqueCommandMsg, VehicleTopics, encode
 from bus.codec import decode
 from nodes import plant as plant_node
 from nodes.convert import command_from_msgs, plant_measurement, state_msg
-from nodes.transport import session_config
+from nodes.transport import NodeControl, session_config
 from scenarios.model import load_scenario
 from sides.paced import PacedSimPlantSide
 from sides.runner import run
@@ -52,6 +52,19 @@ def _stop(p: subprocess.Popen[bytes]) -> None:
     if p.poll() is None:
         p.kill()
     p.wait(10)
+
+
+#: The node name a test's own session answers the plant's ready query under (:func:`ready_as_peer`).
+HELPER = "helper"
+
+
+def ready_as_peer(session: zenoh.Session) -> NodeControl:
+    """Answer the plant's ready query as node :data:`HELPER`, after this session's publishers and
+    subscribers are declared: a plant whose ``peers`` list it flies its first tick only once they
+    are known to it, however fast the run (a lockstep hover of 2 s is over in 0.4 s)."""
+    control = NodeControl(session, VehicleTopics("uav1"), HELPER, start_needs_arm=False)
+    control.set_state(NodeState.READY)
+    return control
 
 
 def _fly_remote(
@@ -169,6 +182,7 @@ def test_fuzzed_command_stream_changes_nothing_and_is_counted(free_port) -> None
             pub = session.declare_publisher(topics.cmd)
             replays: list[bytes] = []
             sub = session.declare_subscriber(topics.cmd, lambda s: replays.append(s.payload.to_bytes()))
+            ready_as_peer(session)
             while not stop.is_set():
                 pub.put(_garbage(valid, rng))
                 sent[0] += 1
@@ -187,7 +201,7 @@ def test_fuzzed_command_stream_changes_nothing_and_is_counted(free_port) -> None
             "hover_smoke",
             overrides,
             free_port,
-            plant_node.PlantNodeConfig(watchdog_s=5.0),
+            plant_node.PlantNodeConfig(watchdog_s=5.0, peers=("controller", HELPER)),
             during=lambda pp, proc: during(pp, proc),
         )
     finally:
@@ -214,11 +228,14 @@ def test_killed_controller_trips_watchdog_and_failsafe_takes_over_at_next_tick(f
 
         with zenoh.open(session_config(f"{free_port()}:{plant_port}")) as session:
             sub = session.declare_subscriber(VehicleTopics("uav1").state, on_state)
+            ready_as_peer(session)
             if seen.wait(120):
                 os.kill(proc.pid, signal.SIGKILL)
             del sub
 
-    cfg = plant_node.PlantNodeConfig(mode="lockstep", watchdog_s=0.3, failsafe_grace_s=0.5)
+    cfg = plant_node.PlantNodeConfig(
+        mode="lockstep", watchdog_s=0.3, failsafe_grace_s=0.5, peers=("controller", HELPER)
+    )
     o, loop = _fly_remote("hover_smoke", overrides, free_port, cfg, during=killer)
     kinds = [e.kind for e in o.events]
     assert o.exit_reasons == ["watchdog"]

@@ -97,21 +97,29 @@ def _wait_ready(session: zenoh.Session, node: str = "recorder", timeout_s: float
     raise AssertionError(f"{node} never ready")
 
 
-def _publish(session: zenoh.Session, ks, period_s: float = 0.0, stop: threading.Event | None = None) -> int:  # type: ignore[no-untyped-def]
-    block = zenoh.CongestionControl.BLOCK
-    pubs = {
-        n: session.declare_publisher(k, congestion_control=block)
-        for n, k in (("s", TOPICS.state), ("c", TOPICS.cmd))
-    }
-    n = 0
+def _publish(  # type: ignore[no-untyped-def]
+    session: zenoh.Session,
+    ks,
+    period_s: float = 0.0,
+    stop: threading.Event | None = None,
+    block_ticks: int = 10,
+) -> int:
+    """Publish as the plant does: each tick's state and answer (the command, its observer record)
+    gathered into blocks of ``block_ticks`` ticks on the log key, the last block partial."""
+    pub = session.declare_publisher(TOPICS.log, congestion_control=zenoh.CongestionControl.BLOCK)
+    n, frames = 0, []
     for k in ks:
         if stop is not None and stop.is_set():
             break
-        pubs["s"].put(encode(_state(k)))
-        pubs["c"].put(encode(_cmd(k)) + encode(_obs(k)))  # an answer: the command, its observer record
+        frames += [encode(_state(k)), encode(_cmd(k)) + encode(_obs(k))]
         n += 1
+        if n % block_ticks == 0:
+            pub.put(b"".join(frames))
+            frames = []
         if period_s:
             time.sleep(period_s)
+    if frames:
+        pub.put(b"".join(frames))
     return n
 
 
@@ -171,12 +179,15 @@ def test_recorder_reports_gaps_and_counts_garbage(tmp_path: Path, free_port) -> 
     with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
         _wait_ready(session)
         _publish(session, [k for k in range(100) if k not in (10, 11, 50)])
+        session.put(TOPICS.log, b"\x00garbage")
+        # the per-tick keys are the controller's: the recorder takes the plant's blocks, not these
+        session.put(TOPICS.state, encode(_state(200)))
         session.put(TOPICS.state, b"\x00garbage")
         _exit_event(session, 0.2)
         th.join(60)
     st = out["summary"]["streams"]["state:state"]
     assert st["gaps"] == 2 and st["gap_ranges"] == [[10, 11], [50, 50]] and st["missing"] == 3
-    assert out["summary"]["rejected"] == 1
+    assert st["count"] == 97 and out["summary"]["rejected"] == 1
 
 
 def test_an_operators_confirmation_is_not_taken_for_a_malformed_message(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]

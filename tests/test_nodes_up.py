@@ -60,6 +60,11 @@ def test_bench_up_flies_hover_smoke_and_prints_the_run_json_with_loop(tmp_path: 
     assert loop["recorder_gaps"] == 0 and loop["rejected"] == 0
     assert loop["exit_codes"] == {"plant": 0, "controller": 0, "recorder": 0}
     assert Path(obj["recording"]["rrd"]).exists()
+    # every state and every answer, the last block's included, reached the recorder in the plant's log
+    streams = json.loads((tmp_path / "recorder" / "recorder_summary.json").read_text())["streams"]
+    ticks = round(1.5 * 500) + 1
+    for stream in ("state:state", "cmd:torque_command", "cmd:observer", "cmd:reference"):
+        assert (streams[stream]["count"], streams[stream]["gaps"]) == (ticks, 0), (stream, streams[stream])
     # lockstep too holds the CPU wake-up latency request (a lockstep tick is a round trip), or says why not
     may = os.geteuid() == 0 and Path("/dev/cpu_dma_latency").exists()
     for node in ("plant", "controller"):
