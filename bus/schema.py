@@ -151,7 +151,8 @@ def wire_schema() -> dict[str, Any]:
             "answers": "a payload on the cmd key is a command frame, optionally followed by the "
             "ObserverMsg and the ReferenceMsg of the same tick, concatenated (at most 3 frames)",
             "log": "a payload on the log key is the plant's block of ticks: the frames of every state it "
-            "published and every answer it admitted since its last block, concatenated in that order "
+            "published and every answer it received that cuts into whole frames (admitted or refused) since "
+            "its last block, concatenated in that order "
             f"(at most {LOG_MAX_FRAMES} frames)",
             "max_text_bytes": MAX_TEXT_BYTES,
         },

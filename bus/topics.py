@@ -7,8 +7,8 @@ Layout (``<vehicle>`` and ``<node>`` follow :data:`NAME_PATTERN`)::
                                                         RateCommandMsg, then the ObserverMsg and the
                                                         ReferenceMsg of its tick, back to back
     bench/<vehicle>/log              a block of ticks   plant -> recorder: every state it published
-                                                        and every answer it admitted since the last
-                                                        block, their frames back to back (~20 ms)
+                                                        and every framed answer it received since
+                                                        the last block, back to back (<= 20 ms)
     bench/<vehicle>/event            EventMsg           any node -> recorder
     bench/<vehicle>/health/<node>    HealthMsg          each node, heartbeat
     bench/<vehicle>/ctl/<node>       queryable: ControlRequestMsg -> ControlReplyMsg
@@ -166,7 +166,7 @@ class VehicleTopics:
     @property
     def log(self) -> str:
         """``bench/<vehicle>/log``: the plant's blocks of ticks for the recorder (each state it
-        published, each answer it admitted, frames back to back), one message every ~20 ms instead
+        published, each framed answer it received), a message every few ticks instead
         of two a tick: the recorder's deliveries were most of its CPU (docs/nodes.md)."""
         return key(self.vehicle, "log")
 

@@ -262,7 +262,7 @@ def admit(data: bytes | bytearray | memoryview, cls: type[M], rejects: RejectCou
 #: An answer on ``bench/<vehicle>/cmd``: the command, then optionally its observer record and its
 #: reference (the telemetry of the same tick), complete messages back to back.
 MAX_ANSWER_FRAMES = 3
-#: A block on ``bench/<vehicle>/log``: the plant's states and admitted answers since its last block
+#: A block on ``bench/<vehicle>/log``: the plant's states and framed answers since its last block
 #: (4 frames a tick: ~80 in a 20 ms block at 1 kHz; the plant starts a new block long before this).
 LOG_MAX_FRAMES = 4096
 

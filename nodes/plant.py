@@ -50,7 +50,8 @@ from bus import (
     decode_as,
     encode,
 )
-from bus.errors import BusError
+from bus.codec import split_frames
+from bus.errors import BusError, RejectError
 from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
 from bus.targets import TARGET_NAMES
@@ -94,13 +95,30 @@ from targets.link_lock import LinkBusy, hold_link
 from targets.registry import target_entry
 
 _LOG = logging.getLogger("nodes.plant")
-#: [s] Ticks gathered into one block for the recorder (``bench/<vehicle>/log``): 10 at 500 Hz.
-#: Engineering choice: short enough that a plant killed mid-run loses at most this much of the
-#: recording's tail (the recording is partial then, and says so), long enough that the recorder
-#: takes 50 messages a second instead of a thousand.
+#: [s] Ticks gathered into one block for the recorder (``bench/<vehicle>/log``) at most: 10 at 500 Hz.
+#: Engineering choice: a plant killed mid-run loses at most this much of the recording's tail (the
+#: recording is partial then, and says so).
 LOG_BLOCK_S = 0.02
+#: [bytes] A block is sent once it holds this much (about 2 ticks of state + answer in sim): the
+#: recorder takes ~250 messages a second at 500 Hz instead of a thousand. Only the loop thread
+#: sends, after a state's put, so blocks go out in the order their records were taken and stay
+#: under ~2.5 KB (this, plus the answers that land before the send). The first message of more
+#: than ~3.4 KB on a fresh Zenoh link stalled its put 5-9 ms (measured on this machine, in the plant
+#: and in a two-session script: 3000 B never, 4000 and 6000 B every time), which made real-time
+#: ticks late when a first big block went out.
+LOG_BLOCK_BYTES = 1200
 #: A block is sent early past this many records (each at most 3 frames: within LOG_MAX_FRAMES).
 _LOG_MAX_RECORDS = LOG_MAX_FRAMES // MAX_ANSWER_FRAMES - 1
+
+
+def _framed(data: bytes) -> bool:
+    """Whether an answer payload cuts into whole frames (so it can go into a log block without
+    breaking the frames after it); each frame is still judged by the recorder's own decode."""
+    try:
+        split_frames(data, MAX_ANSWER_FRAMES)
+    except RejectError:
+        return False
+    return True
 
 
 @dataclass
@@ -312,12 +330,13 @@ class RemoteControllerSide:
         self._pub_state = session.declare_publisher(
             topics.state, express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
-        # the recorder's copy of every state sent and answer admitted, a block every LOG_BLOCK_S
+        # the recorder's copy of every state sent and every framed answer received, in blocks
         self._pub_log = session.declare_publisher(
             topics.log, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self._log: list[bytes] = []
         self._log_states = 0
+        self._log_bytes = 0
         self._log_block_ticks = max(1, round(LOG_BLOCK_S / dt))
         self.peer_watch = PeerWatch(session, topics, cfg.peers)
         self._sub_cmd = session.declare_subscriber(topics.cmd, self._on_cmd)
@@ -334,6 +353,9 @@ class RemoteControllerSide:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
                 self.stats.duplicate_commands += 1
                 return
+            if _framed(data):  # the recorder sees every framed answer, refused or not, as it came
+                self._log.append(data)  # sent with the next state's block (one thread sends, in order)
+                self._log_bytes += len(data)
             answer = admit_answer(data, self.limits, self.states, self.rejects)
             if answer is None:
                 return
@@ -341,7 +363,6 @@ class RemoteControllerSide:
                 self._dropped += 1
             self._cmd, self._cmd_obs, self._cmd_applied = answer.command, answer.observer, False
             self._last_cmd_bytes = data
-            self._log.append(data)
             self._last_valid_ns = time.monotonic_ns()
             self._cond.notify_all()
 
@@ -487,7 +508,12 @@ class RemoteControllerSide:
             self.states.published(k, msg.t_mono_ns)
             self._log.append(data)
             self._log_states += 1
-            full = self._log_states >= self._log_block_ticks or len(self._log) >= _LOG_MAX_RECORDS
+            self._log_bytes += len(data)
+            full = (
+                self._log_states >= self._log_block_ticks
+                or self._log_bytes >= LOG_BLOCK_BYTES
+                or len(self._log) >= _LOG_MAX_RECORDS
+            )
         self._pub_state.put(data)
         if full:  # after the state's put: the block is off the round trip's path
             self.flush_log()
@@ -497,7 +523,7 @@ class RemoteControllerSide:
         """Publish the states and answers gathered since the last block (the run's end calls it
         too, before the exit event: the recorder stops shortly after that event)."""
         with self._cond:
-            block, self._log, self._log_states = self._log, [], 0
+            block, self._log, self._log_states, self._log_bytes = self._log, [], 0, 0
         if block:
             self._pub_log.put(b"".join(block))
 

@@ -1,12 +1,14 @@
 """The telemetry recorder node: every topic of one vehicle -> Parquet parts + Rerun ``.rrd``.
 
 It subscribes to the plant's blocks of ticks (``bench/<vehicle>/log``: every state the plant
-published and every answer it admitted, frames back to back, a block every ~20 ms) and to the
-node keys (``bench/<vehicle>/*/*/**``: events, heartbeats, outcomes; not the operator's
-confirmations of scripted steps, which the plant records as its own events). It does not
-subscribe to the per-tick ``state`` and ``cmd`` keys: their two deliveries a tick were 15 of its
-16 % of a core at 1 kHz (docs/nodes.md), so an answer the plant refused is counted in the plant's
-loop statistics and not recorded here. From its own loop thread (no Python callback per sample):
+published and every answer it received that cuts into whole frames, admitted or refused, back to
+back, a block every 1200 bytes or 20 ms of ticks) and to the node keys
+(``bench/<vehicle>/*/*/**``: events, heartbeats, outcomes; not the operator's confirmations of
+scripted steps, which the plant records as its own events). It does not subscribe to the per-tick
+``state`` and ``cmd`` keys: their two deliveries a tick were 15 of its 16 % of a core at 1 kHz
+(docs/nodes.md). Only an answer that does not even cut into frames is counted by the plant alone;
+every other frame is judged here by its own decode, as before. From its own loop thread (no
+Python callback per sample):
 
 - decodes each payload (rejects counted by reason, logged once per burst);
 - appends one row per message to a per-message-type table and writes the pending rows as a new

@@ -305,3 +305,59 @@ def test_failsafe_levels_the_vehicle_with_hover_thrust_then_idles() -> None:
     assert c.thrust_n[0] >= q.mass_kg * q.gravity_m_s2
     idle = failsafe_command(meas, model, Capability.TORQUE_THRUST, yaw_hold=0.5, idle=True)
     assert idle.thrust_n[0] == 0.0 and (idle.torque_nm == 0.0).all()
+
+
+class _Sample:
+    """What ``RemoteControllerSide._on_cmd`` reads of a Zenoh sample: its payload's bytes."""
+
+    def __init__(self, data: bytes) -> None:
+        self.payload = self
+        self._data = data
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+def test_the_recorders_log_gets_every_state_and_every_framed_answer_refused_or_not(free_port) -> None:  # type: ignore[no-untyped-def]
+    from bus.codec import split_frames
+    from nodes.transport import EventPublisher
+
+    s = load_scenario("hover_smoke", ["duration_s=1"])
+    topics = VehicleTopics("uav1")
+    with zenoh.open(session_config(str(free_port()))) as session:
+        control = NodeControl(session, topics, "plant")
+        plant = PacedSimPlantSide(s)
+        events = EventPublisher(session, topics, "plant")
+        ctrl = plant_node.RemoteControllerSide(
+            s, session, topics, plant, control, plant_node.PlantNodeConfig(), events
+        )
+        log = session.declare_subscriber(topics.log, zenoh.handlers.FifoChannel(64))
+        try:
+            msg, state = ctrl._publish_state(0, 0.0, plant.measure(0.0))
+
+            def command(seq: int, state_seq: int, stamp: int) -> bytes:
+                return encode(
+                    TorqueCommandMsg(
+                        seq=seq,
+                        t_sim_us=0,
+                        t_mono_ns=time.monotonic_ns(),
+                        tick=state_seq,
+                        state_seq=state_seq,
+                        state_t_mono_ns=stamp,
+                        armed=True,
+                        thrust_n=17.0,
+                        torque_nm=(0.0, 0.0, 0.0),
+                    )
+                )
+
+            answer = command(0, 0, msg.t_mono_ns)
+            forged = command(1, 0, msg.t_mono_ns + 1)  # framed, in range, a stamp never sent: refused
+            for data in (answer, answer, forged, b"\x00garbage"):  # a duplicate; garbage is unframed
+                ctrl._on_cmd(_Sample(data))  # type: ignore[arg-type]
+            ctrl.flush_log()
+            got = log.recv().payload.to_bytes()
+        finally:
+            ctrl.close()
+            control.close()
+    assert ctrl.rejects.total == 2  # the forged command and the garbage, as the plant counts them
+    assert split_frames(got, 16) == [state, answer, forged]  # in arrival order, each whole
