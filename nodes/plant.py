@@ -55,7 +55,7 @@ from bus.errors import BusError, RejectError
 from bus.exit import ExitReason
 from bus.messages import ControlReplyMsg
 from bus.targets import TARGET_NAMES
-from bus.validate import LOG_MAX_FRAMES, MAX_ANSWER_FRAMES
+from bus.validate import MAX_ANSWER_FRAMES
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.accumulate import warm_up as warm_metrics
@@ -99,16 +99,15 @@ _LOG = logging.getLogger("nodes.plant")
 #: Engineering choice: a plant killed mid-run loses at most this much of the recording's tail (the
 #: recording is partial then, and says so).
 LOG_BLOCK_S = 0.02
-#: [bytes] A block is sent once it holds this much (about 2 ticks of state + answer in sim): the
-#: recorder takes ~250 messages a second at 500 Hz instead of a thousand. Only the loop thread
-#: sends, after a state's put, so blocks go out in the order their records were taken and stay
-#: under ~2.5 KB (this, plus the answers that land before the send). The first message of more
-#: than ~3.4 KB on a fresh Zenoh link stalled its put 5-9 ms (measured on this machine, in the plant
-#: and in a two-session script: 3000 B never, 4000 and 6000 B every time), which made real-time
-#: ticks late when a first big block went out.
+#: [bytes] A block is sent once it holds this much (about 2 ticks of state + answer in sim), by the
+#: loop thread after a state's put (off the round trip's path); the command callback sends one only
+#: past twice this, so a flood of forged answers while the loop waits cannot grow a block without
+#: bound. The recorder takes ~250 messages a second at 500 Hz instead of a thousand, and a block
+#: stays under ~3 KB, a few dozen frames (LOG_MAX_FRAMES is 4096). The first message of more than
+#: ~3.4 KB on a fresh Zenoh link stalled its put 5-9 ms (measured on this machine, in the plant and
+#: in a two-session script: 3000 B never, 4000 and 6000 B every time), which made real-time ticks
+#: late when a first big block went out.
 LOG_BLOCK_BYTES = 1200
-#: A block is sent early past this many records (each at most 3 frames: within LOG_MAX_FRAMES).
-_LOG_MAX_RECORDS = LOG_MAX_FRAMES // MAX_ANSWER_FRAMES - 1
 
 
 def _framed(data: bytes) -> bool:
@@ -335,6 +334,7 @@ class RemoteControllerSide:
             topics.log, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self._log: list[bytes] = []
+        self._log_send = threading.Lock()  # taken before _cond, never inside it
         self._log_states = 0
         self._log_bytes = 0
         self._log_block_ticks = max(1, round(LOG_BLOCK_S / dt))
@@ -353,18 +353,21 @@ class RemoteControllerSide:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
                 self.stats.duplicate_commands += 1
                 return
+            full = False
             if _framed(data):  # the recorder sees every framed answer, refused or not, as it came
-                self._log.append(data)  # sent with the next state's block (one thread sends, in order)
+                self._log.append(data)
                 self._log_bytes += len(data)
+                full = self._log_bytes >= 2 * LOG_BLOCK_BYTES  # a flood: states' puts send the rest
             answer = admit_answer(data, self.limits, self.states, self.rejects)
-            if answer is None:
-                return
-            if not self._cmd_applied:
-                self._dropped += 1
-            self._cmd, self._cmd_obs, self._cmd_applied = answer.command, answer.observer, False
-            self._last_cmd_bytes = data
-            self._last_valid_ns = time.monotonic_ns()
-            self._cond.notify_all()
+            if answer is not None:
+                if not self._cmd_applied:
+                    self._dropped += 1
+                self._cmd, self._cmd_obs, self._cmd_applied = answer.command, answer.observer, False
+                self._last_cmd_bytes = data
+                self._last_valid_ns = time.monotonic_ns()
+                self._cond.notify_all()
+        if full:
+            self.flush_log()
 
     # -- tick ---------------------------------------------------------------------------
     @property
@@ -509,11 +512,7 @@ class RemoteControllerSide:
             self._log.append(data)
             self._log_states += 1
             self._log_bytes += len(data)
-            full = (
-                self._log_states >= self._log_block_ticks
-                or self._log_bytes >= LOG_BLOCK_BYTES
-                or len(self._log) >= _LOG_MAX_RECORDS
-            )
+            full = self._log_states >= self._log_block_ticks or self._log_bytes >= LOG_BLOCK_BYTES
         self._pub_state.put(data)
         if full:  # after the state's put: the block is off the round trip's path
             self.flush_log()
@@ -521,11 +520,13 @@ class RemoteControllerSide:
 
     def flush_log(self) -> None:
         """Publish the states and answers gathered since the last block (the run's end calls it
-        too, before the exit event: the recorder stops shortly after that event)."""
-        with self._cond:
-            block, self._log, self._log_states, self._log_bytes = self._log, [], 0, 0
-        if block:
-            self._pub_log.put(b"".join(block))
+        too, before the exit event: the recorder stops shortly after that event). Blocks go out
+        in the order they were taken, whichever thread sends them."""
+        with self._log_send:
+            with self._cond:
+                block, self._log, self._log_states, self._log_bytes = self._log, [], 0, 0
+            if block:
+                self._pub_log.put(b"".join(block))
 
     def _watch_peers(self, t: float) -> None:
         """A peer whose liveliness token went away: say so now (the recorder's death makes the

@@ -356,8 +356,18 @@ def test_the_recorders_log_gets_every_state_and_every_framed_answer_refused_or_n
                 ctrl._on_cmd(_Sample(data))  # type: ignore[arg-type]
             ctrl.flush_log()
             got = log.recv().payload.to_bytes()
+            # a flood of forged answers while the loop waits: the callback sends bounded blocks
+            flood = [command(2 + i, 0, msg.t_mono_ns + 2 + i) for i in range(100)]
+            for data in flood:
+                ctrl._on_cmd(_Sample(data))  # type: ignore[arg-type]
+            ctrl.flush_log()
+            blocks = []
+            while sum(len(split_frames(b, 4096)) for b in blocks) < len(flood):
+                blocks.append(log.recv().payload.to_bytes())
         finally:
             ctrl.close()
             control.close()
-    assert ctrl.rejects.total == 2  # the forged command and the garbage, as the plant counts them
+    assert ctrl.rejects.total == 2 + len(flood)  # the forged commands and the garbage, as the plant counts
     assert split_frames(got, 16) == [state, answer, forged]  # in arrival order, each whole
+    assert len(blocks) > 2 and max(map(len, blocks)) < 3000, [len(b) for b in blocks]
+    assert [f for b in blocks for f in split_frames(b, 4096)] == flood  # in order, none lost
