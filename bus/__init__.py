@@ -62,6 +62,7 @@ from bus.validate import (
     admit,
     admit_answer,
     admit_command,
+    admit_frames,
     validate_command,
 )
 
@@ -115,6 +116,7 @@ __all__ = [
     "Answer",
     "admit_answer",
     "admit_command",
+    "admit_frames",
     "decode",
     "decode_as",
     "encode",

@@ -304,6 +304,19 @@ def admit_answer(
     """
     try:
         frames = split_frames(data, MAX_ANSWER_FRAMES)
+    except RejectError as exc:
+        rejects.reject(exc)
+        return None
+    return admit_frames(frames, limits, window, rejects)
+
+
+def admit_frames(
+    frames: list[bytes], limits: CommandLimits, window: StateWindow, rejects: RejectCounter
+) -> Answer | None:
+    """:func:`admit_answer` of an answer already cut into its frames (``bus.codec.split_frames``
+    with :data:`MAX_ANSWER_FRAMES`): for a receiver that needs the framing verdict first, as the
+    plant does to log every framed answer for the recorder."""
+    try:
         msg = decode(frames[0])
         if not isinstance(msg, TorqueCommandMsg | RateCommandMsg):
             raise WrongMessageError(f"{type(msg).__name__} is not a command")

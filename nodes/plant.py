@@ -13,9 +13,10 @@ and returns the command the controller node sent back for that tick:
   tick ``k`` is awaited until ``deadline_frac`` of the period, then the latest admitted command
   is held (zero-order hold); late and missing commands are counted.
 
-Every answer passes ``bus.admit_answer`` (framing, decode, range, tick) in the subscriber callback: no
-payload reaches ``actuate`` otherwise. If no valid command arrives for ``watchdog_s`` (wall), the
-node records a ``watchdog`` event and applies the failsafe: level attitude and hover thrust for
+Every answer passes ``bus.admit_answer``'s checks (framing, then ``bus.admit_frames``: decode,
+range, tick) in the subscriber callback: no payload reaches ``actuate`` otherwise. If no valid
+command arrives for ``watchdog_s`` (wall), the node records a ``watchdog`` event and applies the
+failsafe: level attitude and hover thrust for
 ``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
 ``watchdog``. See ``docs/nodes.md``.
 """
@@ -46,7 +47,7 @@ from bus import (
     TorqueCommandMsg,
     TruthState,
     VehicleTopics,
-    admit_answer,
+    admit_frames,
     decode_as,
     encode,
 )
@@ -108,16 +109,6 @@ LOG_BLOCK_S = 0.02
 #: in a two-session script: 3000 B never, 4000 and 6000 B every time), which made real-time ticks
 #: late when a first big block went out.
 LOG_BLOCK_BYTES = 1200
-
-
-def _framed(data: bytes) -> bool:
-    """Whether an answer payload cuts into whole frames (so it can go into a log block without
-    breaking the frames after it); each frame is still judged by the recorder's own decode."""
-    try:
-        split_frames(data, MAX_ANSWER_FRAMES)
-    except RejectError:
-        return False
-    return True
 
 
 @dataclass
@@ -353,12 +344,16 @@ class RemoteControllerSide:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
                 self.stats.duplicate_commands += 1
                 return
-            full = False
-            if _framed(data):  # the recorder sees every framed answer, refused or not, as it came
-                self._log.append(data)
-                self._log_bytes += len(data)
-                full = self._log_bytes >= 2 * LOG_BLOCK_BYTES  # a flood: states' puts send the rest
-            answer = admit_answer(data, self.limits, self.states, self.rejects)
+            try:  # unframed, it cannot go into a log block without breaking the frames after it
+                frames = split_frames(data, MAX_ANSWER_FRAMES)
+            except RejectError as exc:
+                self.rejects.reject(exc)
+                return
+            # the recorder sees every framed answer, refused or not, as it came, and judges each frame
+            self._log.append(data)
+            self._log_bytes += len(data)
+            full = self._log_bytes >= 2 * LOG_BLOCK_BYTES  # a flood: states' puts send the rest
+            answer = admit_frames(frames, self.limits, self.states, self.rejects)
             if answer is not None:
                 if not self._cmd_applied:
                     self._dropped += 1
