@@ -47,8 +47,8 @@ ROW_IDS = 9
 # observer row
 OB_ENABLED = 0
 OB_DBAR = 1
-OB_SIG = 2  # 2, 3, 4: sigma_1..3 (fractional exponents, Lambda = 1)
-OB_RHOE = 5  # 5, 6, 7: rho_1..3 exponents (> 1, Lambda = 0)
+OB_SIG = 2  # 2, 3, 4: sigma_1..3 = i sigma_bar - (i - 1) (Lambda = 1; the kernel reads sigma_1)
+OB_RHOE = 5  # 5, 6, 7: rho_1..3 = i rho_bar - (i - 1) (> 1, Lambda = 0; the kernel reads rho_1)
 OB_RHOG = 8  # 8, 9, 10: rho_i^xi gains (fractional phase)
 OB_RHOBAR = 11  # 11, 12, 13: rho_bar_i^xi gains (high-power phase)
 OB_TU = 14
@@ -128,6 +128,26 @@ def spow(x, a):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
+def spow_ladder(x, a):  # type: ignore[no-untyped-def]
+    """(sign^a(x), sign^(2a-1)(x), sign^(3a-2)(x)): the three exponents i a - (i - 1) of the EFESO
+    (74) from one ``pow``, as |x|^a (|x|^(a-1))^(i-1) with |x|^(a-1) = |x|^a / |x|. Exact in real
+    arithmetic; within 8 ulps of three ``pow`` calls plus the rounding of their exponents (which pow
+    sees and this does not; tests/test_kernel_maths.py), at about 40 % of their cost (29 against 68
+    ns). 0 at x = 0 (and at NaN, as :func:`spow`)."""
+    if x > 0.0:
+        sx = 1.0
+    elif x < 0.0:
+        sx = -1.0
+        x = -x
+    else:
+        return 0.0, 0.0, 0.0
+    p = x**a
+    q = p / x
+    p2 = p * q
+    return sx * p, sx * p2, sx * (p2 * q)
+
+
+@njit(cache=True, inline="always")
 def lpow(x, a, d):  # type: ignore[no-untyped-def]
     """sign^a(x) with a linear core of half-width ``d`` >= 0: ``x d^(a-1)`` for |x| < d (continuous at
     +-d, a finite slope at 0), sign^a(x) outside; ``d = 0`` is sign^a(x) itself, bit for bit."""
@@ -152,6 +172,10 @@ def clip(x, lo, hi):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always")
 def wrap_pi(x):  # type: ignore[no-untyped-def]
+    """x wrapped into [-pi, pi): x itself when it is already there (no rounding, no ``fmod``: the
+    observers wrap every sub-step), else (x + pi) mod 2 pi - pi. NaN stays NaN."""
+    if -math.pi <= x < math.pi:
+        return x
     return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -163,7 +187,7 @@ def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2, d1=0.0, d2=
 
 
 # ---------------------------------------------------------------- EFESO (74)-(76)
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap, yx):  # type: ignore[no-untyped-def]
     """Advance one axis of the EFESO (74)-(76) over ``h_total`` seconds.
 
@@ -198,14 +222,12 @@ def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap, yx):  # type: ig
         if wrap:
             e = wrap_pi(e)
         e = clip(e, -elim, elim)
-        if lam:
-            a1 = op[OB_RHOG] * spow(e, op[OB_SIG])
-            a2 = op[OB_RHOG + 1] * spow(e, op[OB_SIG + 1])
-            a3 = op[OB_RHOG + 2] * spow(e, op[OB_SIG + 2])
-        else:
-            a1 = op[OB_RHOBAR] * spow(e, op[OB_RHOE])
-            a2 = op[OB_RHOBAR + 1] * spow(e, op[OB_RHOE + 1])
-            a3 = op[OB_RHOBAR + 2] * spow(e, op[OB_RHOE + 2])
+        # the injections rho_k sign^{i a - (i - 1)}(e) of (74): a = sigma_bar after T_u, rho_bar before
+        g = OB_RHOG if lam else OB_RHOBAR
+        p1, p2, p3 = spow_ladder(e, op[OB_SIG] if lam else op[OB_RHOE])
+        a1 = op[g] * p1
+        a2 = op[g + 1] * p2
+        a3 = op[g + 2] * p3
         dq_dot = (dbar * sgn(e) - dq) / tau
         n1 = r1 + h * (r2 + a1)
         n2 = r2 + h * (r3 + a2 + F)
