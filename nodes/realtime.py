@@ -1,5 +1,6 @@
-"""Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory; and the
-process's CPU wake-up latency request (PM QoS).
+"""Real-time scheduling for a node's loop thread: SCHED_FIFO, a pinned CPU, locked memory; the
+process's CPU wake-up latency request (PM QoS); and the recorder's background priority
+(:class:`Background`: SCHED_IDLE while the loop flies).
 
 :func:`enter_realtime` is called by the plant and controller nodes on the thread that runs
 their loop, after their Zenoh session is open: Zenoh's other threads stay SCHED_OTHER and
@@ -31,6 +32,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import threading
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -144,3 +146,81 @@ def _lock_memory(reasons: list[str]) -> bool:
 def is_realtime() -> bool:
     """Whether this thread runs SCHED_FIFO (the loops must not spin then)."""
     return os.sched_getscheduler(0) == os.SCHED_FIFO
+
+
+class Background:
+    """A process that must never delay the loop, but must keep up on average: the recorder.
+
+    :meth:`enter` (on the main thread, before any other starts: threads inherit both) adds
+    ``nice`` to the niceness and, where the process may later leave it, makes it ``SCHED_IDLE``.
+    A loop thread that wakes on a CPU where a nice-10 recorder runs waits for the scheduler's
+    wake-up granularity (about a millisecond on this kernel); it preempts a ``SCHED_IDLE`` one
+    at once. But a ``SCHED_IDLE`` process gets almost nothing while other work keeps every CPU
+    busy (several jobs of ``bench serve`` side by side), so :meth:`catch_up` puts every thread of
+    the process back to ``SCHED_OTHER`` at its nice value, for good: the recorder calls it when
+    it falls behind and when the run has ended (its tail and footer then cannot starve).
+
+    Leaving ``SCHED_IDLE`` needs CAP_SYS_NICE or an ``RLIMIT_NICE`` that allows the nice value
+    (Linux's ``can_nice``): :meth:`enter` tries the round trip on a throwaway thread first, and
+    stays ``SCHED_OTHER`` where it is refused, rather than enter what it could not leave.
+    """
+
+    def __init__(self, nice: int) -> None:
+        self.nice = nice
+        self.policy = "SCHED_OTHER"
+        #: Why it went back to SCHED_OTHER ("" while SCHED_IDLE, or if never in it).
+        self.caught_up = ""
+        self.why_not = ""
+
+    def enter(self) -> str:
+        """Lower this process's priority; return the policy in force ("SCHED_IDLE" or "SCHED_OTHER")."""
+        try:
+            os.nice(self.nice)
+        except OSError as exc:
+            self.why_not = f"nice +{self.nice}: {exc.strerror}"
+        if not hasattr(os, "SCHED_IDLE"):
+            self.why_not = "no SCHED_IDLE on this platform"
+            return self.policy
+        probe: list[str] = []
+        t = threading.Thread(target=lambda: probe.append(_idle_round_trip()), name="sched-idle-probe")
+        t.start()  # a new thread inherits the nice value just set: the probe asks what the process will
+        t.join()
+        if probe[0]:
+            self.why_not = probe[0]
+            return self.policy
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        self.policy = "SCHED_IDLE"
+        return self.policy
+
+    def catch_up(self, why: str) -> None:
+        """Every thread of the process back to SCHED_OTHER (once; a no-op if it never left it)."""
+        if self.policy != "SCHED_IDLE":
+            return
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                if os.sched_getscheduler(int(tid)) == os.SCHED_IDLE:
+                    os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+            except (ProcessLookupError, PermissionError):  # a thread that just ended; refused (probed)
+                pass
+        self.policy, self.caught_up = "SCHED_OTHER", why
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "policy": self.policy,
+            "nice": self.nice,
+            "caught_up": self.caught_up,
+            "why_not": self.why_not,
+        }
+
+
+def _idle_round_trip() -> str:
+    """On a throwaway thread: enter SCHED_IDLE and leave it. "" or why not."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except OSError as exc:
+        return f"SCHED_IDLE: {exc.strerror}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError as exc:
+        return f"SCHED_IDLE could not be left again ({exc.strerror}: needs CAP_SYS_NICE or RLIMIT_NICE)"
+    return ""

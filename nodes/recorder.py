@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -64,6 +63,7 @@ from dashboards.record import HealthSeries, RrdStream
 from dashboards.view import optimize_rrd
 from metrics.run_table import run_columns, run_schema
 from metrics.runlog import Event
+from nodes.realtime import Background
 from nodes.record_columns import PartTable, TickJoiner, columns_of, row_of
 from nodes.transport import (
     Counters,
@@ -156,8 +156,12 @@ class Recorder:
         wall_time: bool = False,
         rrd: bool = True,
         plant: str = "plant",
+        background: Background | None = None,
     ) -> None:
         self.out = Path(out)
+        #: The process's background priority (``SCHED_IDLE`` while the loop flies): the recorder
+        #: leaves it when it falls a whole drain batch behind, and once the run has ended.
+        self.background = background
         self._plant_events = f"event/{plant}"  # only the plant's exit event ends the recording
         self.out.mkdir(parents=True, exist_ok=True)
         self.topics = topics
@@ -360,6 +364,7 @@ class Recorder:
                 self._handle_block(key, dec, payloads, recvs)
             if taken < _DRAIN_BATCH:
                 return n
+            self._catch_up(f"{_DRAIN_BATCH} samples were waiting")
 
     def _take(
         self,
@@ -405,6 +410,9 @@ class Recorder:
             st = self.control.state
             if st in (NodeState.STOPPED, NodeState.FAULT) and stopping_since is None:
                 stopping_since = now
+                self._catch_up("asked to stop")
+            if self.exit_seen_mono is not None:
+                self._catch_up("the run ended")
             if stopping_since is not None and (now - last_msg > 0.3 or now - stopping_since > 3.0):
                 break
             if (
@@ -416,8 +424,14 @@ class Recorder:
             if max_s is not None and now - t0 > max_s:
                 break
             time.sleep(0.02)
+        self._catch_up("the recording closes")
         self._drain()
         self._flush(final=True)
+
+    def _catch_up(self, why: str) -> None:
+        if self.background is not None and self.background.policy == "SCHED_IDLE":
+            self.background.catch_up(why)
+            _LOG.info("recorder back to SCHED_OTHER: %s", why)
 
     def summary(self) -> dict[str, Any]:
         streams = {k: v.as_dict() for k, v in sorted(self.streams.items())}
@@ -433,6 +447,7 @@ class Recorder:
             "rrd": str(self.out / "run.rrd") if self.stream is not None else None,
             "run_table": {"dir": str(self._run.dir), "rows": self._run.rows_written},
             "view_url": self.view_url,
+            "scheduling": self.background.as_dict() if self.background is not None else None,
         }
 
     def close(self, exit_reason: str | None = None) -> dict[str, Any]:
@@ -467,6 +482,7 @@ def main(
     wall_time: bool = False,
     max_s: float | None = None,
     rrd: bool = True,
+    background: Background | None = None,
 ) -> dict[str, Any]:
     """Record one run into ``out``; return the summary (also in ``recorder_summary.json``)."""
     with zenoh.open(conf) as session:
@@ -480,6 +496,7 @@ def main(
             view=view,
             wall_time=wall_time,
             rrd=rrd,
+            background=background,
         )
         try:
             rec.run(max_s=max_s)
@@ -489,20 +506,9 @@ def main(
 
 
 #: Niceness added to the recorder process (engineering choice: 10 of the 19 available, so that
-#: the real-time plant and controller get the CPU first under contention).
+#: the real-time plant and controller get the CPU first under contention), on top of
+#: ``SCHED_IDLE`` while the loop flies (:class:`nodes.realtime.Background`).
 RECORDER_NICE = 10
-
-
-def lower_priority(increment: int) -> int:
-    """Add ``increment`` (>= 0) to this process's niceness; return the new niceness.
-
-    Raising niceness needs no privilege; failures (an exotic platform) are logged and ignored.
-    """
-    try:
-        return os.nice(increment)
-    except OSError as exc:
-        _LOG.warning("could not lower the recorder's priority: %s", exc)
-        return 0
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
@@ -526,15 +532,17 @@ def cli(argv: list[str] | None = None) -> int:
 def _cli(argv: list[str] | None) -> int:
     """Process entry point (``python -m nodes.recorder``).
 
-    The process lowers its own scheduling priority by :data:`RECORDER_NICE` first: on a
-    machine with fewer cores than bench processes, the plant and controller loops must win the
-    CPU; the recorder only has to keep up on average (Zenoh queues samples in its FIFO channel
+    The process lowers its own scheduling priority first (``SCHED_IDLE`` and
+    :data:`RECORDER_NICE`, :func:`lower_priority`): on a machine with fewer cores than bench
+    processes, the plant and controller loops must win the CPU; the recorder only has to keep up
+    on average (Zenoh queues samples in its FIFO channel
     and the loop drains them in batches; a full channel makes the senders wait, so a late
     recorder loses nothing).
     """
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
-    lower_priority(RECORDER_NICE)
+    background = Background(RECORDER_NICE)
+    print(f"[recorder] scheduling: {background.enter()} {background.as_dict()}", flush=True)
     scenario = node_scenario(args, "bench node recorder")
     interrupt_on_signals()  # a teardown closes the recording and its viewer, never leaves them half-done
     try:
@@ -549,6 +557,7 @@ def _cli(argv: list[str] | None) -> int:
             wall_time=args.mode == "realtime",
             max_s=args.max_s,
             rrd=not args.no_rrd,
+            background=background,
         )
     except KeyboardInterrupt:
         print("[recorder] interrupted: the recording is closed where it stopped (partial)", flush=True)

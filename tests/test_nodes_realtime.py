@@ -124,3 +124,43 @@ def test_a_frozen_heap_leaves_the_start_up_objects_out_of_later_collections() ->
         "print(json.dumps({'before': before, 'frozen': frozen, 'cycle_collected': w() is None}))"
     )
     assert d["before"] == 0 and d["frozen"] > 10_000 and d["cycle_collected"], d
+
+
+_BACKGROUND_CHILD = """
+import json, os, resource, threading
+from nodes.realtime import Background
+{drop_privilege}
+
+def policy(tid):
+    return {os.SCHED_IDLE: 'SCHED_IDLE', os.SCHED_OTHER: 'SCHED_OTHER'}.get(os.sched_getscheduler(tid), '?')
+
+b = Background(10)
+entered = b.enter()
+box, seen, go = {}, threading.Event(), threading.Event()
+def later():  # a thread started after enter(), as Zenoh's and Rerun's are
+    box['nice'] = os.getpriority(os.PRIO_PROCESS, 0)
+    box['before'] = policy(0); seen.set(); go.wait(); box['after'] = policy(0)
+t = threading.Thread(target=later); t.start()
+seen.wait(); b.catch_up('the run ended'); go.set(); t.join()
+print(json.dumps({'entered': entered, 'thread_nice': box['nice'], 'before': box['before'],
+    'after': box['after'], 'main_after': policy(0), 'status': b.as_dict()}))
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="leaving SCHED_IDLE needs CAP_SYS_NICE or RLIMIT_NICE >= 10")
+def test_a_background_process_is_sched_idle_with_its_later_threads_until_it_catches_up() -> None:
+    d = _in_child(_BACKGROUND_CHILD.replace("{drop_privilege}", ""))
+    assert d["entered"] == "SCHED_IDLE" and d["before"] == "SCHED_IDLE" and d["thread_nice"] >= 10
+    # every thread, the running one included, leaves it at once, and keeps its nice value
+    assert d["after"] == d["main_after"] == "SCHED_OTHER"
+    assert d["status"] == {"policy": "SCHED_OTHER", "nice": 10, "caught_up": "the run ended", "why_not": ""}
+
+
+def test_a_process_that_could_not_leave_sched_idle_never_enters_it_and_says_why() -> None:
+    # RLIMIT_NICE 0 and a non-root uid: SCHED_IDLE may be entered but not left (Linux's can_nice),
+    # and a recorder stuck in it would starve beside busy jobs: it stays SCHED_OTHER at nice + 10
+    drop = "resource.setrlimit(resource.RLIMIT_NICE, (0, 0)); os.geteuid() == 0 and os.setuid(65534)"
+    d = _in_child(_BACKGROUND_CHILD.replace("{drop_privilege}", drop))  # imports first: root's stdlib
+    assert d["entered"] == "SCHED_OTHER" and d["before"] == d["after"] == "SCHED_OTHER"
+    assert d["thread_nice"] >= 10 and d["status"]["caught_up"] == ""
+    assert "could not be left again" in d["status"]["why_not"]

@@ -19,6 +19,7 @@ from bus import EventMsg, ObserverMsg, StateMsg, TorqueCommandMsg, TruthState, V
 from bus.errors import BusError
 from dashboards.readback import open_recording
 from nodes import recorder
+from nodes.realtime import Background
 from nodes.record_columns import read_table
 from nodes.transport import request, session_config
 from scenarios.model import load_scenario
@@ -360,3 +361,50 @@ def test_the_tick_joiner_joins_by_tick_drops_what_is_late_and_ticks_whose_state_
     rest = j.take(final=True)
     assert rest is not None and rest["t_s"].tolist() == [0.008, 0.010]
     assert rest["thrust_n"].tolist() == [4.0, 5.0]
+
+
+def _background_recording(tmp_path: Path, port: int) -> tuple[threading.Thread, dict, Background]:  # type: ignore[type-arg]
+    """A recorder whose process is (as far as it knows) SCHED_IDLE: what makes it catch up."""
+    bg = Background(10)
+    bg.policy = "SCHED_IDLE"  # as after enter(); catch_up then finds no SCHED_IDLE thread to move
+    out: dict = {}  # type: ignore[type-arg]
+    s = load_scenario("hover_smoke", ["duration_s=2"])
+
+    def target() -> None:
+        conf = session_config(str(port))
+        out["summary"] = recorder.main(conf, s, tmp_path, max_s=60.0, rrd=False, background=bg)
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    return th, out, bg
+
+
+def test_a_background_recorder_leaves_sched_idle_once_the_run_has_ended(tmp_path: Path, free_port) -> None:  # type: ignore[no-untyped-def]
+    port = free_port()
+    th, out, bg = _background_recording(tmp_path, port)
+    with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+        _wait_ready(session)
+        _publish(session, range(20))
+        assert bg.policy == "SCHED_IDLE"  # 20 ticks: no backlog, the run goes on
+        _exit_event(session, 0.04)
+        th.join(60)
+    assert out["summary"]["scheduling"]["caught_up"] == "the run ended"
+    assert out["summary"]["total_gaps"] == 0
+
+
+def test_a_background_recorder_that_falls_a_batch_behind_catches_up_and_loses_nothing(  # type: ignore[no-untyped-def]
+    tmp_path: Path, free_port, monkeypatch
+) -> None:
+    monkeypatch.setattr(recorder, "_DRAIN_BATCH", 8)  # 8 samples waiting at one drain = behind
+    port = free_port()
+    th, out, bg = _background_recording(tmp_path, port)
+    with zenoh.open(session_config(f"{free_port()}:{port}")) as session:
+        _wait_ready(session)
+        n = _publish(session, range(600), block_ticks=2)  # 300 blocks at once: far more than 8
+        _exit_event(session, 1.2)
+        th.join(60)
+    assert out["summary"]["scheduling"]["caught_up"] == "8 samples were waiting"
+    assert out["summary"]["total_gaps"] == 0
+    for table in ("state", "torque_command", "observer"):
+        seqs = read_table(tmp_path / table).column("seq").to_numpy()
+        np.testing.assert_array_equal(np.sort(seqs), np.arange(n))
