@@ -360,11 +360,12 @@ class Recorder:
                                 dec,
                                 recv,
                             )
+            if taken == _DRAIN_BATCH:  # behind: leave SCHED_IDLE before the work, not after it
+                self._catch_up(f"{_DRAIN_BATCH} samples were waiting")
             for (key, _), (dec, payloads, recvs) in groups.items():
                 self._handle_block(key, dec, payloads, recvs)
             if taken < _DRAIN_BATCH:
                 return n
-            self._catch_up(f"{_DRAIN_BATCH} samples were waiting")
 
     def _take(
         self,

@@ -6,7 +6,13 @@ VENV="$ROOT/.venv"
 PY="${PYTHON:-python3}"
 # Rerun (and anything else XDG-aware) keeps its config inside the project, analytics off.
 export XDG_CONFIG_HOME="$ROOT/.config"
-export NUMBA_CACHE_DIR="$ROOT/.cache/numba"
+# numba's cache, keyed by the contents of every file that uses numba (tools/jit_cache_key.sh says
+# why); other keys go after a week unused
+jit_key="$("$ROOT/tools/jit_cache_key.sh" "$ROOT")"
+export NUMBA_CACHE_DIR="$ROOT/.cache/numba/$jit_key"
+if [ -d "$ROOT/.cache/numba" ]; then
+  find "$ROOT/.cache/numba" -mindepth 1 -maxdepth 1 -type d ! -name "$jit_key" -mtime +7 -exec rm -rf {} + || true
+fi
 export PYTHONDONTWRITEBYTECODE=
 stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha256sum | cut -c1-16)"
 if [ ! -f "$stamp" ]; then

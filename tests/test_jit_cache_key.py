@@ -1,0 +1,35 @@
+"""The numba cache is keyed by every file that uses numba (tools/jit_cache_key.sh): numba itself
+re-compiles a cached function only when its own file changes, not when a jitted helper it calls
+from another file does (plant/_kernels.py compiles plant/_rng.py in)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _key(tree: Path) -> str:
+    r = subprocess.run([str(ROOT / "tools" / "jit_cache_key.sh"), str(tree)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_editing_a_jitted_helper_in_another_file_starts_a_new_cache_and_other_edits_do_not(
+    tmp_path: Path,
+) -> None:
+    for rel in ("plant/_kernels.py", "plant/_rng.py", "plant/params.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / rel, tmp_path / rel)
+    (tmp_path / ".venv" / "lib").mkdir(parents=True)
+    first = _key(tmp_path)
+    assert len(first) == 16 and first == _key(tmp_path)  # deterministic
+    with (tmp_path / "plant" / "params.py").open("a") as f:  # no numba in it
+        f.write("\n# an edit that compiles nothing\n")
+    (tmp_path / ".venv" / "lib" / "dep.py").write_text("from numba import njit\n")  # not the project's
+    assert _key(tmp_path) == first
+    with (tmp_path / "plant" / "_rng.py").open("a") as f:  # the helper the plant kernels compile in
+        f.write("\n# a changed helper\n")
+    assert _key(tmp_path) != first
