@@ -205,12 +205,7 @@ class Background:
         self.policy, self.caught_up = "SCHED_OTHER", why
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "policy": self.policy,
-            "nice": self.nice,
-            "caught_up": self.caught_up,
-            "why_not": self.why_not,
-        }
+        return {k: getattr(self, k) for k in ("policy", "nice", "caught_up", "why_not")}
 
 
 def _idle_round_trip() -> str:
