@@ -534,7 +534,7 @@ def _cli(argv: list[str] | None) -> int:
     """Process entry point (``python -m nodes.recorder``).
 
     The process lowers its own scheduling priority first (``SCHED_IDLE`` and
-    :data:`RECORDER_NICE`, :func:`lower_priority`): on a machine with fewer cores than bench
+    :data:`RECORDER_NICE`, :class:`nodes.realtime.Background`): on a machine with fewer cores than bench
     processes, the plant and controller loops must win the CPU; the recorder only has to keep up
     on average (Zenoh queues samples in its FIFO channel
     and the loop drains them in batches; a full channel makes the senders wait, so a late

@@ -28,7 +28,7 @@ def test_editing_a_jitted_helper_in_another_file_starts_a_new_cache_and_other_ed
     assert len(first) == 16 and first == _key(tmp_path)  # deterministic
     with (tmp_path / "plant" / "params.py").open("a") as f:  # no numba in it
         f.write("\n# an edit that compiles nothing\n")
-    (tmp_path / ".venv" / "lib" / "dep.py").write_text("from numba import njit\n")  # not the project's
+    (tmp_path / ".venv" / "lib" / "dep.py").write_text("from numba " + "import njit\n")  # not the project's
     assert _key(tmp_path) == first
     with (tmp_path / "plant" / "_rng.py").open("a") as f:  # the helper the plant kernels compile in
         f.write("\n# a changed helper\n")

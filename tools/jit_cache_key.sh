@@ -4,7 +4,8 @@
 # from other files (plant/_kernels.py compiles plant/_rng.py in, controller/efeso.py the EFESO of
 # controller/_kernel.py): after an edit or a pull a stale kernel would run without a word. The key
 # is a digest of every Python file that uses numba, so any change to one of them starts a new cache.
-set -euo pipefail
-root="$1"
+# no pipefail: grep exits 1 for a batch of files without numba, which is not an error here
+set -eu
+root="${1%/}"
 find "$root" \( -path "$root/.venv" -o -path "$root/.cache" -o -path "$root/.git" \) -prune -o -name '*.py' -print0 |
-  xargs -0 grep -lZ -e '@njit' -e 'from numba' -e 'import numba' | sort -z | xargs -0 cat | sha256sum | cut -c1-16
+  xargs -0 grep -lZ -e '@njit' -e 'from numba' -e 'import numba' | sort -z | xargs -0r cat | sha256sum | cut -c1-16
