@@ -172,8 +172,9 @@ def clip(x, lo, hi):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always")
 def wrap_pi(x):  # type: ignore[no-untyped-def]
-    """x wrapped into [-pi, pi): x itself when it is already there (no rounding, no ``fmod``: the
-    observers wrap every sub-step), else (x + pi) mod 2 pi - pi. NaN stays NaN."""
+    """x wrapped into [-pi, pi]: x itself when it is already in [-pi, pi) (no rounding, no ``fmod``:
+    the observers wrap every sub-step), else (x + pi) mod 2 pi - pi, which rounds to +pi for an x
+    just below -pi. NaN stays NaN."""
     if -math.pi <= x < math.pi:
         return x
     return (x + math.pi) % (2.0 * math.pi) - math.pi

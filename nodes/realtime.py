@@ -151,18 +151,25 @@ def is_realtime() -> bool:
 class Background:
     """A process that must never delay the loop, but must keep up on average: the recorder.
 
-    :meth:`enter` (on the main thread, before any other starts: threads inherit both) adds
-    ``nice`` to the niceness and, where the process may later leave it, makes it ``SCHED_IDLE``.
-    A loop thread that wakes on a CPU where a nice-10 recorder runs waits for the scheduler's
-    wake-up granularity (about a millisecond on this kernel); it preempts a ``SCHED_IDLE`` one
-    at once. But a ``SCHED_IDLE`` process gets almost nothing while other work keeps every CPU
-    busy (several jobs of ``bench serve`` side by side), so :meth:`catch_up` puts every thread of
-    the process back to ``SCHED_OTHER`` at its nice value, for good: the recorder calls it when
-    it falls behind and when the run has ended (its tail and footer then cannot starve).
+    :meth:`enter`, at start-up, adds ``nice`` to the niceness of every thread of the process
+    (the threads started at import, Rerun's among them, too) and of those started afterwards
+    (Zenoh's, a live viewer's process), and tries on a throwaway thread whether the process could
+    leave ``SCHED_IDLE`` again. :meth:`idle`, once the recorder's session and viewer are up, makes
+    the calling thread ``SCHED_IDLE``, and the threads it starts afterwards inherit it: the thread
+    that decodes and writes, most of the recorder's CPU. A loop thread that wakes on a CPU where a
+    nice-10 recorder runs waits for the scheduler's wake-up granularity (about a millisecond on
+    this kernel); it preempts a ``SCHED_IDLE`` one at once. Zenoh's receive threads stay
+    SCHED_OTHER at the nice value, so samples always reach the recorder's channel (minutes deep)
+    and the plant's puts never wait on a starved recorder.
+
+    A ``SCHED_IDLE`` thread gets almost nothing while other work keeps every CPU busy (several
+    jobs of ``bench serve`` side by side), so :meth:`catch_up` puts every thread back to
+    SCHED_OTHER at its nice value, for good: the recorder calls it when it falls behind, when the
+    run has ended and when it closes (its tail and footer then cannot starve).
 
     Leaving ``SCHED_IDLE`` needs CAP_SYS_NICE or an ``RLIMIT_NICE`` that allows the nice value
-    (Linux's ``can_nice``): :meth:`enter` tries the round trip on a throwaway thread first, and
-    stays ``SCHED_OTHER`` where it is refused, rather than enter what it could not leave.
+    (Linux's ``can_nice``): where the trial is refused, :meth:`idle` does nothing rather than
+    enter what it could not leave, and ``why_not`` says why.
     """
 
     def __init__(self, nice: int) -> None:
@@ -171,41 +178,60 @@ class Background:
         #: Why it went back to SCHED_OTHER ("" while SCHED_IDLE, or if never in it).
         self.caught_up = ""
         self.why_not = ""
+        self._may_idle = False
 
-    def enter(self) -> str:
-        """Lower this process's priority; return the policy in force ("SCHED_IDLE" or "SCHED_OTHER")."""
-        try:
-            os.nice(self.nice)
-        except OSError as exc:
-            self.why_not = f"nice +{self.nice}: {exc.strerror}"
+    def enter(self) -> dict[str, Any]:
+        """Lower every thread's priority by ``nice`` and try whether SCHED_IDLE could be left
+        again; returns :meth:`as_dict`."""
+        target = os.getpriority(os.PRIO_PROCESS, 0) + self.nice
+        for tid in _threads():
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, max(target, os.getpriority(os.PRIO_PROCESS, tid)))
+            except ProcessLookupError:  # a thread that just ended
+                pass
+            except OSError as exc:
+                self.why_not = f"nice +{self.nice}: {exc.strerror}"
         if not hasattr(os, "SCHED_IDLE"):
             self.why_not = "no SCHED_IDLE on this platform"
-            return self.policy
+            return self.as_dict()
         probe: list[str] = []
         t = threading.Thread(target=lambda: probe.append(_idle_round_trip()), name="sched-idle-probe")
         t.start()  # a new thread inherits the nice value just set: the probe asks what the process will
         t.join()
-        if probe[0]:
-            self.why_not = probe[0]
-            return self.policy
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        self.policy = "SCHED_IDLE"
+        self.why_not = self.why_not or probe[0]
+        self._may_idle = not probe[0]
+        return self.as_dict()
+
+    def idle(self) -> str:
+        """The calling thread (and the threads it starts afterwards) SCHED_IDLE, where the trial of
+        :meth:`enter` passed; returns the policy in force."""
+        if self._may_idle and not self.caught_up:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            self.policy = "SCHED_IDLE"
         return self.policy
 
     def catch_up(self, why: str) -> None:
-        """Every thread of the process back to SCHED_OTHER (once; a no-op if it never left it)."""
+        """Every thread of the process back to SCHED_OTHER (once; a no-op unless :meth:`idle` took)."""
         if self.policy != "SCHED_IDLE":
             return
-        for tid in os.listdir("/proc/self/task"):
+        for tid in _threads():
             try:
-                if os.sched_getscheduler(int(tid)) == os.SCHED_IDLE:
-                    os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+                if os.sched_getscheduler(tid) == os.SCHED_IDLE:
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
             except (ProcessLookupError, PermissionError):  # a thread that just ended; refused (probed)
                 pass
         self.policy, self.caught_up = "SCHED_OTHER", why
 
     def as_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("policy", "nice", "caught_up", "why_not")}
+
+
+def _threads() -> list[int]:
+    """The thread ids of this process (Linux ``/proc``; elsewhere the calling thread, 0)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except FileNotFoundError:
+        return [0]
 
 
 def _idle_round_trip() -> str:

@@ -452,6 +452,7 @@ class Recorder:
         }
 
     def close(self, exit_reason: str | None = None) -> dict[str, Any]:
+        self._catch_up("the recording closes")  # interrupted or not: the tail must not starve
         for sub in (self._sub_log, self._sub):
             try:
                 undeclare(sub)
@@ -500,6 +501,8 @@ def main(
             background=background,
         )
         try:
+            if background is not None:  # session and viewer up: their threads and process stay SCHED_OTHER
+                background.idle()
             rec.run(max_s=max_s)
         finally:
             summary = rec.close(rec.exit_reason)
@@ -543,7 +546,7 @@ def _cli(argv: list[str] | None) -> int:
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
     background = Background(RECORDER_NICE)
-    print(f"[recorder] scheduling: {background.enter()} {background.as_dict()}", flush=True)
+    print(f"[recorder] scheduling: {background.enter()}", flush=True)
     scenario = node_scenario(args, "bench node recorder")
     interrupt_on_signals()  # a teardown closes the recording and its viewer, never leaves them half-done
     try:

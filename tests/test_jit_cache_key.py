@@ -28,8 +28,26 @@ def test_editing_a_jitted_helper_in_another_file_starts_a_new_cache_and_other_ed
     assert len(first) == 16 and first == _key(tmp_path)  # deterministic
     with (tmp_path / "plant" / "params.py").open("a") as f:  # no numba in it
         f.write("\n# an edit that compiles nothing\n")
-    (tmp_path / ".venv" / "lib" / "dep.py").write_text("from numba " + "import njit\n")  # not the project's
+    (tmp_path / ".venv" / "lib" / "dep.py").write_text("from " + "numba import njit\n")  # not the project's
     assert _key(tmp_path) == first
     with (tmp_path / "plant" / "_rng.py").open("a") as f:  # the helper the plant kernels compile in
         f.write("\n# a changed helper\n")
     assert _key(tmp_path) != first
+
+
+def test_the_key_is_the_same_with_a_trailing_slash_and_a_tree_without_numba_has_one_too(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "plant").mkdir()
+    shutil.copy(ROOT / "plant" / "params.py", tmp_path / "plant" / "params.py")  # no numba: grep finds none
+    empty = _key(tmp_path)
+    assert len(empty) == 16 and _key(Path(f"{tmp_path}/")) == empty
+    shutil.copy(ROOT / "plant" / "_rng.py", tmp_path / "plant" / "_rng.py")
+    assert _key(tmp_path) != empty and _key(Path(f"{tmp_path}/")) == _key(tmp_path)
+
+
+def test_a_missing_tree_is_an_error_not_the_key_of_nothing(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [str(ROOT / "tools" / "jit_cache_key.sh"), str(tmp_path / "nope")], capture_output=True, text=True
+    )
+    assert r.returncode == 2 and "no such directory" in r.stderr and r.stdout == ""

@@ -9,10 +9,12 @@ from hypothesis import strategies as st
 
 from controller._kernel import spow, spow_ladder, wrap_pi
 
-# the observer clips its output error (EfesoGains.error_limit), so |x| stays small; tiny and
-# subnormal magnitudes are where p / x could go wrong
-X = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False) | st.sampled_from(
-    [0.0, -0.0, 1e-300, -1e-300, 5e-324, -5e-324]
+# the observer clips its output error (EfesoGains.error_limit), so |x| stays small; tiny magnitudes
+# are where p / x could go wrong. Subnormal x are left out of the ulp bound: there |x|^a is itself
+# subnormal and carries only its few digits into p / x (relative 1e-10 at x = 5e-324, a = 0.97),
+# terms below 1e-300 that move no observer state (test below: finite, signed, close)
+X = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_subnormal=False) | st.sampled_from(
+    [0.0, -0.0, 1e-300, -1e-300, 2.2250738585072014e-308]
 )
 # sigma_bar in (2/3, 1) and rho_bar in (1, 2): EfesoGains' ranges
 A = st.floats(min_value=2.0 / 3.0, max_value=2.0, exclude_min=True)
@@ -39,6 +41,24 @@ def test_the_ladder_is_the_three_observer_powers_to_a_few_ulp_with_their_sign_an
         assert math.copysign(1.0, g) * math.copysign(1.0, w) >= 0 or g == w == 0.0
     if x == 0.0:
         assert got == (0.0, 0.0, 0.0)
+
+
+SUBNORMAL = st.floats(min_value=5e-324, max_value=2.2e-308, allow_subnormal=True)
+
+
+@settings(deadline=None)
+@given(SUBNORMAL, A, st.sampled_from([1.0, -1.0]))
+def test_a_subnormal_error_gives_finite_powers_of_its_sign_close_to_pow(
+    m: float, a: float, sign: float
+) -> None:
+    x = sign * m
+    # |x|^a has only the digits of a subnormal, and p / x and the products carry them: 3 of its ulps
+    p = m**a
+    rel = 4.0 * math.ulp(p) / p if p > 0.0 else 0.0
+    want = (spow(x, a), spow(x, 2.0 * a - 1.0), spow(x, 3.0 * a - 2.0))
+    for g, w in zip(spow_ladder(x, a), want, strict=True):
+        assert math.isfinite(g) and (math.copysign(1.0, g) == sign or g == w == 0.0)  # 0: underflow
+        assert _close(g, w, x) or abs(g - w) <= rel * abs(w) + 8.0 * math.ulp(abs(w)), (g, w)
 
 
 def test_a_nan_error_gives_zero_powers_as_spow_does() -> None:

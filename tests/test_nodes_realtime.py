@@ -134,23 +134,36 @@ from nodes.realtime import Background
 def policy(tid):
     return {os.SCHED_IDLE: 'SCHED_IDLE', os.SCHED_OTHER: 'SCHED_OTHER'}.get(os.sched_getscheduler(tid), '?')
 
+early, early_id, stop = {}, threading.Event(), threading.Event()
+def started_before():  # as the threads an import starts (Rerun's)
+    early['tid'] = threading.get_native_id(); early_id.set(); stop.wait()
+e = threading.Thread(target=started_before); e.start(); early_id.wait()
 b = Background(10)
 entered = b.enter()
+early_nice = os.getpriority(os.PRIO_PROCESS, early['tid'])
+idle = b.idle()
 box, seen, go = {}, threading.Event(), threading.Event()
-def later():  # a thread started after enter(), as Zenoh's and Rerun's are
+def later():  # a thread the idle one starts afterwards (a writer's pool)
     box['nice'] = os.getpriority(os.PRIO_PROCESS, 0)
     box['before'] = policy(0); seen.set(); go.wait(); box['after'] = policy(0)
 t = threading.Thread(target=later); t.start()
-seen.wait(); b.catch_up('the run ended'); go.set(); t.join()
-print(json.dumps({'entered': entered, 'thread_nice': box['nice'], 'before': box['before'],
-    'after': box['after'], 'main_after': policy(0), 'status': b.as_dict()}))
+seen.wait(); early_policy = policy(early['tid']); b.catch_up('the run ended'); go.set(); t.join()
+stop.set(); e.join()
+print(json.dumps({'entered': entered, 'idle': idle, 'early_nice': early_nice, 'early_policy': early_policy,
+    'thread_nice': box['nice'], 'before': box['before'], 'after': box['after'], 'main_after': policy(0),
+    'status': b.as_dict()}))
 """
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="leaving SCHED_IDLE needs CAP_SYS_NICE or RLIMIT_NICE >= 10")
-def test_a_background_process_is_sched_idle_with_its_later_threads_until_it_catches_up() -> None:
+def test_a_background_process_idles_its_writer_thread_until_it_catches_up() -> None:
     d = _in_child(_BACKGROUND_CHILD.replace("{drop_privilege}", ""))
-    assert d["entered"] == "SCHED_IDLE" and d["before"] == "SCHED_IDLE" and d["thread_nice"] >= 10
+    if d["idle"] != "SCHED_IDLE":  # root without CAP_SYS_NICE (a container), or a user's RLIMIT_NICE
+        pytest.skip(f"this process may not leave SCHED_IDLE: {d['status']['why_not']}")
+    # every thread gets the nice value, the ones started before too (Rerun starts some at import);
+    # only the idle thread and the threads it starts are SCHED_IDLE (Zenoh's receive threads,
+    # started before, are not)
+    assert d["early_nice"] >= 10 and d["thread_nice"] >= 10 and d["early_policy"] == "SCHED_OTHER"
+    assert d["before"] == "SCHED_IDLE"
     # every thread, the running one included, leaves it at once, and keeps its nice value
     assert d["after"] == d["main_after"] == "SCHED_OTHER"
     assert d["status"] == {"policy": "SCHED_OTHER", "nice": 10, "caught_up": "the run ended", "why_not": ""}
@@ -159,8 +172,14 @@ def test_a_background_process_is_sched_idle_with_its_later_threads_until_it_catc
 def test_a_process_that_could_not_leave_sched_idle_never_enters_it_and_says_why() -> None:
     # RLIMIT_NICE 0 and a non-root uid: SCHED_IDLE may be entered but not left (Linux's can_nice),
     # and a recorder stuck in it would starve beside busy jobs: it stays SCHED_OTHER at nice + 10
-    drop = "resource.setrlimit(resource.RLIMIT_NICE, (0, 0)); os.geteuid() == 0 and os.setuid(65534)"
+    drop = (
+        "resource.setrlimit(resource.RLIMIT_NICE, (0, 0))\n"
+        "try:\n    os.geteuid() == 0 and os.setuid(65534)\n"
+        "except PermissionError:\n    print(json.dumps({'skip': 'no CAP_SETUID'})); raise SystemExit(0)"
+    )
     d = _in_child(_BACKGROUND_CHILD.replace("{drop_privilege}", drop))  # imports first: root's stdlib
-    assert d["entered"] == "SCHED_OTHER" and d["before"] == d["after"] == "SCHED_OTHER"
+    if "skip" in d:
+        pytest.skip(d["skip"])
+    assert d["idle"] == "SCHED_OTHER" and d["before"] == d["after"] == "SCHED_OTHER"
     assert d["thread_nice"] >= 10 and d["status"]["caught_up"] == ""
     assert "could not be left again" in d["status"]["why_not"]

@@ -10,9 +10,8 @@ export XDG_CONFIG_HOME="$ROOT/.config"
 # why); other keys go after a week unused
 jit_key="$("$ROOT/tools/jit_cache_key.sh" "$ROOT")"
 export NUMBA_CACHE_DIR="$ROOT/.cache/numba/$jit_key"
-if [ -d "$ROOT/.cache/numba" ]; then
-  find "$ROOT/.cache/numba" -mindepth 1 -maxdepth 1 -type d ! -name "$jit_key" -mtime +7 -exec rm -rf {} + || true
-fi
+mkdir -p "$NUMBA_CACHE_DIR" && touch "$NUMBA_CACHE_DIR"  # its mtime: when this key was last used
+find "$ROOT/.cache/numba" -mindepth 1 -maxdepth 1 -type d ! -name "$jit_key" -mtime +7 -exec rm -rf {} + || true
 export PYTHONDONTWRITEBYTECODE=
 stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "$ROOT/constraints.txt" | sha256sum | cut -c1-16)"
 if [ ! -f "$stamp" ]; then

@@ -7,5 +7,6 @@
 # no pipefail: grep exits 1 for a batch of files without numba, which is not an error here
 set -eu
 root="${1%/}"
+[ -d "$root/" ] || { echo "jit_cache_key.sh: no such directory: $1" >&2; exit 2; }
 find "$root" \( -path "$root/.venv" -o -path "$root/.cache" -o -path "$root/.git" \) -prune -o -name '*.py' -print0 |
   xargs -0 grep -lZ -e '@njit' -e 'from numba' -e 'import numba' | sort -z | xargs -0r cat | sha256sum | cut -c1-16
