@@ -536,12 +536,12 @@ def cli(argv: list[str] | None = None) -> int:
 def _cli(argv: list[str] | None) -> int:
     """Process entry point (``python -m nodes.recorder``).
 
-    The process lowers its own scheduling priority first (``SCHED_IDLE`` and
-    :data:`RECORDER_NICE`, :class:`nodes.realtime.Background`): on a machine with fewer cores than bench
-    processes, the plant and controller loops must win the CPU; the recorder only has to keep up
-    on average (Zenoh queues samples in its FIFO channel
-    and the loop drains them in batches; a full channel makes the senders wait, so a late
-    recorder loses nothing).
+    The process lowers its own scheduling priority first (:data:`RECORDER_NICE` for every
+    thread, then ``SCHED_IDLE`` for the writing thread while the run flies:
+    :class:`nodes.realtime.Background`): on a machine with fewer cores than bench processes, the
+    plant and controller loops must win the CPU; the recorder only has to keep up on average
+    (Zenoh queues samples in its FIFO channel and the loop drains them in batches; a full channel
+    makes the senders wait, so a late recorder loses nothing).
     """
     args = build_arg_parser().parse_args(argv)
     setup_logging(args.log_level)
