@@ -75,39 +75,42 @@ S_FAN = 5  # fan speed level [m/s]
 S_FANT = 6  # fan turbulence (3)
 NS = 9
 
-# ---- per-vehicle step outputs ----
-O_CMD = 0  # rotor speed commands (4)
-O_WIND = 4  # wind NED (3)
-O_DACC = 7  # injected external acceleration NED (3)
-O_DANG = 10  # injected external angular acceleration body (3)
-O_SAT = 13
-O_INVALID = 14
-NO = 16
-SCRATCH_W = 23  # width of a scratch row (derivative + truth outputs; >= NO)
-SCRATCH_ROWS = 5  # k1, k2, k3, k4, RK4 stage state
+# ---- tiles of the batched rigid-body step ----
+# The RK4 runs on tiles of TILE vehicles stored lane-major (value r of lane l at r * TILE + l),
+# one SIMD lane per vehicle. LLVM vectorises a loop of a known trip count only from 16
+# iterations up (its tiny-trip-count threshold), hence 16; N = 1 computes 15 idle lanes.
+TILE = 16
+T_CMD = 17  # tile rows 0..16: the state; then rotor commands (4)
+T_WIND = 21  # wind NED (3)
+T_EXT = 24  # truth outputs of the first RK4 stage: injected acceleration (3), angular (3)
+T_U = 30  # the held control (u_z, u_phi, u_theta, u_psi)
+T_SAT = 34  # 1.0 where the mixer saturated
+T_INV = 35  # 1.0 where the command was not finite (rotors idled)
+NT = 36
+TP_OFF = NT * TILE  # then the tile's parameters, lane-major (NP rows)
+TX_OFF = TP_OFF + NP * TILE  # then one lane's state for the scalar joint stops (17)
+TILE_W = TX_OFF + 17
 
 # rotor signs (plant/params.py): roll, pitch, yaw rows of eq. (9), spin directions
 _SR = (-1.0, 1.0, 1.0, -1.0)
 _SP = (1.0, -1.0, 1.0, -1.0)
 
 
-@njit(cache=True, error_model="numpy")
-def inverse_mix(uz, ux, uy, uw, p, cmd):  # type: ignore[no-untyped-def]
-    """Eq. (9) inverted into rotor-speed commands ``cmd`` (4,); returns (saturated, invalid).
+@njit(cache=True, inline="always", error_model="numpy")
+def _inverse_mix(uz, ux, uy, uw, ct, arm, cd, wmin, wmax):  # type: ignore[no-untyped-def]
+    """Eq. (9) inverted: rotor-speed commands (w0, w1, w2, w3, saturated, invalid).
 
     Priority when the request is outside [W_min^2, W_max^2]: roll/pitch first (scaled only
     if their spread alone exceeds the range), then collective thrust (shifted), then yaw
     (scaled by the largest feasible factor in [0, 1]). Non-finite input: all rotors idle.
+    Written with selects only (``min``/``max`` as numba's ``b if b > a else a``), so that a
+    loop over tile lanes vectorises; every branch not taken is computed and discarded.
     """
-    ct = p[C_CT]
-    lo = p[C_WMIN] * p[C_WMIN]
-    hi = p[C_WMAX] * p[C_WMAX]
-    if not (math.isfinite(uz) and math.isfinite(ux) and math.isfinite(uy) and math.isfinite(uw)):
-        for j in range(4):
-            cmd[j] = p[C_WMIN]
-        return False, True
-    kl = 1.0 / (4.0 * p[C_ARM] * ct)
-    ky = 1.0 / (4.0 * p[C_CD])
+    finite = (uz * 0.0 == 0.0) & (ux * 0.0 == 0.0) & (uy * 0.0 == 0.0) & (uw * 0.0 == 0.0)
+    lo = wmin * wmin
+    hi = wmax * wmax
+    kl = 1.0 / (4.0 * arm * ct)
+    ky = 1.0 / (4.0 * cd)
     c = uz / (4.0 * ct)
     r0 = kl * (-ux + uy)
     r1 = kl * (ux - uy)
@@ -117,42 +120,56 @@ def inverse_mix(uz, ux, uy, uw, p, cmd):  # type: ignore[no-untyped-def]
     y1 = -ky * uw
     y2 = ky * uw
     y3 = ky * uw
-    sat = False
-    rmax = max(max(r0, r1), max(r2, r3))
-    rmin = min(min(r0, r1), min(r2, r3))
+    a01 = r1 if r1 > r0 else r0
+    a23 = r3 if r3 > r2 else r2
+    rmax = a23 if a23 > a01 else a01
+    b01 = r1 if r1 < r0 else r0
+    b23 = r3 if r3 < r2 else r2
+    rmin = b23 if b23 < b01 else b01
     span = hi - lo
-    if rmax - rmin > span:
-        s = span / (rmax - rmin)
+    spread = rmax - rmin > span  # roll/pitch alone exceed the range: scale them
+    s = span / (rmax - rmin)
+    low = c + rmin < lo
+    high = c + rmax > hi
+    if spread:
         r0 *= s
         r1 *= s
         r2 *= s
         r3 *= s
         c = 0.5 * (lo + hi) - 0.5 * (rmax + rmin) * s
-        sat = True
-    elif c + rmin < lo:
+    elif low:
         c = lo - rmin
-        sat = True
-    elif c + rmax > hi:
+    elif high:
         c = hi - rmax
-        sat = True
+    sat = spread | low | high
     k = 1.0
-    for a, y in ((c + r0, y0), (c + r1, y1), (c + r2, y2), (c + r3, y3)):
-        if y > 0.0:
-            k = min(k, (hi - a) / y)
-        elif y < 0.0:
-            k = min(k, (lo - a) / y)
-    if k < 1.0:
-        sat = True
-        k = max(k, 0.0)
-    w0 = min(max(c + r0 + k * y0, lo), hi)
-    w1 = min(max(c + r1 + k * y1, lo), hi)
-    w2 = min(max(c + r2 + k * y2, lo), hi)
-    w3 = min(max(c + r3 + k * y3, lo), hi)
-    cmd[0] = math.sqrt(w0)
-    cmd[1] = math.sqrt(w1)
-    cmd[2] = math.sqrt(w2)
-    cmd[3] = math.sqrt(w3)
-    return sat, False
+    k = _yaw_room(k, c + r0, y0, lo, hi)
+    k = _yaw_room(k, c + r1, y1, lo, hi)
+    k = _yaw_room(k, c + r2, y2, lo, hi)
+    k = _yaw_room(k, c + r3, y3, lo, hi)
+    sat = sat | (k < 1.0)
+    k = 0.0 if 0.0 > k else k
+    w0 = _clamp(c + r0 + k * y0, lo, hi)
+    w1 = _clamp(c + r1 + k * y1, lo, hi)
+    w2 = _clamp(c + r2 + k * y2, lo, hi)
+    w3 = _clamp(c + r3 + k * y3, lo, hi)
+    if finite:
+        return math.sqrt(w0), math.sqrt(w1), math.sqrt(w2), math.sqrt(w3), sat, False
+    return wmin, wmin, wmin, wmin, False, True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _yaw_room(k, a, y, lo, hi):  # type: ignore[no-untyped-def]
+    """min(k, largest yaw factor keeping a + k y in [lo, hi]); k unchanged when y == 0."""
+    q = (hi - a) / y if y > 0.0 else (lo - a) / y
+    return (q if q < k else k) if y != 0.0 else k
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _clamp(w, lo, hi):  # type: ignore[no-untyped-def]
+    """min(max(w, lo), hi) with numba's select semantics."""
+    w = lo if lo > w else w
+    return hi if hi < w else w
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -172,12 +189,14 @@ def _mix(o0, o1, o2, o3, p):  # type: ignore[no-untyped-def]
     )
 
 
-@njit(cache=True, error_model="numpy")
-def _deriv(x, c0, c1, c2, c3, p, wx, wy, wz, rig, dx):  # type: ignore[no-untyped-def]
-    """dx/dt of one vehicle (eqs. (4)-(9), quaternion kinematics instead of (2)-(3)).
+@njit(cache=True, inline="always", error_model="numpy")
+def _deriv(x, c0, c1, c2, c3, wx, wy, wz, pt, l, rig):  # type: ignore[no-untyped-def]
+    """dx/dt of tile lane ``l`` (eqs. (4)-(9), quaternion kinematics instead of (2)-(3)).
 
-    ``dx`` has >= 23 slots: [0:17] the derivative, [17:20] external acceleration NED
-    (wind force / m), [20:23] external angular acceleration J^-1 tau_ext (truth outputs).
+    ``x`` is the 17-state as a tuple, ``pt`` the tile's parameters (row ``C_*`` of lane ``l``
+    at ``pt[C_* * TILE + l]``). Returns the derivative (17-tuple) and the truth outputs
+    (external acceleration NED, wind force / m; external angular acceleration J^-1 tau_ext).
+    Written branch-free for a constant ``rig`` so that the lane loop vectorises.
     """
     qw = x[6]
     qx = x[7]
@@ -190,23 +209,33 @@ def _deriv(x, c0, c1, c2, c3, p, wx, wy, wz, rig, dx):  # type: ignore[no-untype
     o1 = x[14]
     o2 = x[15]
     o3 = x[16]
-    thrust, tx, ty, tz = _mix(o0, o1, o2, o3, p)
-    itau = p[C_ITAU]
+    # eqs. (7)-(9): thrust and torques from the rotor speeds
+    s0 = o0 * o0
+    s1 = o1 * o1
+    s2 = o2 * o2
+    s3 = o3 * o3
+    ct = pt[C_CT * TILE + l]
+    la = pt[C_ARM * TILE + l] * ct
+    thrust = ct * (s0 + s1 + s2 + s3)
+    tx = la * (-s0 + s1 + s2 - s3)
+    ty = la * (s0 - s1 + s2 - s3)
+    tz = pt[C_CD * TILE + l] * (-s0 - s1 + s2 + s3)
+    itau = pt[C_ITAU * TILE + l]
     od0 = (c0 - o0) * itau
     od1 = (c1 - o1) * itau
     od2 = (c2 - o2) * itau
     od3 = (c3 - o3) * itau
     # eq. (6) gyroscopic torque -w x (J_r sum s_i W_i e_z), spin signs (+,+,-,-), and the
     # reaction to rotor acceleration -J_r sum s_i dW_i/dt about body z
-    jr = p[C_JR]
+    jr = pt[C_JR * TILE + l]
     h = jr * (o0 + o1 - o2 - o3)
     tx += -qr * h
     ty += pr * h
     tz += -jr * (od0 + od1 - od2 - od3)
     # eq. (6) aerodynamic friction torque, sign-preserving on body rates
-    tx -= p[C_CA] * pr * abs(pr)
-    ty -= p[C_CA + 1] * qr * abs(qr)
-    tz -= p[C_CA + 2] * rr * abs(rr)
+    tx -= pt[C_CA * TILE + l] * pr * abs(pr)
+    ty -= pt[(C_CA + 1) * TILE + l] * qr * abs(qr)
+    tz -= pt[(C_CA + 2) * TILE + l] * rr * abs(rr)
     # rotation body -> NED
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qw * qz)
@@ -229,83 +258,80 @@ def _deriv(x, c0, c1, c2, c3, p, wx, wy, wz, rig, dx):  # type: ignore[no-untype
     ex = vx - wx
     ey = vy - wy
     ez = vz - wz
-    fx = -p[C_KD] * ex * abs(ex)
-    fy = -p[C_KD + 1] * ey * abs(ey)
-    fz = -p[C_KD + 2] * ez * abs(ez)
+    fx = -pt[C_KD * TILE + l] * ex * abs(ex)
+    fy = -pt[(C_KD + 1) * TILE + l] * ey * abs(ey)
+    fz = -pt[(C_KD + 2) * TILE + l] * ez * abs(ez)
     fbx = r00 * fx + r10 * fy + r20 * fz
     fby = r01 * fx + r11 * fy + r21 * fz
     fbz = r02 * fx + r12 * fy + r22 * fz
-    # external torques (truth outputs dx[20:23]): wind force at the aerodynamic centre
-    ax = p[C_RA]
-    ay = p[C_RA + 1]
-    az = p[C_RA + 2]
+    # external torques: wind force at the aerodynamic centre
+    ax = pt[C_RA * TILE + l]
+    ay = pt[(C_RA + 1) * TILE + l]
+    az = pt[(C_RA + 2) * TILE + l]
     ex_t = ay * fbz - az * fby
     ey_t = az * fbx - ax * fbz
     ez_t = ax * fby - ay * fbx
-    g = p[C_G]
-    im = p[C_IMASS]
+    g = pt[C_G * TILE + l]
+    im = pt[C_IMASS * TILE + l]
     if rig:
         gbx = r20 * g
         gby = r21 * g
         gbz = r22 * g
-        mx = p[C_MR]
-        my = p[C_MR + 1]
-        mz = p[C_MR + 2]
+        mx = pt[C_MR * TILE + l]
+        my = pt[(C_MR + 1) * TILE + l]
+        mz = pt[(C_MR + 2) * TILE + l]
         ex_t += my * gbz - mz * gby
         ey_t += mz * gbx - mx * gbz
         ez_t += mx * gby - my * gbx
-        bv = p[C_BV]
-        cc = p[C_CC]
-        iws = p[C_IWS]
+        bv = pt[C_BV * TILE + l]
+        cc = pt[C_CC * TILE + l]
+        iws = pt[C_IWS * TILE + l]
         ex_t -= bv * pr + cc * math.tanh(pr * iws)
         ey_t -= bv * qr + cc * math.tanh(qr * iws)
         ez_t -= bv * rr + cc * math.tanh(rr * iws)
-        for k in range(6):
-            dx[k] = 0.0
-        dx[17] = 0.0
-        dx[18] = 0.0
-        dx[19] = 0.0
+        d0 = d1 = d2 = d3 = d4 = d5 = 0.0
+        a0 = a1 = a2 = 0.0
     else:
         # thrust acts at the rotor-plane centre; a payload moves the CoG by r_c
-        ex_t += p[C_RC + 1] * thrust
-        ey_t -= p[C_RC] * thrust
-        dx[17] = fx * im
-        dx[18] = fy * im
-        dx[19] = fz * im
-        dx[0] = vx
-        dx[1] = vy
-        dx[2] = vz
+        ex_t += pt[(C_RC + 1) * TILE + l] * thrust
+        ey_t -= pt[C_RC * TILE + l] * thrust
+        a0 = fx * im
+        a1 = fy * im
+        a2 = fz * im
+        d0 = vx
+        d1 = vy
+        d2 = vz
         # eq. (4)-(5): m a = R (0, 0, -u_z) + (0, 0, m g) - K_a v + d
-        dx[3] = (-r02 * thrust + fx - p[C_KA] * vx) * im
-        dx[4] = (-r12 * thrust + fy - p[C_KA + 1] * vy) * im
-        dx[5] = (-r22 * thrust + fz - p[C_KA + 2] * vz) * im + g
+        d3 = (-r02 * thrust + fx - pt[C_KA * TILE + l] * vx) * im
+        d4 = (-r12 * thrust + fy - pt[(C_KA + 1) * TILE + l] * vy) * im
+        d5 = (-r22 * thrust + fz - pt[(C_KA + 2) * TILE + l] * vz) * im + g
     # eq. (4) second line: J dw/dt = -w x J w + tau
-    hx = p[C_J] * pr + p[C_J + 1] * qr + p[C_J + 2] * rr
-    hy = p[C_J + 3] * pr + p[C_J + 4] * qr + p[C_J + 5] * rr
-    hz = p[C_J + 6] * pr + p[C_J + 7] * qr + p[C_J + 8] * rr
+    j = C_J * TILE + l
+    hx = pt[j] * pr + pt[j + TILE] * qr + pt[j + 2 * TILE] * rr
+    hy = pt[j + 3 * TILE] * pr + pt[j + 4 * TILE] * qr + pt[j + 5 * TILE] * rr
+    hz = pt[j + 6 * TILE] * pr + pt[j + 7 * TILE] * qr + pt[j + 8 * TILE] * rr
     tx += ex_t - (qr * hz - rr * hy)
     ty += ey_t - (rr * hx - pr * hz)
     tz += ez_t - (pr * hy - qr * hx)
-    dx[20] = p[C_JINV] * ex_t + p[C_JINV + 1] * ey_t + p[C_JINV + 2] * ez_t
-    dx[21] = p[C_JINV + 3] * ex_t + p[C_JINV + 4] * ey_t + p[C_JINV + 5] * ez_t
-    dx[22] = p[C_JINV + 6] * ex_t + p[C_JINV + 7] * ey_t + p[C_JINV + 8] * ez_t
-    dx[10] = p[C_JINV] * tx + p[C_JINV + 1] * ty + p[C_JINV + 2] * tz
-    dx[11] = p[C_JINV + 3] * tx + p[C_JINV + 4] * ty + p[C_JINV + 5] * tz
-    dx[12] = p[C_JINV + 6] * tx + p[C_JINV + 7] * ty + p[C_JINV + 8] * tz
+    v = C_JINV * TILE + l
+    b0 = pt[v] * ex_t + pt[v + TILE] * ey_t + pt[v + 2 * TILE] * ez_t
+    b1 = pt[v + 3 * TILE] * ex_t + pt[v + 4 * TILE] * ey_t + pt[v + 5 * TILE] * ez_t
+    b2 = pt[v + 6 * TILE] * ex_t + pt[v + 7 * TILE] * ey_t + pt[v + 8 * TILE] * ez_t
+    d10 = pt[v] * tx + pt[v + TILE] * ty + pt[v + 2 * TILE] * tz
+    d11 = pt[v + 3 * TILE] * tx + pt[v + 4 * TILE] * ty + pt[v + 5 * TILE] * tz
+    d12 = pt[v + 6 * TILE] * tx + pt[v + 7 * TILE] * ty + pt[v + 8 * TILE] * tz
     # quaternion kinematics dq/dt = q (x) (0, w) / 2
-    dx[6] = 0.5 * (-qx * pr - qy * qr - qz * rr)
-    dx[7] = 0.5 * (qw * pr + qy * rr - qz * qr)
-    dx[8] = 0.5 * (qw * qr + qz * pr - qx * rr)
-    dx[9] = 0.5 * (qw * rr + qx * qr - qy * pr)
-    dx[13] = od0
-    dx[14] = od1
-    dx[15] = od2
-    dx[16] = od3
+    d6 = 0.5 * (-qx * pr - qy * qr - qz * rr)
+    d7 = 0.5 * (qw * pr + qy * rr - qz * qr)
+    d8 = 0.5 * (qw * qr + qz * pr - qx * rr)
+    d9 = 0.5 * (qw * rr + qx * qr - qy * pr)
+    dx = (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12, od0, od1, od2, od3)
+    return dx, (a0, a1, a2, b0, b1, b2)
 
 
 @njit(cache=True, error_model="numpy")
-def _wind_update(i, rs, ds, dc, out):  # type: ignore[no-untyped-def]
-    """Advance vehicle ``i``'s wind filters one step; write the NED wind into ``out[O_WIND:]``.
+def _wind_update(i, rs, ds, dc):  # type: ignore[no-untyped-def]
+    """Advance vehicle ``i``'s wind filters one step; return its NED wind (wx, wy, wz).
 
     Draws 5 normals (Dryden) and 3 normals (fan) per step when each is enabled, whether or
     not its output is switched on, so the draw order never depends on the scenario time.
@@ -355,9 +381,7 @@ def _wind_update(i, rs, ds, dc, out):  # type: ignore[no-untyped-def]
         wx += dc[D_FAN_DIR] * lvl + t0 * sc
         wy += dc[D_FAN_DIR + 1] * lvl + t1 * sc
         wz += dc[D_FAN_DIR + 2] * lvl + t2 * sc
-    out[O_WIND] = wx
-    out[O_WIND + 1] = wy
-    out[O_WIND + 2] = wz
+    return wx, wy, wz
 
 
 @njit(cache=True, error_model="numpy")
@@ -384,9 +408,12 @@ def init_wind_states(rs, ds, dc):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, error_model="numpy")
 def wind_only(rs, ds, dc, out):  # type: ignore[no-untyped-def]
-    """Advance the wind of all vehicles (no rigid body), for standalone use and tests."""
+    """Advance the wind of all vehicles (no rigid body) into ``out`` (N, 3), for standalone use."""
     for i in range(ds.shape[0]):
-        _wind_update(i, rs, ds, dc, out[i])
+        wx, wy, wz = _wind_update(i, rs, ds, dc)
+        out[i, 0] = wx
+        out[i, 1] = wy
+        out[i, 2] = wz
 
 
 @njit(cache=True, error_model="numpy")
@@ -450,104 +477,225 @@ def _project_joint_limits(xi, p):  # type: ignore[no-untyped-def]
     xi[12] = -sf * thd + cf * ct * psid
 
 
-@njit(cache=True, error_model="numpy")
-def _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o):  # type: ignore[no-untyped-def]
-    """One ZOH step of vehicle ``i``: inverse mixer, wind, truth outputs, RK4, constraints.
-
-    ``o`` is the vehicle's output record (layout ``O_*``), overwritten.
-    """
-    p = P[i]
-    sat, invalid = inverse_mix(u[i, 0], u[i, 1], u[i, 2], u[i, 3], p, o)
-    o[O_SAT] = 1.0 if sat else 0.0
-    o[O_INVALID] = 1.0 if invalid else 0.0
-    _wind_update(i, rs, ds, dc, o)
-    wx = o[O_WIND]
-    wy = o[O_WIND + 1]
-    wz = o[O_WIND + 2]
-    xi = x[i]
-    c0 = o[O_CMD]
-    c1 = o[O_CMD + 1]
-    c2 = o[O_CMD + 2]
-    c3 = o[O_CMD + 3]
-    if p[C_ITAU] == 0.0:  # ideal motors: the rotors run at the command (1/tau = 0 holds them there)
-        xi[13] = c0
-        xi[14] = c1
-        xi[15] = c2
-        xi[16] = c3
-    k1 = scr[i, 0]
-    k2 = scr[i, 1]
-    k3 = scr[i, 2]
-    k4 = scr[i, 3]
-    xt = scr[i, 4]
-    n = xi.shape[0]
-    _deriv(xi, c0, c1, c2, c3, p, wx, wy, wz, rig, k1)
-    for j in range(6):
-        o[O_DACC + j] = k1[17 + j]
-    h = 0.5 * dt
-    for j in range(n):
-        xt[j] = xi[j] + h * k1[j]
-    _deriv(xt, c0, c1, c2, c3, p, wx, wy, wz, rig, k2)
-    for j in range(n):
-        xt[j] = xi[j] + h * k2[j]
-    _deriv(xt, c0, c1, c2, c3, p, wx, wy, wz, rig, k3)
-    for j in range(n):
-        xt[j] = xi[j] + dt * k3[j]
-    _deriv(xt, c0, c1, c2, c3, p, wx, wy, wz, rig, k4)
-    s6 = dt / 6.0
-    for j in range(n):
-        xi[j] = xi[j] + s6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    qn = math.sqrt(xi[6] * xi[6] + xi[7] * xi[7] + xi[8] * xi[8] + xi[9] * xi[9])
-    if qn > 0.0 and math.isfinite(qn):
-        for j in range(6, 10):
-            xi[j] = xi[j] / qn
-    for j in range(13, 17):
-        xi[j] = min(max(xi[j], p[C_WMIN]), p[C_WMAX])
-    if rig:
-        for j in range(6):
-            xi[j] = 0.0
-        _project_joint_limits(xi, p)
+@njit(cache=True, inline="always", error_model="numpy")
+def _axpy(x, h, k):  # type: ignore[no-untyped-def]
+    """x + h k for 17-tuples (the RK4 stage state)."""
+    return (
+        x[0] + h * k[0],
+        x[1] + h * k[1],
+        x[2] + h * k[2],
+        x[3] + h * k[3],
+        x[4] + h * k[4],
+        x[5] + h * k[5],
+        x[6] + h * k[6],
+        x[7] + h * k[7],
+        x[8] + h * k[8],
+        x[9] + h * k[9],
+        x[10] + h * k[10],
+        x[11] + h * k[11],
+        x[12] + h * k[12],
+        x[13] + h * k[13],
+        x[14] + h * k[14],
+        x[15] + h * k[15],
+        x[16] + h * k[16],
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
-    """``steps`` ZOH steps of vehicle ``i`` under the held ``u[i]``; vehicles are independent,
-    so running one vehicle's sub-steps back to back equals ``steps`` sweeps over the batch.
+def _rk4_combine(x, s6, k1, k2, k3, k4, j):  # type: ignore[no-untyped-def]
+    return x[j] + s6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
-    Outputs (of the last sub-step): ``cmd[i]`` rotor commands, ``b3[0, i]`` wind,
-    ``b3[1, i]`` injected acceleration, ``b3[2, i]`` injected angular acceleration,
-    ``flags[1, i]`` invalid command; ``flags[0, i]`` is OR-ed with every sub-step's saturation.
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rk4_lane(t, pt, l, dt, rig):  # type: ignore[no-untyped-def]
+    """One RK4 step of tile lane ``l`` under its held command and wind, then the constraints
+    every lane shares (unit quaternion, rotor-speed range); all in registers, no branches."""
+    x = (
+        t[l],
+        t[TILE + l],
+        t[2 * TILE + l],
+        t[3 * TILE + l],
+        t[4 * TILE + l],
+        t[5 * TILE + l],
+        t[6 * TILE + l],
+        t[7 * TILE + l],
+        t[8 * TILE + l],
+        t[9 * TILE + l],
+        t[10 * TILE + l],
+        t[11 * TILE + l],
+        t[12 * TILE + l],
+        t[13 * TILE + l],
+        t[14 * TILE + l],
+        t[15 * TILE + l],
+        t[16 * TILE + l],
+    )
+    c0 = t[T_CMD * TILE + l]
+    c1 = t[(T_CMD + 1) * TILE + l]
+    c2 = t[(T_CMD + 2) * TILE + l]
+    c3 = t[(T_CMD + 3) * TILE + l]
+    wx = t[T_WIND * TILE + l]
+    wy = t[(T_WIND + 1) * TILE + l]
+    wz = t[(T_WIND + 2) * TILE + l]
+    h = 0.5 * dt
+    k1, e = _deriv(x, c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
+    k2, _ = _deriv(_axpy(x, h, k1), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
+    k3, _ = _deriv(_axpy(x, h, k2), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
+    k4, _ = _deriv(_axpy(x, dt, k3), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
+    for j in range(6):
+        t[(T_EXT + j) * TILE + l] = e[j]
+    s6 = dt / 6.0
+    for j in range(6):
+        t[j * TILE + l] = _rk4_combine(x, s6, k1, k2, k3, k4, j)
+    q0 = _rk4_combine(x, s6, k1, k2, k3, k4, 6)
+    q1 = _rk4_combine(x, s6, k1, k2, k3, k4, 7)
+    q2 = _rk4_combine(x, s6, k1, k2, k3, k4, 8)
+    q3 = _rk4_combine(x, s6, k1, k2, k3, k4, 9)
+    qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    # normalise when 0 < |q| < inf; x / 1 == x exactly. (qn * 0 == 0 tests finiteness: LLVM's
+    # vectoriser cannot widen the is.fpclass intrinsic that math.isfinite becomes.)
+    d = qn if (qn > 0.0) & (qn * 0.0 == 0.0) else 1.0
+    t[6 * TILE + l] = q0 / d
+    t[7 * TILE + l] = q1 / d
+    t[8 * TILE + l] = q2 / d
+    t[9 * TILE + l] = q3 / d
+    for j in range(10, 13):
+        t[j * TILE + l] = _rk4_combine(x, s6, k1, k2, k3, k4, j)
+    lo = pt[C_WMIN * TILE + l]
+    hi = pt[C_WMAX * TILE + l]
+    for j in range(13, 17):
+        # min(max(w, lo), hi) spelled as numba's min/max select, which LLVM vectorises
+        w = _rk4_combine(x, s6, k1, k2, k3, k4, j)
+        w = lo if lo > w else w
+        t[j * TILE + l] = hi if hi < w else w
+
+
+@njit(cache=True, error_model="numpy")
+def _rk4_tile(t, pt, dt, rig):  # type: ignore[no-untyped-def]
+    """RK4 of every lane of a tile; ``rig`` is a literal inside each loop so each vectorises."""
+    if rig:
+        for l in range(TILE):
+            _rk4_lane(t, pt, l, dt, True)
+    else:
+        for l in range(TILE):
+            _rk4_lane(t, pt, l, dt, False)
+
+
+def tile_scratch(n: int) -> np.ndarray:
+    """Zeroed scratch of the batched step for ``n`` vehicles: one row of ``TILE_W`` per tile."""
+    return np.zeros(((n + TILE - 1) // TILE, TILE_W))
+
+
+@njit(cache=True, error_model="numpy")
+def pack_params(P, scr):  # type: ignore[no-untyped-def]
+    """Copy the (N, NP) parameter rows into each tile's lane-major block of ``scr``; lanes past
+    the last vehicle repeat it (they are computed and thrown away)."""
+    n = P.shape[0]
+    for k in range(scr.shape[0]):
+        pt = scr[k, TP_OFF : TP_OFF + NP * TILE]
+        for l in range(TILE):
+            i = min(k * TILE + l, n - 1)
+            for c in range(NP):
+                pt[c * TILE + l] = P[i, c]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _mix_lane(t, pt, l):  # type: ignore[no-untyped-def]
+    """Inverse mixer of lane ``l``: the held control rows -> command, saturation, validity rows."""
+    w0, w1, w2, w3, sat, inv = _inverse_mix(
+        t[T_U * TILE + l],
+        t[(T_U + 1) * TILE + l],
+        t[(T_U + 2) * TILE + l],
+        t[(T_U + 3) * TILE + l],
+        pt[C_CT * TILE + l],
+        pt[C_ARM * TILE + l],
+        pt[C_CD * TILE + l],
+        pt[C_WMIN * TILE + l],
+        pt[C_WMAX * TILE + l],
+    )
+    t[T_CMD * TILE + l] = w0
+    t[(T_CMD + 1) * TILE + l] = w1
+    t[(T_CMD + 2) * TILE + l] = w2
+    t[(T_CMD + 3) * TILE + l] = w3
+    t[T_SAT * TILE + l] = 1.0 if sat else 0.0
+    t[T_INV * TILE + l] = 1.0 if inv else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """``steps`` ZOH steps of the vehicles of tile ``k`` under their held ``u``.
+
+    Once per call, the inverse mixer of every lane (the command is held, so is its mix);
+    per sub-step, each vehicle's wind (scalar: rejection draws), the tile's RK4 (vectorised
+    across lanes), then the rig's joint stops (scalar). Outputs (of the last sub-step): ``cmd``
+    rotor commands, ``b3[0]`` wind, ``b3[1]`` injected acceleration, ``b3[2]`` injected angular
+    acceleration; ``flags[0]`` saturated, ``flags[1]`` invalid command.
     """
-    o = out[i]
-    sat = False
+    n = x.shape[0]
+    i0 = k * TILE
+    nl = min(TILE, n - i0)
+    w = scr[k]
+    t = w[: NT * TILE]
+    pt = w[TP_OFF : TP_OFF + NP * TILE]
+    xi = w[TX_OFF : TX_OFF + 17]
+    for l in range(TILE):  # lanes past the last vehicle repeat it
+        i = i0 + min(l, nl - 1)
+        for j in range(17):
+            t[j * TILE + l] = x[i, j]
+        for j in range(4):
+            t[(T_U + j) * TILE + l] = u[i, j]
+    for l in range(TILE):
+        _mix_lane(t, pt, l)
     for _ in range(steps):
-        _vehicle_step(i, x, u, P, dt, rig, rs, ds, dc, scr, o)
-        if o[O_SAT] > 0.5:
-            sat = True
-    if sat:
-        flags[0, i] = True
-    flags[1, i] = o[O_INVALID] > 0.5
-    for j in range(4):
-        cmd[i, j] = o[O_CMD + j]
-    for j in range(3):
-        b3[0, i, j] = o[O_WIND + j]
-        b3[1, i, j] = o[O_DACC + j]
-        b3[2, i, j] = o[O_DANG + j]
+        for l in range(TILE):
+            if pt[C_ITAU * TILE + l] == 0.0:  # ideal motors: the rotors run at the command
+                for j in range(4):
+                    t[(13 + j) * TILE + l] = t[(T_CMD + j) * TILE + l]
+        for l in range(nl):
+            wx, wy, wz = _wind_update(i0 + l, rs, ds, dc)
+            t[T_WIND * TILE + l] = wx
+            t[(T_WIND + 1) * TILE + l] = wy
+            t[(T_WIND + 2) * TILE + l] = wz
+        for l in range(nl, TILE):
+            for j in range(T_WIND, T_WIND + 3):
+                t[j * TILE + l] = t[j * TILE + nl - 1]
+        _rk4_tile(t, pt, dt, rig)
+        if rig:
+            for l in range(nl):
+                for j in range(6):
+                    xi[j] = 0.0
+                for j in range(6, 17):
+                    xi[j] = t[j * TILE + l]
+                _project_joint_limits(xi, P[i0 + l])
+                for j in range(17):
+                    t[j * TILE + l] = xi[j]
+    for l in range(nl):
+        i = i0 + l
+        for j in range(17):
+            x[i, j] = t[j * TILE + l]
+        if t[T_SAT * TILE + l] > 0.5:  # OR-ed: a step split at a disturbance switch calls twice
+            flags[0, i] = True
+        flags[1, i] = t[T_INV * TILE + l] > 0.5
+        for j in range(4):
+            cmd[i, j] = t[(T_CMD + j) * TILE + l]
+        for j in range(3):
+            b3[0, i, j] = t[(T_WIND + j) * TILE + l]
+            b3[1, i, j] = t[(T_EXT + j) * TILE + l]
+            b3[2, i, j] = t[(T_EXT + 3 + j) * TILE + l]
 
 
 @njit(cache=True, error_model="numpy")
 def step_serial(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
-    """``steps`` plant steps of every vehicle (``scr``: (N, SCRATCH_ROWS, SCRATCH_W) scratch)."""
-    out = np.empty((x.shape[0], NO))
-    for i in range(x.shape[0]):
-        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags)
+    """``steps`` plant steps of every vehicle; ``scr`` from :func:`tile_scratch`, parameters
+    packed by :func:`pack_params` from the same ``P``."""
+    for k in range(scr.shape[0]):
+        _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
-    """Multi-threaded :func:`step_serial` (same results, bit for bit)."""
-    out = np.empty((x.shape[0], NO))
-    for i in prange(x.shape[0]):
-        _vehicle_steps(i, x, u, P, dt, rig, rs, ds, dc, scr, out, steps, cmd, b3, flags)
+    """Multi-threaded :func:`step_serial` (same results, bit for bit: tiles are independent)."""
+    for k in prange(scr.shape[0]):
+        _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
 
 
 @njit(cache=True, error_model="numpy")
@@ -565,7 +713,14 @@ def forward_mix(omega, P, out):  # type: ignore[no-untyped-def]
 def inverse_mix_batch(u, P, cmd, flags):  # type: ignore[no-untyped-def]
     """(N, 4) controls -> (N, 4) rotor-speed commands; flags[:, 0] saturated, [:, 1] invalid."""
     for i in range(u.shape[0]):
-        sat, inv = inverse_mix(u[i, 0], u[i, 1], u[i, 2], u[i, 3], P[i], cmd[i])
+        p = P[i]
+        w0, w1, w2, w3, sat, inv = _inverse_mix(
+            u[i, 0], u[i, 1], u[i, 2], u[i, 3], p[C_CT], p[C_ARM], p[C_CD], p[C_WMIN], p[C_WMAX]
+        )
+        cmd[i, 0] = w0
+        cmd[i, 1] = w1
+        cmd[i, 2] = w2
+        cmd[i, 3] = w3
         flags[i, 0] = sat
         flags[i, 1] = inv
 

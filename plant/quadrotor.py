@@ -186,9 +186,9 @@ class _RigidBodyPlant:
         self._dist = disturbances if disturbances is not None else Disturbances()
         self._dist.bind(n)
         self._rows_free = rows
-        self._P = rows.copy()
+        self._scr = K.tile_scratch(n)
+        self._set_rows(rows.copy())
         self._load_on = False
-        self._scr = np.zeros((n, K.SCRATCH_ROWS, K.SCRATCH_W))
         lags = [q.motor_time_constant_s for q in quads if q.motor_time_constant_s > 0.0]
         self._dt_max = min([*lags, 0.02])  # RK4 resolves the motor lag; ideal motors have none
         self._ushape = (n, 4)
@@ -339,8 +339,14 @@ class _RigidBodyPlant:
 
     def _switch_load(self, load_on: bool) -> None:
         load = self._dist.load
-        self._P = self._rows_with_load(load) if (load_on and load is not None) else self._rows_free.copy()
+        rows = self._rows_with_load(load) if (load_on and load is not None) else self._rows_free.copy()
+        self._set_rows(rows)
         self._load_on = load_on
+
+    def _set_rows(self, rows: FloatArray) -> None:
+        """Make ``rows`` the effective parameters, in both layouts the step kernel reads."""
+        self._P = rows
+        K.pack_params(rows, self._scr)
 
 
 class Quadrotor(_RigidBodyPlant):

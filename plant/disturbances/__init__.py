@@ -172,6 +172,6 @@ class Disturbances:
         if dt_s <= 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s={dt_s!r} must be a positive finite step [s]")
         self.prepare(t_s, dt_s)
-        out = np.zeros((self.n, K.NO))
+        out = np.zeros((self.n, 3))
         K.wind_only(self.rs, self.ds, self.dc, out)
-        return out[:, K.O_WIND : K.O_WIND + 3].copy()
+        return out
