@@ -502,8 +502,28 @@ def _axpy(x, h, k):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _rk4_combine(x, s6, k1, k2, k3, k4, j):  # type: ignore[no-untyped-def]
-    return x[j] + s6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+def _rk4_sum(x, s6, k1, k2, k3, k4):  # type: ignore[no-untyped-def]
+    """x + dt/6 (k1 + 2 k2 + 2 k3 + k4) for 17-tuples. Every tuple index is a literal: an index
+    passed in as a variable made numba spill the tuples to the stack and cost 4x in the lane loop."""
+    return (
+        x[0] + s6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        x[1] + s6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        x[2] + s6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        x[3] + s6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        x[4] + s6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        x[5] + s6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        x[6] + s6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+        x[7] + s6 * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+        x[8] + s6 * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+        x[9] + s6 * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+        x[10] + s6 * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+        x[11] + s6 * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+        x[12] + s6 * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+        x[13] + s6 * (k1[13] + 2.0 * k2[13] + 2.0 * k3[13] + k4[13]),
+        x[14] + s6 * (k1[14] + 2.0 * k2[14] + 2.0 * k3[14] + k4[14]),
+        x[15] + s6 * (k1[15] + 2.0 * k2[15] + 2.0 * k3[15] + k4[15]),
+        x[16] + s6 * (k1[16] + 2.0 * k2[16] + 2.0 * k3[16] + k4[16]),
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -541,39 +561,45 @@ def _rk4_lane(t, pt, l, dt, rig):  # type: ignore[no-untyped-def]
     k2, _ = _deriv(_axpy(x, h, k1), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
     k3, _ = _deriv(_axpy(x, h, k2), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
     k4, _ = _deriv(_axpy(x, dt, k3), c0, c1, c2, c3, wx, wy, wz, pt, l, rig)
-    for j in range(6):
-        t[(T_EXT + j) * TILE + l] = e[j]
-    s6 = dt / 6.0
-    for j in range(6):
-        t[j * TILE + l] = _rk4_combine(x, s6, k1, k2, k3, k4, j)
-    q0 = _rk4_combine(x, s6, k1, k2, k3, k4, 6)
-    q1 = _rk4_combine(x, s6, k1, k2, k3, k4, 7)
-    q2 = _rk4_combine(x, s6, k1, k2, k3, k4, 8)
-    q3 = _rk4_combine(x, s6, k1, k2, k3, k4, 9)
-    qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    t[(T_EXT + 0) * TILE + l] = e[0]
+    t[(T_EXT + 1) * TILE + l] = e[1]
+    t[(T_EXT + 2) * TILE + l] = e[2]
+    t[(T_EXT + 3) * TILE + l] = e[3]
+    t[(T_EXT + 4) * TILE + l] = e[4]
+    t[(T_EXT + 5) * TILE + l] = e[5]
+    y = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
+    t[0 * TILE + l] = y[0]
+    t[1 * TILE + l] = y[1]
+    t[2 * TILE + l] = y[2]
+    t[3 * TILE + l] = y[3]
+    t[4 * TILE + l] = y[4]
+    t[5 * TILE + l] = y[5]
+    qn = math.sqrt(y[6] * y[6] + y[7] * y[7] + y[8] * y[8] + y[9] * y[9])
     # normalise when 0 < |q| < inf; x / 1 == x exactly. (qn * 0 == 0 tests finiteness: LLVM's
     # vectoriser cannot widen the is.fpclass intrinsic that math.isfinite becomes.)
     d = qn if (qn > 0.0) & (qn * 0.0 == 0.0) else 1.0
-    t[6 * TILE + l] = q0 / d
-    t[7 * TILE + l] = q1 / d
-    t[8 * TILE + l] = q2 / d
-    t[9 * TILE + l] = q3 / d
-    for j in range(10, 13):
-        t[j * TILE + l] = _rk4_combine(x, s6, k1, k2, k3, k4, j)
+    t[6 * TILE + l] = y[6] / d
+    t[7 * TILE + l] = y[7] / d
+    t[8 * TILE + l] = y[8] / d
+    t[9 * TILE + l] = y[9] / d
+    t[10 * TILE + l] = y[10]
+    t[11 * TILE + l] = y[11]
+    t[12 * TILE + l] = y[12]
     lo = pt[C_WMIN * TILE + l]
     hi = pt[C_WMAX * TILE + l]
-    for j in range(13, 17):
-        # min(max(w, lo), hi) spelled as numba's min/max select, which LLVM vectorises
-        w = _rk4_combine(x, s6, k1, k2, k3, k4, j)
-        w = lo if lo > w else w
-        t[j * TILE + l] = hi if hi < w else w
+    t[13 * TILE + l] = _clamp(y[13], lo, hi)
+    t[14 * TILE + l] = _clamp(y[14], lo, hi)
+    t[15 * TILE + l] = _clamp(y[15], lo, hi)
+    t[16 * TILE + l] = _clamp(y[16], lo, hi)
 
 
 @njit(cache=True, error_model="numpy")
-def _rk4_tile(t, pt, dt, rig):  # type: ignore[no-untyped-def]
-    """RK4 of every lane of a tile; ``rig`` is a literal inside each loop so each vectorises."""
+def _rk4_tile(t, pt, dt, rig, lanes):  # type: ignore[no-untyped-def]
+    """RK4 of a tile's lanes; ``rig`` is a literal inside each loop. The free-flight loop runs all
+    TILE lanes and vectorises; the rig's calls ``tanh`` (no vector version without a vector math
+    library), so it stays scalar and runs only the ``lanes`` that hold a vehicle."""
     if rig:
-        for l in range(TILE):
+        for l in range(lanes):
             _rk4_lane(t, pt, l, dt, True)
     else:
         for l in range(TILE):
@@ -658,7 +684,7 @@ def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  #
         for l in range(nl, TILE):
             for j in range(T_WIND, T_WIND + 3):
                 t[j * TILE + l] = t[j * TILE + nl - 1]
-        _rk4_tile(t, pt, dt, rig)
+        _rk4_tile(t, pt, dt, rig, nl)
         if rig:
             for l in range(nl):
                 for j in range(6):
