@@ -183,6 +183,7 @@ _control = st.one_of(
 def test_branch_free_mixer_gives_the_bits_of_the_priority_rules(u: tuple[float, float, float, float]) -> None:
     p = nominal()
     cmd, flagged = inverse_mix([list(u)], p)
-    ref, sat, invalid = _reference_inverse_mix(np.array(u), p)
+    with np.errstate(over="ignore", invalid="ignore"):  # IEEE inf/NaN, as the kernel's numpy error model
+        ref, sat, invalid = _reference_inverse_mix(np.array(u), p)
     np.testing.assert_array_equal(cmd[0], ref)
     assert bool(flagged[0]) == (sat or invalid)
