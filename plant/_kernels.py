@@ -91,10 +91,6 @@ TP_OFF = NT * TILE  # then the tile's parameters, lane-major (NP rows)
 TX_OFF = TP_OFF + NP * TILE  # then one lane's state for the scalar joint stops (17)
 TILE_W = TX_OFF + 17
 
-# rotor signs (plant/params.py): roll, pitch, yaw rows of eq. (9), spin directions
-_SR = (-1.0, 1.0, 1.0, -1.0)
-_SP = (1.0, -1.0, 1.0, -1.0)
-
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _inverse_mix(uz, ux, uy, uw, ct, arm, cd, wmin, wmax):  # type: ignore[no-untyped-def]
@@ -173,19 +169,18 @@ def _clamp(w, lo, hi):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _mix(o0, o1, o2, o3, p):  # type: ignore[no-untyped-def]
-    """Eqs. (7)-(9): (u_z, u_phi, u_theta, u_psi) from rotor speeds."""
+def _mix(o0, o1, o2, o3, ct, arm, cd):  # type: ignore[no-untyped-def]
+    """Eqs. (7)-(9): (u_z, u_phi, u_theta, u_psi) from rotor speeds (c_t, moment arm, c_d)."""
     s0 = o0 * o0
     s1 = o1 * o1
     s2 = o2 * o2
     s3 = o3 * o3
-    ct = p[C_CT]
-    la = p[C_ARM] * ct
+    la = arm * ct
     return (
         ct * (s0 + s1 + s2 + s3),
         la * (-s0 + s1 + s2 - s3),
         la * (s0 - s1 + s2 - s3),
-        p[C_CD] * (-s0 - s1 + s2 + s3),
+        cd * (-s0 - s1 + s2 + s3),
     )
 
 
@@ -209,17 +204,7 @@ def _deriv(x, c0, c1, c2, c3, wx, wy, wz, pt, l, rig):  # type: ignore[no-untype
     o1 = x[14]
     o2 = x[15]
     o3 = x[16]
-    # eqs. (7)-(9): thrust and torques from the rotor speeds
-    s0 = o0 * o0
-    s1 = o1 * o1
-    s2 = o2 * o2
-    s3 = o3 * o3
-    ct = pt[C_CT * TILE + l]
-    la = pt[C_ARM * TILE + l] * ct
-    thrust = ct * (s0 + s1 + s2 + s3)
-    tx = la * (-s0 + s1 + s2 - s3)
-    ty = la * (s0 - s1 + s2 - s3)
-    tz = pt[C_CD * TILE + l] * (-s0 - s1 + s2 + s3)
+    thrust, tx, ty, tz = _mix(o0, o1, o2, o3, pt[C_CT * TILE + l], pt[C_ARM * TILE + l], pt[C_CD * TILE + l])
     itau = pt[C_ITAU * TILE + l]
     od0 = (c0 - o0) * itau
     od1 = (c1 - o1) * itau
@@ -728,7 +713,8 @@ def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # 
 def forward_mix(omega, P, out):  # type: ignore[no-untyped-def]
     """(N, 4) rotor speeds -> (N, 4) (u_z, u_phi, u_theta, u_psi), eqs. (7)-(9)."""
     for i in range(omega.shape[0]):
-        a, b, c, d = _mix(omega[i, 0], omega[i, 1], omega[i, 2], omega[i, 3], P[i])
+        p = P[i]
+        a, b, c, d = _mix(omega[i, 0], omega[i, 1], omega[i, 2], omega[i, 3], p[C_CT], p[C_ARM], p[C_CD])
         out[i, 0] = a
         out[i, 1] = b
         out[i, 2] = c
