@@ -5,6 +5,15 @@ tilt extraction (seed §3.2.2, after (73)) -> attitude loop, with the law chosen
 an integer id. Each law's per-axis core is written ONCE here and called for position and
 attitude alike. The typed Python wrappers live in :mod:`controller.cascade`.
 
+The kernel runs in phases over the whole batch (measurements, observers, position inputs,
+position laws, extraction and attitude inputs, attitude laws, torques), handing values over in
+a lane-major scratch ``W`` (value r of vehicle i at ``W[r, i]``). The observers (:func:`efeso_lanes`)
+and FNHNTSMC (:func:`fnhntsmc_lanes`) are lane loops that LLVM vectorises, 8 vehicles per AVX-512
+instruction: their fractional powers come from :func:`controller._vpow.vpow`, plain arithmetic,
+where libm's ``pow`` would keep the loop scalar. Nothing is contracted into an FMA but vpow's
+explicit ones, so a vehicle's bits depend neither on its lane nor on the batch size
+(tests/test_controller_laws.py).
+
 Packed parameter array ``P`` (rows x ``PW`` columns, float64):
 
 * rows 0-2: position law, one row per axis x, y, z (layout depends on the law id),
@@ -23,6 +32,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from controller._vpow import vpow
 
 # ---------------------------------------------------------------- ids and layouts
 LAW_FNHNTSMC = 0  # also the finite-time law (33): bars = 0, no observer
@@ -127,33 +138,39 @@ def spow(x, a):  # type: ignore[no-untyped-def]
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def spow_ladder(x, a):  # type: ignore[no-untyped-def]
     """(sign^a(x), sign^(2a-1)(x), sign^(3a-2)(x)): the three exponents i a - (i - 1) of the EFESO
-    (74) from one ``pow``, as |x|^a (|x|^(a-1))^(i-1) with |x|^(a-1) = |x|^a / |x|. Exact in real
-    arithmetic; within 8 ulps of three ``pow`` calls plus the rounding of their exponents (which pow
-    sees and this does not; tests/test_kernel_maths.py), at about 40 % of their cost (29 against 68
-    ns). 0 at x = 0 (and at NaN, as :func:`spow`)."""
-    if x > 0.0:
-        sx = 1.0
-    elif x < 0.0:
-        sx = -1.0
-        x = -x
-    else:
-        return 0.0, 0.0, 0.0
-    p = x**a
-    q = p / x
+    (74) from one power, as |x|^a (|x|^(a-1))^(i-1) with |x|^(a-1) = |x|^a / |x|. Exact in real
+    arithmetic; within a few ulps of three ``pow`` calls plus the rounding of their exponents (which
+    pow sees and this does not; tests/test_kernel_maths.py). Branch-free, with the power from
+    :func:`controller._vpow.vpow`, so that the observer's lane loop vectorises. 0 at x = 0 and at
+    NaN, as :func:`spow`."""
+    ax = abs(x)
+    p = vpow(ax, a)
+    q = p / ax
     p2 = p * q
-    return sx * p, sx * p2, sx * (p2 * q)
+    p3 = p2 * q
+    sx = 1.0 if x > 0.0 else -1.0
+    nz = ax > 0.0  # False at 0 and NaN
+    return (sx * p if nz else 0.0), (sx * p2 if nz else 0.0), (sx * p3 if nz else 0.0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def signed_power(x, p, d, c):  # type: ignore[no-untyped-def]
+    """sign^a(x) from ``p = |x|^a`` (:func:`controller._vpow.vpow`), with a linear core of half-width
+    ``d`` >= 0: ``x c`` for |x| < d with ``c = d^(a-1)`` (:func:`core_slope`; continuous at +-d, a
+    finite slope at 0); ``d = 0`` is sign^a(x) itself. 0 at x = 0 and at NaN, as :func:`spow`.
+    Branch-free: the laws' lane loops vectorise."""
+    ax = abs(x)
+    sp = (p if x > 0.0 else -p) if ax > 0.0 else 0.0
+    return x * c if (d > 0.0 and ax < d) else sp
 
 
 @njit(cache=True, inline="always")
-def lpow(x, a, d):  # type: ignore[no-untyped-def]
-    """sign^a(x) with a linear core of half-width ``d`` >= 0: ``x d^(a-1)`` for |x| < d (continuous at
-    +-d, a finite slope at 0), sign^a(x) outside; ``d = 0`` is sign^a(x) itself, bit for bit."""
-    if d > 0.0 and abs(x) < d:
-        return x * d ** (a - 1.0)
-    return spow(x, a)
+def core_slope(d, a):  # type: ignore[no-untyped-def]
+    """``c = d^(a-1)`` of :func:`signed_power`'s linear core (0 without a core)."""
+    return d ** (a - 1.0) if d > 0.0 else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -170,84 +187,136 @@ def clip(x, lo, hi):  # type: ignore[no-untyped-def]
     return lo if x < lo else (hi if x > hi else x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
+def _rint(y):  # type: ignore[no-untyped-def]
+    """y rounded to the nearest integer, ties to even, for |y| < 2^51 (no libm call: vectorises)."""
+    return (y + 6755399441055744.0) - 6755399441055744.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def wrap_pi(x):  # type: ignore[no-untyped-def]
-    """x wrapped into [-pi, pi]: x itself when it is already in [-pi, pi) (no rounding, no ``fmod``:
-    the observers wrap every sub-step), else (x + pi) mod 2 pi - pi, which rounds to +pi for an x
-    just below -pi. NaN stays NaN."""
-    if -math.pi <= x < math.pi:
-        return x
-    return (x + math.pi) % (2.0 * math.pi) - math.pi
+    """x wrapped into [-pi, pi]: x itself when it is already in [-pi, pi) (no rounding: the observers
+    wrap every sub-step), else x - 2 pi floor((x + pi) / 2 pi), clamped to [-pi, pi] against the
+    rounding of 2 pi k. Branch-free (the EFESO's lane loop vectorises); NaN stays NaN."""
+    y = (x + math.pi) / (2.0 * math.pi)
+    r = _rint(y)
+    k = r - 1.0 if r > y else r
+    w = x - (2.0 * math.pi) * k
+    w = -math.pi if w < -math.pi else w
+    w = math.pi if w > math.pi else w
+    return x if (x >= -math.pi and x < math.pi) else w
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2, d1=0.0, d2=0.0):  # type: ignore[no-untyped-def]
-    """nu + omega of (35)-(36) / (65)-(66): the fixed-time homogeneous feedback of (39). ``d1``, ``d2``:
-    linear cores of the gamma_1, gamma_2 < 1 terms (:func:`lpow`; 0, the printed law)."""
-    return k1 * lpow(e1, g1, d1) + k2 * lpow(e2, g2, d2) + kb1 * spow(e1, gb1) + kb2 * spow(e2, gb2)
+    """nu + omega of (35)-(36) / (65)-(66): the fixed-time homogeneous feedback of (39), for one
+    error pair (tests and tools; the cascade computes the same on lanes, :func:`fnhntsmc_lanes`).
+    ``d1``, ``d2``: linear cores of the gamma_1, gamma_2 < 1 terms (:func:`signed_power`; 0, the
+    printed law)."""
+    x = (e1, e2, e1, e2)
+    a = (g1, g2, gb1, gb2)
+    p = np.empty(4)
+    for k in range(4):  # one vpow in the code (each inlined copy costs seconds of compilation)
+        p[k] = vpow(abs(x[k]), a[k])
+    return (
+        k1 * signed_power(e1, p[0], d1, core_slope(d1, g1))
+        + k2 * signed_power(e2, p[1], d2, core_slope(d2, g2))
+        + kb1 * signed_power(e1, p[2], 0.0, 0.0)
+        + kb2 * signed_power(e2, p[3], 0.0, 0.0)
+    )
 
 
 # ---------------------------------------------------------------- EFESO (74)-(76)
-@njit(cache=True, inline="always")
-def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap, yx):  # type: ignore[no-untyped-def]
-    """Advance one axis of the EFESO (74)-(76) over ``h_total`` seconds.
+#: Rows of the observer's lane-major scratch ``R`` (r1, r2, r3, [d]_eq, held y; 3 axes each).
+R_ROWS = 15
 
-    Explicit Euler with ``op[OB_NSUB]`` sub-steps; measurement ``y`` and model input ``F``
-    held (zero-order hold) over the control period. State at ``S[i, base + 3k + j]``:
-    k = 0 r1 (estimate of y), 1 r2 (rate), 2 r3 (lumped disturbance), 3 [d]_eq of (76).
+
+@njit(cache=True, error_model="numpy")
+def efeso_lanes(S, base, Y, F, act, t_since, h_total, op, wrap, yx, R):  # type: ignore[no-untyped-def]
+    """Advance the EFESO (74)-(76) of the whole batch (N = ``R.shape[1]`` vehicles), 3 axes each,
+    over ``h_total`` seconds.
+
+    Explicit Euler with ``op[OB_NSUB]`` sub-steps; measurement ``Y[j, l]`` and model input
+    ``F[j, l]`` held (zero-order hold) over the control period; lane ``l`` advances only where
+    ``act[l] > 0``. State at ``S[i, base + 3k + j]``: k = 0 r1 (estimate of y), 1 r2 (rate), 2 r3
+    (lumped disturbance), 3 [d]_eq of (76). ``t_since[l]``: time since the controller's start,
+    for Lambda(t) of (74).
 
     ``yx`` < 0: the output error is ``y - r1`` (plain discretisation, seed (74) with the sample
-    held). ``yx`` >= 0: sample-aware injection for a sample-and-hold sensor: ``S[i, yx]`` holds the
-    last fresh sample (the caller writes it on a fresh sample), extrapolated here with the
-    observer's own rate (y' = r2), and the output error is ``S[i, yx] - r1``; a held sample then no
-    longer pulls the estimate back to where the vehicle was at the sampling instant.
+    held). ``yx`` >= 0: sample-aware injection for a sample-and-hold sensor: ``S[i, yx + j]`` holds
+    the last fresh sample (the caller writes it on a fresh sample), extrapolated here with the
+    observer's own rate (y' = r2), and the output error is ``S[i, yx + j] - r1``; a held sample
+    then no longer pulls the estimate back to where the vehicle was at the sampling instant.
+
+    The sub-steps run on the N lanes of the lane-major scratch ``R`` (R_ROWS x N), inactive lanes on
+    zeros, so that LLVM vectorises them (8 lanes of AVX-512; the remainder lanes run the same
+    arithmetic scalar, and a single vehicle pays no idle lanes); the lanes are independent and the
+    scalar and vector code do the same IEEE operations, so a vehicle's bits depend neither on its
+    lane nor on the batch size.
     """
     nsub = int(op[OB_NSUB])
     if nsub < 1:
         nsub = 1
     h = h_total / nsub
-    lam = t_since > op[OB_TU]  # Lambda(t) of (74): 0 for t <= T_u, 1 afterwards
+    tu = op[OB_TU]
     elim = op[OB_ELIM]
     tau = op[OB_TAU]
     dbar = op[OB_DBAR]
     eqc = op[OB_EQC]
-    r1 = S[i, base + j]
-    r2 = S[i, base + 3 + j]
-    r3 = S[i, base + 6 + j]
-    dq = S[i, base + 9 + j]
-    ym = y  # the (possibly held) measurement itself
-    if yx >= 0:
-        y = S[i, yx]
+    a_late = op[OB_SIG]  # sigma_bar after T_u (Lambda = 1), rho_bar before
+    a_early = op[OB_RHOE]
+    nl = R.shape[1]
+    for l in range(nl):
+        on = act[l] > 0.0
+        for k in range(12):
+            R[k, l] = S[l, base + k] if on else 0.0
+        for j in range(3):
+            R[12 + j, l] = (S[l, yx + j] if yx >= 0 else Y[j, l]) if on else 0.0
     for _ in range(nsub):
-        e = y - r1
-        if wrap:
-            e = wrap_pi(e)
-        e = clip(e, -elim, elim)
-        # the injections rho_k sign^{i a - (i - 1)}(e) of (74): a = sigma_bar after T_u, rho_bar before
-        g = OB_RHOG if lam else OB_RHOBAR
-        p1, p2, p3 = spow_ladder(e, op[OB_SIG] if lam else op[OB_RHOE])
-        a1 = op[g] * p1
-        a2 = op[g + 1] * p2
-        a3 = op[g + 2] * p3
-        dq_dot = (dbar * sgn(e) - dq) / tau
-        n1 = r1 + h * (r2 + a1)
-        n2 = r2 + h * (r3 + a2 + F)
-        n3 = r3 + h * (a3 + eqc * dq)
-        dq = dq + h * dq_dot
-        if yx >= 0:
-            y = y + h * r2  # the held sample extrapolated with the observer's own rate
-        r1, r2, r3 = n1, n2, n3
-    if wrap:
-        r1 = wrap_pi(r1)
-    if not (math.isfinite(r1) and math.isfinite(r2) and math.isfinite(r3) and math.isfinite(dq)):
-        # safe reaction: restart the observer on the measurement
-        r1, r2, r3, dq = ym, 0.0, 0.0, 0.0
-    S[i, base + j] = r1
-    S[i, base + 3 + j] = r2
-    S[i, base + 6 + j] = r3
-    S[i, base + 9 + j] = dq
-    if yx >= 0:
-        S[i, yx] = y if math.isfinite(y) else ym
+        for j in range(3):
+            for l in range(nl):
+                lam = t_since[l] > tu  # Lambda(t) of (74): 0 for t <= T_u, 1 afterwards
+                r1 = R[j, l]
+                r2 = R[3 + j, l]
+                r3 = R[6 + j, l]
+                dq = R[9 + j, l]
+                y = R[12 + j, l]
+                e = y - r1
+                if wrap:
+                    e = wrap_pi(e)
+                e = clip(e, -elim, elim)
+                # the injections rho_k sign^{i a - (i - 1)}(e) of (74): a = sigma_bar after T_u
+                p1, p2, p3 = spow_ladder(e, a_late if lam else a_early)
+                a1 = (op[OB_RHOG] if lam else op[OB_RHOBAR]) * p1
+                a2 = (op[OB_RHOG + 1] if lam else op[OB_RHOBAR + 1]) * p2
+                a3 = (op[OB_RHOG + 2] if lam else op[OB_RHOBAR + 2]) * p3
+                R[j, l] = r1 + h * (r2 + a1)
+                R[3 + j, l] = r2 + h * (r3 + a2 + F[j, l])
+                R[6 + j, l] = r3 + h * (a3 + eqc * dq)
+                R[9 + j, l] = dq + h * ((dbar * sgn(e) - dq) / tau)
+                if yx >= 0:
+                    R[12 + j, l] = y + h * r2  # the held sample extrapolated with the observer's rate
+    for l in range(nl):
+        if act[l] > 0.0:
+            i = l
+            for j in range(3):
+                ym = Y[j, l]  # the (possibly held) measurement itself
+                r1 = R[j, l]
+                r2 = R[3 + j, l]
+                r3 = R[6 + j, l]
+                dq = R[9 + j, l]
+                if wrap:
+                    r1 = wrap_pi(r1)
+                if not (math.isfinite(r1) and math.isfinite(r2) and math.isfinite(r3) and math.isfinite(dq)):
+                    # safe reaction: restart the observer on the measurement
+                    r1, r2, r3, dq = ym, 0.0, 0.0, 0.0
+                S[i, base + j] = r1
+                S[i, base + 3 + j] = r2
+                S[i, base + 6 + j] = r3
+                S[i, base + 9 + j] = dq
+                if yx >= 0:
+                    y = R[12 + j, l]
+                    S[i, yx + j] = y if math.isfinite(y) else ym
 
 
 # ---------------------------------------------------------------- per-axis laws
@@ -255,19 +324,12 @@ def efeso_axis(S, i, base, j, y, F, t_since, h_total, op, wrap, yx):  # type: ig
 def axis_law(law, e1, e2, acc_ref, dhat, S, i, sb, p, dt, emax):  # type: ignore[no-untyped-def]
     """One axis of a second-order tracking law: returns the commanded acceleration
     (virtual control) and the sliding variable. ``S[i, sb:sb+4]`` is the axis state.
+    ``LAW_FNHNTSMC`` is not here: it runs on lanes (:func:`fnhntsmc_lanes`).
 
     The plant seen by the law is e1' = e2, e2' = v + d - acc_ref.
     """
     e1 = clip(e1, -emax, emax)
     e2 = clip(e2, -emax, emax)
-    if law == LAW_FNHNTSMC:
-        # p: k1 k2 kb1 kb2 g1 g2 gb1 gb2 ks1 ks2 alpha beta int_lim d_e1 d_e2 d_s (linear cores, 0: printed)
-        nw = homogeneous_nu_omega(e1, e2, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[13], p[14])
-        s = e2 + S[i, sb]  # (64): s = e2 + int_0^t (nu + omega)
-        ur = -p[8] * spow(s, p[10]) - p[9] * lpow(s, p[11], p[15])  # reaching law (68)
-        v = ur - nw + acc_ref - dhat  # (67) with (71); f^N handled by the caller
-        S[i, sb] = clip(S[i, sb] + dt * nw, -p[12], p[12])
-        return v, s
     if law == LAW_IBSMC:
         # p: c1 lam c2 K int_lim ; s = e2 + c1 e1 + lam int e1
         ie = S[i, sb]
@@ -303,6 +365,105 @@ def axis_law(law, e1, e2, acc_ref, dhat, S, i, sb, p, dt, emax):  # type: ignore
         S[i, sb] = clip(khat + dt * (p[4] * abs(s) - p[5] * khat), 0.0, p[6])
         return v, s
     return acc_ref, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def]
+    """FNHNTSMC on the 3 axes of one loop (rows ``row0`` .. ``row0 + 2`` of ``P``, axis state at
+    ``S[i, sb0 + 4 j]``) for the whole batch (``W`` is W_ROWS x N), where ``W[W_ACT]`` is set:
+    inputs ``W[W_E1 .. W_DH]``, outputs ``W[W_V]`` (the virtual control v of (67) with (71); f^N is
+    the caller's) and ``W[W_SS]`` (s of (64)). Row p: k1 k2 kb1 kb2 g1 g2 gb1 gb2 ks1 ks2 alpha beta
+    int_lim d_e1 d_e2 d_s (linear cores, 0: the printed law). The plant seen by the law is e1' = e2,
+    e2' = v + d - acc_ref.
+
+    The 18 powers of a vehicle (per axis |e1|^g1, |e2|^g2, |e1|^gb1, |e2|^gb2, |s|^alpha, |s|^beta)
+    are one flat loop of 18 N over consecutive rows of ``W``, with ONE
+    :func:`controller._vpow.vpow` in the code: LLVM vectorises it, and a single vehicle's 18
+    independent powers overlap in the CPU. The loops before and after touch only ``W`` and
+    vectorise too. Lanes are independent, so a vehicle's bits do not depend on its lane."""
+    n = W.shape[1]
+    for j in range(3):
+        p = P[row0 + j]
+        q = W_QB + 6 * j
+        for l in range(n):
+            e1 = clip(W[W_E1 + j, l], -emax, emax)
+            e2 = clip(W[W_E2 + j, l], -emax, emax)
+            integ = S[l, sb0 + 4 * j]
+            sv = e2 + integ  # (64): s = e2 + int_0^t (nu + omega)
+            W[W_IN + j, l] = integ
+            W[W_B + 3 * j, l] = e1
+            W[W_B + 3 * j + 1, l] = e2
+            W[W_B + 3 * j + 2, l] = sv
+            W[q, l] = abs(e1)
+            W[q + 1, l] = abs(e2)
+            W[q + 2, l] = abs(e1)
+            W[q + 3, l] = abs(e2)
+            W[q + 4, l] = abs(sv)
+            W[q + 5, l] = abs(sv)
+            W[W_QA + 6 * j, l] = p[4]
+            W[W_QA + 6 * j + 1, l] = p[5]
+            W[W_QA + 6 * j + 2, l] = p[6]
+            W[W_QA + 6 * j + 3, l] = p[7]
+            W[W_QA + 6 * j + 4, l] = p[10]
+            W[W_QA + 6 * j + 5, l] = p[11]
+    Wf = W.reshape(W.size)
+    qb = W_QB * n
+    qa = W_QA * n
+    qp = W_QP * n
+    for m in range(18 * n):
+        Wf[qp + m] = vpow(Wf[qb + m], Wf[qa + m])
+    for j in range(3):
+        p = P[row0 + j]
+        c1 = core_slope(p[13], p[4])
+        c2 = core_slope(p[14], p[5])
+        cs = core_slope(p[15], p[11])
+        q = W_QP + 6 * j
+        for l in range(n):
+            e1 = W[W_B + 3 * j, l]
+            e2 = W[W_B + 3 * j + 1, l]
+            sv = W[W_B + 3 * j + 2, l]
+            nw = (
+                p[0] * signed_power(e1, W[q, l], p[13], c1)
+                + p[1] * signed_power(e2, W[q + 1, l], p[14], c2)
+                + p[2] * signed_power(e1, W[q + 2, l], 0.0, 0.0)
+                + p[3] * signed_power(e2, W[q + 3, l], 0.0, 0.0)
+            )  # nu + omega of (65)-(66)
+            ur = -p[8] * signed_power(sv, W[q + 4, l], 0.0, 0.0) - p[9] * signed_power(
+                sv, W[q + 5, l], p[15], cs
+            )  # reaching law (68)
+            W[W_V + j, l] = ur - nw + W[W_AR + j, l] - W[W_DH + j, l]  # (67) with (71)
+            W[W_SS + j, l] = sv
+            W[W_IN + j, l] = clip(W[W_IN + j, l] + dt * nw, -p[12], p[12])
+        for l in range(n):
+            if W[W_ACT, l] > 0.0:
+                S[l, sb0 + 4 * j] = W[W_IN + j, l]
+
+
+@njit(cache=True, inline="always")
+def axis_law_lanes(law, S, i0, nl, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def]
+    """The axis laws of one loop for vehicles ``i0 .. i0 + nl - 1`` where ``W[W_ACT]`` is set (see
+    :func:`fnhntsmc_lanes`): FNHNTSMC on lanes, the other laws one vehicle at a time."""
+    if law == LAW_FNHNTSMC:
+        fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax)  # the whole batch: i0 = 0, nl = N
+        return
+    for l in range(nl):
+        if W[W_ACT, l] > 0.0:
+            for j in range(3):
+                v, sv = axis_law(
+                    law,
+                    W[W_E1 + j, l],
+                    W[W_E2 + j, l],
+                    W[W_AR + j, l],
+                    W[W_DH + j, l],
+                    S,
+                    i0 + l,
+                    sb0 + 4 * j,
+                    P[row0 + j],
+                    dt,
+                    emax,
+                )
+                W[W_V + j, l] = v
+                W[W_SS + j, l] = sv
 
 
 # ---------------------------------------------------------------- shared cascade pieces
@@ -434,18 +595,12 @@ def cascade_reset(P, S, pos, vel, eul, rates, t):  # type: ignore[no-untyped-def
 
 
 @njit(cache=True)
-def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out):  # type: ignore[no-untyped-def]
+def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W, R):  # type: ignore[no-untyped-def]
     """One control tick for N vehicles. Returns the number of vehicles that got the safe
     reaction (non-finite measurement); -1 if a reference entry is non-finite."""
-    law_pos = int(P[ROW_IDS, 0])
-    law_att = int(P[ROW_IDS, 1])
     mode = int(P[ROW_IDS, 2])
-    L = P[ROW_LIM]
     OP = P[ROW_OBS_POS]
     OA = P[ROW_OBS_ATT]
-    m = L[L_MASS]
-    g = L[L_G]
-    emax = L[L_EMAX]
     n = S.shape[0]
     if not (
         _all_finite(rpos)
@@ -456,8 +611,63 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         and _all_finite(reula)
     ):
         return -1
+    # the phases run one after the other over the whole batch, each on lane-major scratch (W: W_ROWS
+    # x N, R: R_ROWS x N, the caller's), so that the observers' and FNHNTSMC's lane loops vectorise
+    n_safe = _sense_lanes(t, dt, P, S, 0, n, pos, vel, eul, rates, out, W)
+    if mode != MODE_ATTITUDE_ONLY and OP[OB_ENABLED] > 0.0:
+        yx = S_YEX if OP[OB_HELD] > 0.0 else -1
+        efeso_lanes(S, S_POBS, W[W_YP:], W[W_FP:], W[W_ACTP], W[W_TS], dt, OP, False, yx, R)
+    if mode != MODE_RATES_THRUST and OA[OB_ENABLED] > 0.0:
+        efeso_lanes(S, S_AOBS, W[W_YA:], W[W_FA:], W[W_ACTA], W[W_TS], dt, OA, True, -1, R)
+    n_safe += _control_lanes(
+        t, dt, P, S, 0, n, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W
+    )
+    return n_safe
+
+
+# lane-major scratch of the cascade's phases, value r of vehicle i at W[r, i] (W_ROWS x N)
+W_OK = 0  # 1: the vehicle's measurements are finite (0: it got the safe reaction)
+W_TS = 1  # time since the controller's start
+W_ACTP = 2  # 1: the position observer steps this tick
+W_ACTA = 3  # 1: the attitude observer steps this tick
+W_DE = 4  # 4..6 Euler-angle rates
+W_VM = 7  # 7..9 measured / reconstructed velocity
+W_YP = 10  # 10..12 position observer: measurement, 13..15 model input F
+W_FP = 13
+W_YA = 16  # 16..18 attitude observer: measurement, 19..21 model input F
+W_FA = 19
+W_ACT = 22  # 1: the lane's axis laws run (the loop's inputs below are set)
+W_E1 = 23  # 23..25 axis-law inputs: e1, 26..28 e2, 29..31 the reference's acceleration, 32..34 d-hat
+W_E2 = 26
+W_AR = 29
+W_DH = 32
+W_V = 35  # 35..37 axis-law outputs: v (the PID position loop's F^d too), 38..40 s
+W_SS = 38
+W_IN = 41  # FNHNTSMC: 41..43 the integral of (64) per axis, 44..52 (e1, e2, s) per axis,
+W_B = 44  # 53..70 the bases of its 18 powers, 71..88 their exponents, 89..106 the powers
+W_QB = 53
+W_QA = 71
+W_QP = 89
+W_ROWS = 107
+
+
+@njit(cache=True, inline="always")
+def _sense_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, out, W):  # type: ignore[no-untyped-def]
+    """The cascade's first phase: measurement checks, Euler rates, the reconstructed
+    velocity and the observers' inputs (lane-major in ``W``). Returns the safe-reaction count."""
+    mode = int(P[ROW_IDS, 2])
+    L = P[ROW_LIM]
+    OP = P[ROW_OBS_POS]
+    OA = P[ROW_OBS_ATT]
+    m = L[L_MASS]
+    g = L[L_G]
     n_safe = 0
-    for i in range(n):
+    for l in range(nl):
+        W[W_OK, l] = 0.0
+        W[W_ACTP, l] = 0.0
+        W[W_ACTA, l] = 0.0
+    for l in range(nl):
+        i = i0 + l
         ok = True
         for j in range(3):
             if not (math.isfinite(eul[i, j]) and math.isfinite(rates[i, j])):
@@ -468,12 +678,15 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
             _safe_output(out, i, L, eul[i, 2])
             n_safe += 1
             continue
-        t_since = t - S[i, S_T0]
+        W[W_OK, l] = 1.0
+        W[W_TS, l] = t - S[i, S_T0]
         ph = eul[i, 0]
         th = eul[i, 1]
         ps = eul[i, 2]
         dphi, dth, dpsi = _euler_rates(ph, th, rates[i, 0], rates[i, 1], rates[i, 2])
-        deul = (dphi, dth, dpsi)
+        W[W_DE, l] = dphi
+        W[W_DE + 1, l] = dth
+        W[W_DE + 2, l] = dpsi
         for c in range(OW):
             out[i, c] = math.nan
         # ---------------- measured / reconstructed translational velocity
@@ -499,7 +712,8 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                 vm[j] = vel[i, j] if math.isfinite(vel[i, j]) else S[i, S_VFILT + j]
             else:
                 vm[j] = 0.0
-        # ---------------- observers, driven by the command applied over the last period
+            W[W_VM + j, l] = vm[j]
+        # ---------------- observers' inputs, from the command applied over the last period
         sph = math.sin(ph)
         cph = math.cos(ph)
         sth = math.sin(th)
@@ -508,20 +722,127 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         cps = math.cos(ps)
         col3 = (cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth)
         if mode != MODE_ATTITUDE_ONLY and OP[OB_ENABLED] > 0.0 and S[i, S_INIT] > 0.0:
-            yx0 = S_YEX if OP[OB_HELD] > 0.0 else -1
+            W[W_ACTP, l] = 1.0
             up = S[i, S_PREV_T] / m
             for j in range(3):
-                F = -up * col3[j] + (g if j == 2 else 0.0)  # (28)
-                efeso_axis(S, i, S_POBS, j, pos[i, j], F, t_since, dt, OP, False, yx0 + j if yx0 >= 0 else -1)
-        jx = L[L_J]
-        jy = L[L_J + 1]
-        jz = L[L_J + 2]
-        fN = ((jy - jz) / jx * dth * dpsi, (jz - jx) / jy * dphi * dpsi, (jx - jy) / jz * dphi * dth)
+                W[W_YP + j, l] = pos[i, j]
+                W[W_FP + j, l] = -up * col3[j] + (g if j == 2 else 0.0)  # (28)
+        fN = _f_n(L, dphi, dth, dpsi)
         if mode != MODE_RATES_THRUST and OA[OB_ENABLED] > 0.0 and S[i, S_INIT] > 0.0:
+            W[W_ACTA, l] = 1.0
             for j in range(3):
-                F = fN[j] + S[i, S_PREV_TAU + j] / L[L_J + j]  # f^N + g^N u of (26)
-                efeso_axis(S, i, S_AOBS, j, eul[i, j], F, t_since, dt, OA, True, -1)
-        # ---------------- position loop
+                W[W_YA + j, l] = eul[i, j]
+                W[W_FA + j, l] = fN[j] + S[i, S_PREV_TAU + j] / L[L_J + j]  # f^N + g^N u of (26)
+    return n_safe
+
+
+@njit(cache=True, inline="always")
+def _f_n(L, dphi, dth, dpsi):  # type: ignore[no-untyped-def]
+    """f^N of (26): the gyroscopic coupling of the nominal inertia."""
+    jx = L[L_J]
+    jy = L[L_J + 1]
+    jz = L[L_J + 2]
+    return ((jy - jz) / jx * dth * dpsi, (jz - jx) / jy * dphi * dpsi, (jx - jy) / jz * dphi * dth)
+
+
+@njit(cache=True, inline="always")
+def _control_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
+    """The cascade's phases after the observers: position-loop inputs (the PID
+    position loop whole), the position axis laws on lanes, thrust and tilt extraction with the
+    attitude-loop inputs (the rate and PID attitude loops whole), the attitude axis laws on lanes,
+    torques and the final guard. Returns the safe-reaction count."""
+    law_pos = int(P[ROW_IDS, 0])
+    law_att = int(P[ROW_IDS, 1])
+    mode = int(P[ROW_IDS, 2])
+    emax = P[ROW_LIM, L_EMAX]
+    if mode != MODE_ATTITUDE_ONLY:
+        _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W)
+        if law_pos != LAW_PID:
+            axis_law_lanes(law_pos, S, i0, nl, S_PLAW, P, 0, W, dt, emax)
+    _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W)
+    if mode != MODE_RATES_THRUST and law_att != LAW_PID:
+        axis_law_lanes(law_att, S, i0, nl, S_ALAW, P, 3, W, dt, emax)
+    return _finish_lanes(P, S, i0, nl, eul, out, W)
+
+
+@njit(cache=True, inline="always")
+def _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W):  # type: ignore[no-untyped-def]
+    """Velocity estimate out; the PID position loop whole (its F^d to ``W[W_V]``); for the other
+    laws the axis-law inputs ``W[W_E1 .. W_DH]`` of the lanes that fly (``W[W_ACT]``)."""
+    law_pos = int(P[ROW_IDS, 0])
+    L = P[ROW_LIM]
+    OP = P[ROW_OBS_POS]
+    emax = L[L_EMAX]
+    use_obs = OP[OB_ENABLED] > 0.0
+    for l in range(nl):
+        W[W_ACT, l] = 0.0
+        if W[W_OK, l] == 0.0:
+            continue
+        i = i0 + l
+        vm = (W[W_VM, l], W[W_VM + 1, l], W[W_VM + 2, l])
+        for j in range(3):
+            vj = S[i, S_POBS + 3 + j] if use_obs else vm[j]
+            out[i, O_VEST + j] = vj
+        if law_pos == LAW_PID:
+            # PX4 PositionControl: P on position -> velocity set-point (limited)
+            vsp = np.empty(3)
+            for j in range(3):
+                e1 = clip(pos[i, j] - _row(rpos, i, j), -emax, emax)
+                vsp[j] = _row(rvel, i, j) - P[j, 0] * e1
+            vxy = math.sqrt(vsp[0] ** 2 + vsp[1] ** 2)
+            if vxy > P[0, 4]:
+                vsp[0] *= P[0, 4] / vxy
+                vsp[1] *= P[0, 4] / vxy
+            vsp[2] = clip(vsp[2], -P[2, 5], P[2, 6])  # up is -z
+            for j in range(3):
+                p = P[j]
+                sb = S_PLAW + 4 * j
+                ev = vsp[j] - vm[j]
+                vdot = 0.0
+                if not math.isfinite(vel[i, j]):
+                    vdot = S[i, S_ACCF + j]  # derivative across fresh samples (see above)
+                elif S[i, S_INIT] > 0.0 and dt > 0.0:
+                    vdot = (vm[j] - S[i, sb + 2]) / dt
+                S[i, sb + 2] = vm[j]
+                S[i, sb + 1] = ev
+                # PX4 filters v_dot with a first-order low-pass (MPC_VELD_LP), time constant p[8]
+                if dt > 0.0:
+                    S[i, sb + 3] += dt / (p[8] + dt) * (vdot - S[i, sb + 3])
+                # PX4: acc = K_P e_v + int(K_I e_v) - K_D v_dot (+ feed-forward)
+                W[W_V + j, l] = p[1] * ev + S[i, sb] - p[3] * S[i, sb + 3] + _row(racc, i, j)
+                out[i, O_SPOS + j] = math.nan
+        else:
+            W[W_ACT, l] = 1.0
+            for j in range(3):
+                dh = S[i, S_POBS + 6 + j] if use_obs else 0.0
+                W[W_E1 + j, l] = pos[i, j] - _row(rpos, i, j)
+                W[W_E2 + j, l] = out[i, O_VEST + j] - _row(rvel, i, j)
+                W[W_AR + j, l] = _row(racc, i, j)
+                W[W_DH + j, l] = dh
+                out[i, O_DPOS + j] = dh if use_obs else math.nan
+
+
+@njit(cache=True, inline="always")
+def _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
+    """Thrust and tilt extraction from the position loop's F^d (``W[W_V]``), the set-points and
+    thrust out; the rate outer loop and the PID attitude loop whole; for the other laws the
+    attitude axis-law inputs ``W[W_E1 .. W_DH]`` (``W[W_ACT]``)."""
+    law_pos = int(P[ROW_IDS, 0])
+    law_att = int(P[ROW_IDS, 1])
+    mode = int(P[ROW_IDS, 2])
+    L = P[ROW_LIM]
+    OA = P[ROW_OBS_ATT]
+    m = L[L_MASS]
+    g = L[L_G]
+    for l in range(nl):
+        W[W_ACT, l] = 0.0
+        if W[W_OK, l] == 0.0:
+            continue
+        i = i0 + l
+        ph = eul[i, 0]
+        th = eul[i, 1]
+        ps = eul[i, 2]
+        deul = (W[W_DE, l], W[W_DE + 1, l], W[W_DE + 2, l])
         eu_ref = np.empty(3)
         eu_rate_ref = np.empty(3)
         eu_acc_ref = np.empty(3)
@@ -532,61 +853,19 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                 eu_rate_ref[j] = _row(reulr, i, j)
                 eu_acc_ref[j] = _row(reula, i, j)
         else:
-            fd = np.empty(3)
-            use_obs = OP[OB_ENABLED] > 0.0
-            for j in range(3):
-                vj = S[i, S_POBS + 3 + j] if use_obs else vm[j]
-                out[i, O_VEST + j] = vj
+            fd = (W[W_V, l], W[W_V + 1, l], W[W_V + 2, l])
+            if law_pos != LAW_PID:
+                for j in range(3):
+                    out[i, O_SPOS + j] = W[W_SS + j, l]
+            uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fd[0], fd[1], fd[2], ps, L)  # measured yaw
             if law_pos == LAW_PID:
-                # PX4 PositionControl: P on position -> velocity set-point (limited)
-                vsp = np.empty(3)
-                for j in range(3):
-                    e1 = clip(pos[i, j] - _row(rpos, i, j), -emax, emax)
-                    vsp[j] = _row(rvel, i, j) - P[j, 0] * e1
-                vxy = math.sqrt(vsp[0] ** 2 + vsp[1] ** 2)
-                if vxy > P[0, 4]:
-                    vsp[0] *= P[0, 4] / vxy
-                    vsp[1] *= P[0, 4] / vxy
-                vsp[2] = clip(vsp[2], -P[2, 5], P[2, 6])  # up is -z
-                for j in range(3):
-                    p = P[j]
-                    sb = S_PLAW + 4 * j
-                    ev = vsp[j] - vm[j]
-                    vdot = 0.0
-                    if not math.isfinite(vel[i, j]):
-                        vdot = S[i, S_ACCF + j]  # derivative across fresh samples (see above)
-                    elif S[i, S_INIT] > 0.0 and dt > 0.0:
-                        vdot = (vm[j] - S[i, sb + 2]) / dt
-                    S[i, sb + 2] = vm[j]
-                    S[i, sb + 1] = ev
-                    # PX4 filters v_dot with a first-order low-pass (MPC_VELD_LP), time constant p[8]
-                    if dt > 0.0:
-                        S[i, sb + 3] += dt / (p[8] + dt) * (vdot - S[i, sb + 3])
-                    # PX4: acc = K_P e_v + int(K_I e_v) - K_D v_dot (+ feed-forward)
-                    a = p[1] * ev + S[i, sb] - p[3] * S[i, sb + 3] + _row(racc, i, j)
-                    fd[j] = a
-                    out[i, O_SPOS + j] = math.nan
                 # velocity-error feedback of the integrator with anti-windup after limiting
-                fx0, fy0, fz0 = fd[0], fd[1], fd[2]
-                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fx0, fy0, fz0, ps, L)  # measured yaw
                 lim = (fx, fy, fz)
                 for j in range(3):
                     sb = S_PLAW + 4 * j
                     ev = S[i, sb + 1]
                     arw = ev - (2.0 / P[j, 1]) * (fd[j] - lim[j])  # PX4 ARW gain 2/K_P
                     S[i, sb] = clip(S[i, sb] + dt * P[j, 2] * arw, -P[j, 7], P[j, 7])
-            else:
-                for j in range(3):
-                    e1 = pos[i, j] - _row(rpos, i, j)
-                    e2 = out[i, O_VEST + j] - _row(rvel, i, j)
-                    dh = S[i, S_POBS + 6 + j] if use_obs else 0.0
-                    v, s = axis_law(
-                        law_pos, e1, e2, _row(racc, i, j), dh, S, i, S_PLAW + 4 * j, P[j], dt, emax
-                    )
-                    fd[j] = v
-                    out[i, O_SPOS + j] = s
-                    out[i, O_DPOS + j] = dh if use_obs else math.nan
-                uz, phd, thd, fx, fy, fz = extract_thrust_attitude(fd[0], fd[1], fd[2], ps, L)  # measured yaw
             eu_ref[0] = phd
             eu_ref[1] = thd
             eu_ref[2] = _row(reul, i, 2)
@@ -668,18 +947,34 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
                 out[i, O_SATT + j] = ew
                 S[i, S_PREV_TAU + j] = tau_j
         else:
+            W[W_ACT, l] = 1.0
             use_obs = OA[OB_ENABLED] > 0.0
             for j in range(3):
-                e2 = deul[j] - eu_rate_ref[j]
                 dh = S[i, S_AOBS + 6 + j] if use_obs else 0.0
-                v, s = axis_law(
-                    law_att, e1a[j], e2, eu_acc_ref[j], dh, S, i, S_ALAW + 4 * j, P[3 + j], dt, emax
-                )
-                tau_j = L[L_J + j] * (v - fN[j])  # (67): u = (u_r + u_eq)/g^N
+                W[W_E1 + j, l] = e1a[j]
+                W[W_E2 + j, l] = deul[j] - eu_rate_ref[j]
+                W[W_AR + j, l] = eu_acc_ref[j]
+                W[W_DH + j, l] = dh
+                out[i, O_DATT + j] = dh if use_obs else math.nan
+
+
+@njit(cache=True, inline="always")
+def _finish_lanes(P, S, i0, nl, eul, out, W):  # type: ignore[no-untyped-def]
+    """Torques from the attitude axis laws (``W[W_V]``, where ``W[W_ACT]``), the final guard."""
+    mode = int(P[ROW_IDS, 2])
+    L = P[ROW_LIM]
+    n_safe = 0
+    for l in range(nl):
+        if W[W_OK, l] == 0.0:
+            continue
+        i = i0 + l
+        if W[W_ACT, l] > 0.0:
+            fN = _f_n(L, W[W_DE, l], W[W_DE + 1, l], W[W_DE + 2, l])
+            for j in range(3):
+                tau_j = L[L_J + j] * (W[W_V + j, l] - fN[j])  # (67): u = (u_r + u_eq)/g^N
                 tau_j = clip(tau_j, -L[L_TAUMAX + j], L[L_TAUMAX + j])
                 out[i, O_TAU + j] = tau_j
-                out[i, O_SATT + j] = s
-                out[i, O_DATT + j] = dh if use_obs else math.nan
+                out[i, O_SATT + j] = W[W_SS + j, l]
                 S[i, S_PREV_TAU + j] = tau_j
         # ---------------- final guard: never NaN/inf to an actuator
         bad = not math.isfinite(out[i, O_THRUST])
@@ -689,7 +984,7 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
             else:
                 bad = bad or not math.isfinite(out[i, O_TAU + j])
         if bad:
-            _safe_output(out, i, L, ps)
+            _safe_output(out, i, L, eul[i, 2])
             n_safe += 1
         S[i, S_INIT] = 1.0
     return n_safe

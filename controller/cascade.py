@@ -292,6 +292,8 @@ class CascadeController:
         self._reset_done = False
         self._shape = (n, 3)
         self._out_shape = (n, K.OW)
+        self._W = np.zeros((K.W_ROWS, n))  # the kernel's lane-major scratch (K.cascade_step)
+        self._R = np.zeros((K.R_ROWS, n))
 
     # -- per-law packing: what a law module writes
     def pack_position(self, gains: Any) -> FloatArray:
@@ -370,6 +372,8 @@ class CascadeController:
             _refrow(reference.euler_rate_rad_s, shape, "reference.euler_rate_rad_s"),
             _refrow(reference.euler_accel_rad_s2, shape, "reference.euler_accel_rad_s2"),
             out,
+            self._W,
+            self._R,
         )
         if status < 0:
             raise ControllerInputError("reference contains non-finite values")
@@ -405,7 +409,8 @@ def homogeneous_rows(
     lg: HomogeneousLoopGains, g1: float, g2: float, gb1: float, gb2: float, alpha: float, beta: float
 ) -> FloatArray:
     """Kernel rows of a ``LAW_FNHNTSMC`` loop, the printed law: columns 13-15, the linear-core widths
-    of the e1, e2 and s terms (``_kernel.lpow``), stay 0 (``controller/laws/fnhntsmc_lc.py`` sets them)."""
+    of the e1, e2 and s terms (``_kernel.signed_power``), stay 0 (``controller/laws/fnhntsmc_lc.py``
+    sets them)."""
     return kernel_rows(
         lg.k1, lg.k2, lg.k1_bar, lg.k2_bar, g1, g2, gb1, gb2, lg.k1_s, lg.k2_s, alpha, beta, lg.integral_limit
     )

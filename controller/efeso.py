@@ -1,6 +1,6 @@
 """Stand-alone EFESO (seed §3.3, eqs. (74)-(76)) over (N, 3) arrays, for tests and tools.
 
-The cascade controllers run the same jitted core (:func:`controller._kernel.efeso_axis`).
+The cascade controllers run the same jitted core (:func:`controller._kernel.efeso_tile`).
 Model: y'' = F + d, y measured; estimates r1 ~ y, r2 ~ y', r3 ~ d.
 """
 
@@ -17,9 +17,11 @@ from controller.interface import FloatArray
 
 @njit(cache=True)
 def _efeso_step(S, y, F, t_since, dt, op, wrap):  # type: ignore[no-untyped-def]
-    for i in range(S.shape[0]):
-        for j in range(3):
-            K.efeso_axis(S, i, 0, j, y[i, j], F[i, j], t_since, dt, op, wrap, -1)
+    n = S.shape[0]
+    Y = np.ascontiguousarray(y.T)  # lane-major (3, N)
+    Fl = np.ascontiguousarray(F.T)
+    R = np.empty((K.R_ROWS, n))
+    K.efeso_lanes(S, 0, Y, Fl, np.ones(n), np.full(n, t_since), dt, op, wrap, -1, R)
 
 
 class Efeso:

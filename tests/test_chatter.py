@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
-from controller._kernel import lpow, spow
+from controller._kernel import core_slope, signed_power
+from controller._vpow import vpow
 from metrics.chatter import chatter
 from scenarios.model import load_scenario
 from sides.runner import run
@@ -26,6 +28,16 @@ def test_chatter_measures_a_sine_and_refuses_too_short_a_record() -> None:
         chatter(t, t, 7.99)
 
 
+@njit(cache=False, error_model="numpy")
+def lpow(x: float, a: float, d: float) -> float:
+    """sign^a(x) with a linear core of half-width d, as FNHNTSMC's lanes compute it."""
+    return signed_power(x, vpow(abs(x), a), d, core_slope(d, a))  # type: ignore[no-any-return]
+
+
+def spow(x: float, a: float) -> float:
+    return lpow(x, a, 0.0)  # type: ignore[no-any-return]
+
+
 @settings(deadline=None)  # the first call compiles the kernel
 @given(
     x=st.floats(-10, 10, allow_nan=False),
@@ -33,7 +45,10 @@ def test_chatter_measures_a_sine_and_refuses_too_short_a_record() -> None:
     d=st.floats(1e-3, 1.0),
 )
 def test_the_linear_core_is_continuous_odd_and_the_printed_term_outside(x: float, a: float, d: float) -> None:
-    assert lpow(x, a, 0.0) == spow(x, a)  # no core: the printed term, bit for bit
+    assert lpow(x, a, 0.0) == math.copysign(1.0, x) * abs(x) ** a or abs(
+        lpow(x, a, 0.0) - math.copysign(1.0, x) * abs(x) ** a
+    ) <= 2.0 * math.ulp(abs(x) ** a)  # no core: the printed term (within vpow's 2 ulps)
+    assert lpow(0.0, a, 0.0) == 0.0 and lpow(0.0, a, d) == 0.0
     assert lpow(-x, a, d) == -lpow(x, a, d)
     if abs(x) >= d:
         assert lpow(x, a, d) == spow(x, a)

@@ -78,20 +78,24 @@ def test_saturated_actuators_never_produce_nan(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
-def test_batched_n5_equals_five_single_runs(name: str) -> None:
+def test_a_batch_gives_each_vehicle_the_bits_of_its_single_run(name: str) -> None:
+    # the cascade's observers and FNHNTSMC run on SIMD lanes (controller/_kernel.py: efeso_lanes,
+    # fnhntsmc_lanes), the remainder of the vector width scalar: neither a vehicle's lane nor the
+    # batch size may touch its bits
+    n = 35
     rng = np.random.default_rng(3)
-    x0 = np.zeros((5, 12))
-    x0[:, 0:3] = rng.uniform(-2, 2, (5, 3))
-    x0[:, 6:9] = rng.uniform(-0.3, 0.3, (5, 3))
+    x0 = np.zeros((n, 12))
+    x0[:, 0:3] = rng.uniform(-2, 2, (n, 3))
+    x0[:, 6:9] = rng.uniform(-0.3, 0.3, (n, 3))
     ref = hover_reference((0.0, 0.0, -1.0), 0.2)
     batch = fly(
-        make_controller(name, NOM, Capability.TORQUE_THRUST, n=5),
+        make_controller(name, NOM, Capability.TORQUE_THRUST, n=n),
         RigidBodyModel(RigidBodyParams(), x0),
         lambda t: ref,
         0.6,
         0.004,
     )
-    for i in range(5):
+    for i in (0, 7, 8, 31, 32, n - 1):
         one = fly(
             make_controller(name, NOM, Capability.TORQUE_THRUST, n=1),
             RigidBodyModel(RigidBodyParams(), x0[i : i + 1]),
@@ -99,8 +103,8 @@ def test_batched_n5_equals_five_single_runs(name: str) -> None:
             0.6,
             0.004,
         )
-        np.testing.assert_allclose(batch["torque"][:, i], one["torque"][:, 0], rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(batch["thrust"][:, i], one["thrust"][:, 0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(batch["torque"][:, i], one["torque"][:, 0])
+        np.testing.assert_array_equal(batch["thrust"][:, i], one["thrust"][:, 0])
 
 
 def test_nonfinite_measurement_gets_safe_reaction_and_bad_reference_raises() -> None:
