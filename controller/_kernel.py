@@ -265,8 +265,8 @@ def efeso_lanes(S, base, Y, F, act, t_since, h_total, op, wrap, yx, R):  # type:
     eqc = op[OB_EQC]
     a_late = op[OB_SIG]  # sigma_bar after T_u (Lambda = 1), rho_bar before
     a_early = op[OB_RHOE]
-    nl = R.shape[1]
-    for l in range(nl):
+    n = R.shape[1]
+    for l in range(n):
         on = act[l] > 0.0
         for k in range(12):
             R[k, l] = S[l, base + k] if on else 0.0
@@ -274,7 +274,7 @@ def efeso_lanes(S, base, Y, F, act, t_since, h_total, op, wrap, yx, R):  # type:
             R[12 + j, l] = (S[l, yx + j] if yx >= 0 else Y[j, l]) if on else 0.0
     for _ in range(nsub):
         for j in range(3):
-            for l in range(nl):
+            for l in range(n):
                 lam = t_since[l] > tu  # Lambda(t) of (74): 0 for t <= T_u, 1 afterwards
                 r1 = R[j, l]
                 r2 = R[3 + j, l]
@@ -296,9 +296,8 @@ def efeso_lanes(S, base, Y, F, act, t_since, h_total, op, wrap, yx, R):  # type:
                 R[9 + j, l] = dq + h * ((dbar * sgn(e) - dq) / tau)
                 if yx >= 0:
                     R[12 + j, l] = y + h * r2  # the held sample extrapolated with the observer's rate
-    for l in range(nl):
+    for l in range(n):
         if act[l] > 0.0:
-            i = l
             for j in range(3):
                 ym = Y[j, l]  # the (possibly held) measurement itself
                 r1 = R[j, l]
@@ -310,13 +309,13 @@ def efeso_lanes(S, base, Y, F, act, t_since, h_total, op, wrap, yx, R):  # type:
                 if not (math.isfinite(r1) and math.isfinite(r2) and math.isfinite(r3) and math.isfinite(dq)):
                     # safe reaction: restart the observer on the measurement
                     r1, r2, r3, dq = ym, 0.0, 0.0, 0.0
-                S[i, base + j] = r1
-                S[i, base + 3 + j] = r2
-                S[i, base + 6 + j] = r3
-                S[i, base + 9 + j] = dq
+                S[l, base + j] = r1
+                S[l, base + 3 + j] = r2
+                S[l, base + 6 + j] = r3
+                S[l, base + 9 + j] = dq
                 if yx >= 0:
                     y = R[12 + j, l]
-                    S[i, yx + j] = y if math.isfinite(y) else ym
+                    S[l, yx + j] = y if math.isfinite(y) else ym
 
 
 # ---------------------------------------------------------------- per-axis laws
@@ -440,13 +439,13 @@ def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def
 
 
 @njit(cache=True, inline="always")
-def axis_law_lanes(law, S, i0, nl, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def]
-    """The axis laws of one loop for vehicles ``i0 .. i0 + nl - 1`` where ``W[W_ACT]`` is set (see
+def axis_law_lanes(law, S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def]
+    """The axis laws of one loop for the vehicles where ``W[W_ACT]`` is set (see
     :func:`fnhntsmc_lanes`): FNHNTSMC on lanes, the other laws one vehicle at a time."""
     if law == LAW_FNHNTSMC:
-        fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax)  # the whole batch: i0 = 0, nl = N
+        fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax)
         return
-    for l in range(nl):
+    for l in range(W.shape[1]):
         if W[W_ACT, l] > 0.0:
             for j in range(3):
                 v, sv = axis_law(
@@ -456,7 +455,7 @@ def axis_law_lanes(law, S, i0, nl, sb0, P, row0, W, dt, emax):  # type: ignore[n
                     W[W_AR + j, l],
                     W[W_DH + j, l],
                     S,
-                    i0 + l,
+                    l,
                     sb0 + 4 * j,
                     P[row0 + j],
                     dt,
@@ -596,12 +595,13 @@ def cascade_reset(P, S, pos, vel, eul, rates, t):  # type: ignore[no-untyped-def
 
 @njit(cache=True)
 def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W, R):  # type: ignore[no-untyped-def]
-    """One control tick for N vehicles. Returns the number of vehicles that got the safe
-    reaction (non-finite measurement); -1 if a reference entry is non-finite."""
+    """One control tick for N vehicles (S: N x SW; the scratch W: W_ROWS x N and R: R_ROWS x N, the
+    caller's, :class:`controller.cascade.CascadeController` allocates them). Returns the number of
+    vehicles that got the safe reaction (non-finite measurement); -1 if a reference entry is
+    non-finite."""
     mode = int(P[ROW_IDS, 2])
     OP = P[ROW_OBS_POS]
     OA = P[ROW_OBS_ATT]
-    n = S.shape[0]
     if not (
         _all_finite(rpos)
         and _all_finite(rvel)
@@ -613,15 +613,13 @@ def cascade_step(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reul
         return -1
     # the phases run one after the other over the whole batch, each on lane-major scratch (W: W_ROWS
     # x N, R: R_ROWS x N, the caller's), so that the observers' and FNHNTSMC's lane loops vectorise
-    n_safe = _sense_lanes(t, dt, P, S, 0, n, pos, vel, eul, rates, out, W)
+    n_safe = _sense_lanes(t, dt, P, S, pos, vel, eul, rates, out, W)
     if mode != MODE_ATTITUDE_ONLY and OP[OB_ENABLED] > 0.0:
         yx = S_YEX if OP[OB_HELD] > 0.0 else -1
         efeso_lanes(S, S_POBS, W[W_YP:], W[W_FP:], W[W_ACTP], W[W_TS], dt, OP, False, yx, R)
     if mode != MODE_RATES_THRUST and OA[OB_ENABLED] > 0.0:
         efeso_lanes(S, S_AOBS, W[W_YA:], W[W_FA:], W[W_ACTA], W[W_TS], dt, OA, True, -1, R)
-    n_safe += _control_lanes(
-        t, dt, P, S, 0, n, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W
-    )
+    n_safe += _control_lanes(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W)
     return n_safe
 
 
@@ -652,7 +650,7 @@ W_ROWS = 107
 
 
 @njit(cache=True, inline="always")
-def _sense_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, out, W):  # type: ignore[no-untyped-def]
+def _sense_lanes(t, dt, P, S, pos, vel, eul, rates, out, W):  # type: ignore[no-untyped-def]
     """The cascade's first phase: measurement checks, Euler rates, the reconstructed
     velocity and the observers' inputs (lane-major in ``W``). Returns the safe-reaction count."""
     mode = int(P[ROW_IDS, 2])
@@ -662,12 +660,12 @@ def _sense_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, out, W):  # type: ig
     m = L[L_MASS]
     g = L[L_G]
     n_safe = 0
-    for l in range(nl):
+    for l in range(W.shape[1]):
         W[W_OK, l] = 0.0
         W[W_ACTP, l] = 0.0
         W[W_ACTA, l] = 0.0
-    for l in range(nl):
-        i = i0 + l
+    for l in range(W.shape[1]):
+        i = l
         ok = True
         for j in range(3):
             if not (math.isfinite(eul[i, j]) and math.isfinite(rates[i, j])):
@@ -746,7 +744,7 @@ def _f_n(L, dphi, dth, dpsi):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _control_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
+def _control_lanes(t, dt, P, S, pos, vel, eul, rates, rpos, rvel, racc, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
     """The cascade's phases after the observers: position-loop inputs (the PID
     position loop whole), the position axis laws on lanes, thrust and tilt extraction with the
     attitude-loop inputs (the rate and PID attitude loops whole), the attitude axis laws on lanes,
@@ -756,17 +754,17 @@ def _control_lanes(t, dt, P, S, i0, nl, pos, vel, eul, rates, rpos, rvel, racc, 
     mode = int(P[ROW_IDS, 2])
     emax = P[ROW_LIM, L_EMAX]
     if mode != MODE_ATTITUDE_ONLY:
-        _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W)
+        _position_inputs(dt, P, S, pos, vel, rpos, rvel, racc, out, W)
         if law_pos != LAW_PID:
-            axis_law_lanes(law_pos, S, i0, nl, S_PLAW, P, 0, W, dt, emax)
-    _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W)
+            axis_law_lanes(law_pos, S, S_PLAW, P, 0, W, dt, emax)
+    _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W)
     if mode != MODE_RATES_THRUST and law_att != LAW_PID:
-        axis_law_lanes(law_att, S, i0, nl, S_ALAW, P, 3, W, dt, emax)
-    return _finish_lanes(P, S, i0, nl, eul, out, W)
+        axis_law_lanes(law_att, S, S_ALAW, P, 3, W, dt, emax)
+    return _finish_lanes(P, S, eul, out, W)
 
 
 @njit(cache=True, inline="always")
-def _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W):  # type: ignore[no-untyped-def]
+def _position_inputs(dt, P, S, pos, vel, rpos, rvel, racc, out, W):  # type: ignore[no-untyped-def]
     """Velocity estimate out; the PID position loop whole (its F^d to ``W[W_V]``); for the other
     laws the axis-law inputs ``W[W_E1 .. W_DH]`` of the lanes that fly (``W[W_ACT]``)."""
     law_pos = int(P[ROW_IDS, 0])
@@ -774,11 +772,11 @@ def _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W):  # t
     OP = P[ROW_OBS_POS]
     emax = L[L_EMAX]
     use_obs = OP[OB_ENABLED] > 0.0
-    for l in range(nl):
+    for l in range(W.shape[1]):
         W[W_ACT, l] = 0.0
         if W[W_OK, l] == 0.0:
             continue
-        i = i0 + l
+        i = l
         vm = (W[W_VM, l], W[W_VM + 1, l], W[W_VM + 2, l])
         for j in range(3):
             vj = S[i, S_POBS + 3 + j] if use_obs else vm[j]
@@ -823,7 +821,7 @@ def _position_inputs(dt, P, S, i0, nl, pos, vel, rpos, rvel, racc, out, W):  # t
 
 
 @njit(cache=True, inline="always")
-def _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
+def _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W):  # type: ignore[no-untyped-def]
     """Thrust and tilt extraction from the position loop's F^d (``W[W_V]``), the set-points and
     thrust out; the rate outer loop and the PID attitude loop whole; for the other laws the
     attitude axis-law inputs ``W[W_E1 .. W_DH]`` (``W[W_ACT]``)."""
@@ -834,11 +832,11 @@ def _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W): 
     OA = P[ROW_OBS_ATT]
     m = L[L_MASS]
     g = L[L_G]
-    for l in range(nl):
+    for l in range(W.shape[1]):
         W[W_ACT, l] = 0.0
         if W[W_OK, l] == 0.0:
             continue
-        i = i0 + l
+        i = l
         ph = eul[i, 0]
         th = eul[i, 1]
         ps = eul[i, 2]
@@ -959,15 +957,15 @@ def _attitude_inputs(dt, P, S, i0, nl, eul, rates, reul, reulr, reula, out, W): 
 
 
 @njit(cache=True, inline="always")
-def _finish_lanes(P, S, i0, nl, eul, out, W):  # type: ignore[no-untyped-def]
+def _finish_lanes(P, S, eul, out, W):  # type: ignore[no-untyped-def]
     """Torques from the attitude axis laws (``W[W_V]``, where ``W[W_ACT]``), the final guard."""
     mode = int(P[ROW_IDS, 2])
     L = P[ROW_LIM]
     n_safe = 0
-    for l in range(nl):
+    for l in range(W.shape[1]):
         if W[W_OK, l] == 0.0:
             continue
-        i = i0 + l
+        i = l
         if W[W_ACT, l] > 0.0:
             fN = _f_n(L, W[W_DE, l], W[W_DE + 1, l], W[W_DE + 2, l])
             for j in range(3):
