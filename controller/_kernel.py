@@ -218,11 +218,20 @@ def homogeneous_nu_omega(e1, e2, k1, k2, kb1, kb2, g1, g2, gb1, gb2, d1=0.0, d2=
     p = np.empty(4)
     for k in range(4):  # one vpow in the code (each inlined copy costs seconds of compilation)
         p[k] = vpow(abs(x[k]), a[k])
+    return nu_omega(
+        e1, e2, p[0], p[1], p[2], p[3], k1, k2, kb1, kb2, d1, d2, core_slope(d1, g1), core_slope(d2, g2)
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def nu_omega(e1, e2, p1, p2, pb1, pb2, k1, k2, kb1, kb2, d1, d2, c1, c2):  # type: ignore[no-untyped-def]
+    """nu + omega of (65)-(66) from the powers p1 = |e1|^g1, p2 = |e2|^g2, pb1 = |e1|^gb1,
+    pb2 = |e2|^gb2 (:func:`signed_power`; ``d``, ``c``: the linear cores and their slopes)."""
     return (
-        k1 * signed_power(e1, p[0], d1, core_slope(d1, g1))
-        + k2 * signed_power(e2, p[1], d2, core_slope(d2, g2))
-        + kb1 * signed_power(e1, p[2], 0.0, 0.0)
-        + kb2 * signed_power(e2, p[3], 0.0, 0.0)
+        k1 * signed_power(e1, p1, d1, c1)
+        + k2 * signed_power(e2, p2, d2, c2)
+        + kb1 * signed_power(e1, pb1, 0.0, 0.0)
+        + kb2 * signed_power(e2, pb2, 0.0, 0.0)
     )
 
 
@@ -421,12 +430,22 @@ def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def
             e1 = W[W_B + 3 * j, l]
             e2 = W[W_B + 3 * j + 1, l]
             sv = W[W_B + 3 * j + 2, l]
-            nw = (
-                p[0] * signed_power(e1, W[q, l], p[13], c1)
-                + p[1] * signed_power(e2, W[q + 1, l], p[14], c2)
-                + p[2] * signed_power(e1, W[q + 2, l], 0.0, 0.0)
-                + p[3] * signed_power(e2, W[q + 3, l], 0.0, 0.0)
-            )  # nu + omega of (65)-(66)
+            nw = nu_omega(
+                e1,
+                e2,
+                W[q, l],
+                W[q + 1, l],
+                W[q + 2, l],
+                W[q + 3, l],
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                p[13],
+                p[14],
+                c1,
+                c2,
+            )
             ur = -p[8] * signed_power(sv, W[q + 4, l], 0.0, 0.0) - p[9] * signed_power(
                 sv, W[q + 5, l], p[15], cs
             )  # reaching law (68)

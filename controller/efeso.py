@@ -1,6 +1,6 @@
 """Stand-alone EFESO (seed §3.3, eqs. (74)-(76)) over (N, 3) arrays, for tests and tools.
 
-The cascade controllers run the same jitted core (:func:`controller._kernel.efeso_tile`).
+The cascade controllers run the same jitted core (:func:`controller._kernel.efeso_lanes`).
 Model: y'' = F + d, y measured; estimates r1 ~ y, r2 ~ y', r3 ~ d.
 """
 
