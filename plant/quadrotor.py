@@ -92,8 +92,40 @@ def _new_info(
 
 
 def _inertia_point(mass: float, r: FloatArray) -> FloatArray:
-    """Inertia of a point mass at r about the origin, m (|r|^2 I - r r^T)."""
-    return mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+    """Inertia of a point mass at r about the origin, m (|r|^2 I - r r^T). |r|^2 is summed on
+    Python floats: ``r @ r`` is BLAS's ``ddot``, whose result depends on the CPU kernel OpenBLAS
+    picks."""
+    x, y, z = (float(v) for v in r)
+    return mass * (((x * x + y * y) + z * z) * np.eye(3) - np.outer(r, r))
+
+
+def inverse_3x3(m: FloatArray) -> FloatArray:
+    """The inverse of a 3 x 3 matrix by Gauss-Jordan elimination with partial pivoting, on Python
+    floats.
+
+    Not ``np.linalg.inv``: LAPACK's LU through OpenBLAS gives results that depend on the CPU kernel
+    it picks (a 100 g load's inertia inverted on an AVX-512 kernel differed in the last bit from
+    the AVX2 one, and so did the pinned metrics of every loaded run). This is the same arithmetic on
+    every machine, and like LU it gives a diagonal matrix's reciprocals exactly (an unloaded
+    vehicle's inverse inertia is the one LAPACK gave); for the bench's inertias (symmetric positive
+    definite) it is within a few ulps of LU (tests/test_plant_dynamics.py).
+    """
+    a = [[float(v) for v in row] + [1.0 if j == i else 0.0 for j in range(3)] for i, row in enumerate(m)]
+    for c in range(3):
+        p = max(range(c, 3), key=lambda r: abs(a[r][c]))
+        if not (a[p][c] != 0.0 and math.isfinite(a[p][c])):
+            raise ValueError(f"matrix is singular or not finite: {np.asarray(m).tolist()}")
+        a[c], a[p] = a[p], a[c]
+        piv = a[c][c]
+        a[c] = [v / piv for v in a[c]]
+        for r in range(3):
+            if r != c and a[r][c] != 0.0:
+                f = a[r][c]
+                a[r] = [v - f * w for v, w in zip(a[r], a[c], strict=True)]
+    out = np.array([row[3:] for row in a])
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"matrix is singular or not finite: {np.asarray(m).tolist()}")
+    return out
 
 
 def _base_row(p: QuadrotorParams) -> FloatArray:
@@ -117,7 +149,7 @@ def _base_row(p: QuadrotorParams) -> FloatArray:
 def _set_inertia(row: FloatArray, J: FloatArray) -> None:
     """Store the inertia and its inverse, and refresh the precomputed reciprocals."""
     row[K.C_J : K.C_J + 9] = J.ravel()
-    row[K.C_JINV : K.C_JINV + 9] = np.linalg.inv(J).ravel()
+    row[K.C_JINV : K.C_JINV + 9] = inverse_3x3(J).ravel()
     row[K.C_IMASS] = 1.0 / row[K.C_MASS]
     row[K.C_ITAU] = 1.0 / row[K.C_TAU] if row[K.C_TAU] > 0.0 else 0.0  # 0: ideal motors
     row[K.C_IWS] = 1.0 / row[K.C_WS]

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +36,9 @@ DT = 1e-3
 
 def _hover_u(p: QuadrotorParams, n: int = 1) -> np.ndarray:
     return np.tile([[p.mass_kg * p.gravity_m_s2, 0.0, 0.0, 0.0]], (n, 1))
+
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_hover_thrust_balances_weight_and_vehicle_stays_put() -> None:
@@ -281,3 +289,53 @@ def test_ideal_motors_apply_the_command_at_once_without_reaction_torque() -> Non
     lagged.reset(make_state(1, position_ned_m=(0.0, 0.0, -10.0), params=p))
     lagged.step(0.0, 0.02, u)
     assert lagged.state[0, RATES][0] < 0.6 * rates[0]  # the lag really lags
+
+
+_entry = st.floats(-0.05, 0.05)
+
+
+@settings(deadline=None, max_examples=200)
+@given(st.tuples(*[st.floats(1e-3, 0.1)] * 3), st.tuples(*[_entry] * 3), st.floats(0.0, 0.5))
+def test_inverse_3x3_inverts_an_inertia_within_ulps_of_lapack(diag, r, mass) -> None:  # type: ignore[no-untyped-def]
+    """An inertia plus a point load's m (|r|^2 I - r r^T): symmetric positive definite."""
+    J = np.diag(diag) + mass * (float(np.dot(r, r)) * np.eye(3) - np.outer(r, r))
+    inv, ref = quadrotor_mod.inverse_3x3(J), np.linalg.inv(J)
+    assert np.allclose(inv, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+    assert np.allclose(J @ inv, np.eye(3), rtol=0.0, atol=1e-12)
+
+
+def test_inverse_3x3_gives_a_diagonal_inertias_reciprocals_exactly_and_refuses_a_singular_one() -> None:
+    d = (0.0082, 0.0082, 0.0149)
+    assert quadrotor_mod.inverse_3x3(np.diag(d)).tolist() == np.diag([1.0 / v for v in d]).tolist()
+    with pytest.raises(ValueError, match="singular"):
+        quadrotor_mod.inverse_3x3(np.ones((3, 3)))
+    with pytest.raises(ValueError, match="not finite"):
+        quadrotor_mod.inverse_3x3(np.diag([1.0, np.nan, 1.0]))
+
+
+_FLY_LOADED = """
+import json
+from scenarios.model import load_scenario
+from sides.runner import run
+o = run(load_scenario("tuning_rig"), "fnhntsmc", record=False)
+print(json.dumps({k: [float(v).hex() for v in a[0]] for k, a in sorted(o.metrics.items())}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="OpenBLAS core types are x86's")
+def test_a_loaded_run_does_not_depend_on_the_blas_kernel() -> None:
+    """A 100 g load's inertia was inverted by LAPACK: on an AVX-512 host (OpenBLAS's Cooperlake
+    kernel) the pinned metrics of every loaded run differed from an AVX2 host's (Haswell). The same
+    run with OpenBLAS's own choice and with the Haswell kernel forced must now give the same bits."""
+    out = []
+    for core in (None, "Haswell"):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        if core:
+            env["OPENBLAS_CORETYPE"] = core
+        r = subprocess.run(
+            [sys.executable, "-c", _FLY_LOADED], env=env, cwd=ROOT, capture_output=True, text=True
+        )
+        assert r.returncode == 0, r.stderr
+        out.append(r.stdout.strip().splitlines()[-1])
+    assert out[0] == out[1]
