@@ -73,7 +73,7 @@ class TuningTarget:
     w_pos: float
     #: Weight of the attitude ISE [rad^2 s].
     w_att: float
-    #: Weights of the IADU per input (x, y, z, phi, theta, psi of ``sides.runner.iadu_inputs``).
+    #: Weights of the IADU per input (x, y, z, phi, theta, psi of ``sides.block_inputs``).
     w_iadu: tuple[float, float, float, float, float, float]
     #: Knobs held at their base value: they act on a loop this target does not close.
     held: frozenset[str] = frozenset()

@@ -22,13 +22,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bus.exit import ExitReason
-from controller.angles import wrap_angle
 from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
 from metrics.runlog import Event, RunLog
 from plant.quadrotor import StepInfo
-from plant.state import POS, QUAT, RATES, ROTORS, VEL, euler_from_quat
+from plant.state import POS, RATES, ROTORS, VEL
 from scenarios.model import Scenario
+from sides.block_inputs import BlockInputs
 from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
 from sides.sim import build_sides
 
@@ -66,36 +66,6 @@ class RunOutcome:
                 v = float(arr[i, j])
                 out[ax][name] = v if np.isfinite(v) else None
         return out
-
-
-def tracking_errors(
-    position_ned_m: F, euler_rad: F, ref_position_ned_m: F, euler_sp_rad: F, attitude_only: bool
-) -> F:
-    """(..., 6) errors [x, y, z, phi, theta, psi]; position errors are 0 in attitude-only runs."""
-    e = np.empty(position_ned_m.shape[:-1] + (6,))
-    e[..., :3] = 0.0 if attitude_only else position_ned_m - ref_position_ned_m
-    e[..., 3:] = wrap_angle(euler_rad - euler_sp_rad)
-    return e
-
-
-def tilt_limit_binds(euler_sp_rad: F, max_tilt_rad: float) -> NDArray[np.bool_]:
-    """(...,) True where the attitude set-point sits on the controller's tilt limit: the thrust
-    vector's tilt from vertical, ``acos(cos phi_d cos theta_d)``, within 1e-6 rad of it (the cascade
-    scales the horizontal demand onto the limit, ``controller._kernel.extract_thrust_attitude``)."""
-    c = np.cos(euler_sp_rad[..., 0]) * np.cos(euler_sp_rad[..., 1])
-    tilt = np.arccos(np.clip(np.nan_to_num(c, nan=1.0), -1.0, 1.0))
-    return np.asarray(tilt >= max_tilt_rad - 1e-6)
-
-
-def iadu_inputs(thrust_n: F, torque_nm: F, rates_sp: F, euler_sp: F, rates_mode: bool) -> F:
-    """(..., 6) inputs whose IADU is reported per axis: x -> pitch set-point, y -> roll set-point,
-    z -> thrust u_z, phi/theta/psi -> torques (or body-rate set-points in rates+thrust mode)."""
-    u = np.empty(thrust_n.shape + (6,))
-    u[..., 0] = euler_sp[..., 1]
-    u[..., 1] = euler_sp[..., 0]
-    u[..., 2] = thrust_n
-    u[..., 3:] = rates_sp if rates_mode else torque_nm
-    return np.nan_to_num(u, nan=0.0)
 
 
 def run(
@@ -141,27 +111,26 @@ def fly(
     tilt_limited = np.zeros(n)
     dt_tick = 1.0 / scenario.rates.controller_hz
 
+    inputs = BlockInputs(block, n)
+    max_tilt = scenario.control_limits.max_tilt_rad
+
     def flush() -> None:
         if buf.size == 0:
             return
         sl = slice(buf.k0, buf.k0 + buf.size)
         b = buf.view()
-        euler = euler_from_quat(b["state"][..., QUAT])
-        e = tracking_errors(
-            b["state"][..., POS],
-            euler,
-            ctrl.ref.position_ned_m[sl][:, None, :],
-            b["euler_sp"],
-            ctrl.attitude_only,
-        )
-        u = iadu_inputs(b["thrust"], b["torque"], b["rates_sp"], b["euler_sp"], rates_mode)
+        active = b["active"].astype(bool, copy=False)
+        inputs.compute(
+            b["state"], ctrl.ref.position_ned_m[sl], b["euler_sp"], b["thrust"], b["torque"], b["rates_sp"],
+            active, attitude_only=ctrl.attitude_only, rates_mode=rates_mode, max_tilt_rad=max_tilt,
+        )  # fmt: skip
         if not ctrl.attitude_only:
-            bound = tilt_limit_binds(b["euler_sp"], scenario.control_limits.max_tilt_rad)
-            tilt_limited[:] += np.sum(bound & b["active"].astype(bool), axis=0) * dt_tick
-        keep = b["t"] >= metrics_start - 1e-12
-        acc.add_block(b["t"][keep], e[keep], u[keep], b["active"][keep].astype(bool))
+            tilt_limited[:] += inputs.tilt_count * dt_tick
+        k0 = int(np.searchsorted(b["t"], metrics_start - 1e-12))  # the ticks from the metrics' start on
+        m = buf.size
+        acc.add_block(b["t"][k0:], inputs.e[k0:m], inputs.u[k0:m], active[k0:])
         if rec is not None:
-            rec.add_block(sl, b, euler[:, 0], ctrl)
+            rec.add_block(sl, b, inputs.euler0[:m], ctrl)
         buf.reset(buf.k0 + buf.size)
 
     for k in range(k_total):
