@@ -59,7 +59,6 @@ from bus.targets import TARGET_NAMES
 from bus.validate import MAX_ANSWER_FRAMES
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
-from metrics.accumulate import warm_up as warm_metrics
 from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
 from nodes.realtime import PLANT_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
@@ -87,7 +86,7 @@ from scenarios.references import sample as sample_reference
 from sides.paced import PacedSimPlantSide
 from sides.pacing import LOOP_NICE, Pacer, freeze_heap, raise_priority
 from sides.protocol import ControllerSide, HardwarePlantSide, HostedPlantSide, PlantMeasurement, PlantSide
-from sides.runner import RunOutcome, fly
+from sides.runner import RunOutcome, fly, warm_up_blocks
 from sides.sim import warm_up_plant
 from specs.argtypes import nonnegative_seconds, positive_seconds
 from specs.px4 import MPC_THR_HOVER
@@ -829,7 +828,7 @@ def _main(
     else:
         plant = target_entry("sim").side(scenario, Pacer() if cfg.mode == "realtime" else None)
     name = controller or scenario.controller
-    warm_metrics()  # before READY: never inside the paced loop (a first-block stall met the watchdog)
+    warm_up_blocks()  # before READY: never inside the paced loop (a first-block stall met the watchdog)
     if hw_side is None:
         warm_up_plant(scenario)  # nor the physics' first compile (a fresh install's cache is empty)
     freeze_heap()  # and no full collection of the start-up heap inside it either

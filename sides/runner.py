@@ -24,9 +24,10 @@ from numpy.typing import NDArray
 from bus.exit import ExitReason
 from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
+from metrics.accumulate import warm_up as warm_up_fold
 from metrics.runlog import Event, RunLog
 from plant.quadrotor import StepInfo
-from plant.state import POS, RATES, ROTORS, VEL
+from plant.state import POS, QUAT, RATES, ROTORS, STATE_DIM, VEL
 from scenarios.model import Scenario
 from sides.block_inputs import BlockInputs
 from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
@@ -66,6 +67,20 @@ class RunOutcome:
                 v = float(arr[i, j])
                 out[ax][name] = v if np.isfinite(v) else None
         return out
+
+
+def warm_up_blocks() -> None:
+    """Load (or compile) every jitted kernel :func:`fly` runs at a block of ticks (the errors and
+    inputs pass, the metrics' fold) now. A real-time node must not pay for them at its first block
+    (tick 256): on an empty JIT cache that compile took the rig past its 0.2 s watchdog."""
+    warm_up_fold()
+    state = np.zeros((2, 1, STATE_DIM))
+    state[..., QUAT.start] = 1.0
+    z3 = np.zeros((2, 1, 3))
+    BlockInputs(2, 1).compute(
+        state, np.zeros((2, 3)), z3, np.zeros((2, 1)), z3, z3, np.ones((2, 1), dtype=bool),
+        attitude_only=False, rates_mode=False, max_tilt_rad=0.5,
+    )  # fmt: skip
 
 
 def run(
