@@ -679,6 +679,7 @@ def _sense_lanes(t, dt, P, S, pos, vel, eul, rates, out, W):  # type: ignore[no-
     m = L[L_MASS]
     g = L[L_G]
     n_safe = 0
+    vm = np.empty(3)  # a per-lane temporary, allocated once per call (an allocation per lane cost ~30 ns)
     for l in range(W.shape[1]):
         W[W_OK, l] = 0.0
         W[W_ACTP, l] = 0.0
@@ -707,7 +708,6 @@ def _sense_lanes(t, dt, P, S, pos, vel, eul, rates, out, W):  # type: ignore[no-
         for c in range(OW):
             out[i, c] = math.nan
         # ---------------- measured / reconstructed translational velocity
-        vm = np.empty(3)
         for j in range(3):
             if mode != MODE_ATTITUDE_ONLY:
                 # GPS / lidar are sample-and-hold: differentiate only across fresh samples, over the
@@ -791,6 +791,7 @@ def _position_inputs(dt, P, S, pos, vel, rpos, rvel, racc, out, W):  # type: ign
     OP = P[ROW_OBS_POS]
     emax = L[L_EMAX]
     use_obs = OP[OB_ENABLED] > 0.0
+    vsp = np.empty(3)  # allocated once per call, every element set before use in each lane
     for l in range(W.shape[1]):
         W[W_ACT, l] = 0.0
         if W[W_OK, l] == 0.0:
@@ -802,7 +803,6 @@ def _position_inputs(dt, P, S, pos, vel, rpos, rvel, racc, out, W):  # type: ign
             out[i, O_VEST + j] = vj
         if law_pos == LAW_PID:
             # PX4 PositionControl: P on position -> velocity set-point (limited)
-            vsp = np.empty(3)
             for j in range(3):
                 e1 = clip(pos[i, j] - _row(rpos, i, j), -emax, emax)
                 vsp[j] = _row(rvel, i, j) - P[j, 0] * e1
@@ -851,6 +851,13 @@ def _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W):  # type:
     OA = P[ROW_OBS_ATT]
     m = L[L_MASS]
     g = L[L_G]
+    # per-lane temporaries, allocated once per call (each lane sets every element before reading it)
+    eu_ref = np.empty(3)
+    eu_rate_ref = np.empty(3)
+    eu_acc_ref = np.empty(3)
+    e1a = np.empty(3)
+    w = np.empty(3)
+    wsp = np.empty(3)
     for l in range(W.shape[1]):
         W[W_ACT, l] = 0.0
         if W[W_OK, l] == 0.0:
@@ -860,9 +867,6 @@ def _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W):  # type:
         th = eul[i, 1]
         ps = eul[i, 2]
         deul = (W[W_DE, l], W[W_DE + 1, l], W[W_DE + 2, l])
-        eu_ref = np.empty(3)
-        eu_rate_ref = np.empty(3)
-        eu_acc_ref = np.empty(3)
         if mode == MODE_ATTITUDE_ONLY:
             uz = L[L_HELD]
             for j in range(3):
@@ -913,12 +917,10 @@ def _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W):  # type:
             out[i, O_EUSP + j] = eu_ref[j]
         S[i, S_PREV_T] = uz
         # ---------------- attitude loop
-        e1a = np.empty(3)
         for j in range(3):
             e1a[j] = wrap_pi(eul[i, j] - eu_ref[j])
         if mode == MODE_RATES_THRUST:
             # attitude -> rate outer loop; the autopilot closes the rate loop
-            w = np.empty(3)
             for j in range(3):
                 if law_att == LAW_PID:
                     w[j] = eu_rate_ref[j] - P[3 + j, 0] * e1a[j]
@@ -939,7 +941,6 @@ def _attitude_inputs(dt, P, S, eul, rates, reul, reulr, reula, out, W):  # type:
                 S[i, S_PREV_TAU + j] = 0.0
         elif law_att == LAW_PID:
             # PX4 AttitudeControl (P, rate-limited) -> RateControl (PID, normalized output)
-            wsp = np.empty(3)
             for j in range(3):
                 wsp[j] = eu_rate_ref[j] - P[3 + j, 0] * e1a[j]
             wp, wq, wr = _body_rates(ph, th, wsp[0], wsp[1], wsp[2])
