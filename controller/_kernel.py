@@ -375,6 +375,11 @@ def axis_law(law, e1, e2, acc_ref, dhat, S, i, sb, p, dt, emax):  # type: ignore
     return acc_ref, 0.0
 
 
+#: The P columns of the exponents of a FNHNTSMC axis's six powers, in the order of its bases (|e1|,
+#: |e2|, |e1|, |e2|, |s|, |s|): g1, g2, gb1, gb2, alpha, beta.
+_EXPONENT_COLUMNS = (4, 5, 6, 7, 10, 11)
+
+
 @njit(cache=True, error_model="numpy")
 def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def]
     """FNHNTSMC on the 3 axes of one loop (rows ``row0`` .. ``row0 + 2`` of ``P``, axis state at
@@ -385,10 +390,11 @@ def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def
     e2' = v + d - acc_ref.
 
     The 18 powers of a vehicle (per axis |e1|^g1, |e2|^g2, |e1|^gb1, |e2|^gb2, |s|^alpha, |s|^beta)
-    are one flat loop of 18 N over consecutive rows of ``W``, with ONE
-    :func:`controller._vpow.vpow` in the code: LLVM vectorises it, and a single vehicle's 18
-    independent powers overlap in the CPU. The loops before and after touch only ``W`` and
-    vectorise too. Lanes are independent, so a vehicle's bits do not depend on its lane."""
+    are 18 lane loops over consecutive rows of ``W``, each with its row's exponent (the batch's: one
+    ``P`` for every vehicle), with ONE :func:`controller._vpow.vpow` in the code: LLVM vectorises
+    it and hoists the exponent's share of the work out of the lanes. The loops before and after
+    touch only ``W`` and vectorise too. Lanes are independent, so a vehicle's bits do not depend on
+    its lane."""
     n = W.shape[1]
     for j in range(3):
         p = P[row0 + j]
@@ -408,18 +414,15 @@ def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def
             W[q + 3, l] = abs(e2)
             W[q + 4, l] = abs(sv)
             W[q + 5, l] = abs(sv)
-            W[W_QA + 6 * j, l] = p[4]
-            W[W_QA + 6 * j + 1, l] = p[5]
-            W[W_QA + 6 * j + 2, l] = p[6]
-            W[W_QA + 6 * j + 3, l] = p[7]
-            W[W_QA + 6 * j + 4, l] = p[10]
-            W[W_QA + 6 * j + 5, l] = p[11]
-    Wf = W.reshape(W.size)
-    qb = W_QB * n
-    qa = W_QA * n
-    qp = W_QP * n
-    for m in range(18 * n):
-        Wf[qp + m] = vpow(Wf[qb + m], Wf[qa + m])
+    # the exponents are the batch's (one P for every vehicle): one per row of bases
+    for j in range(3):
+        p = P[row0 + j]
+        for k in range(6):
+            W[W_QA + 6 * j + k, 0] = p[_EXPONENT_COLUMNS[k]]
+    for r in range(18):
+        a = W[W_QA + r, 0]
+        for l in range(n):
+            W[W_QP + r, l] = vpow(W[W_QB + r, l], a)
     for j in range(3):
         p = P[row0 + j]
         c1 = core_slope(p[13], p[4])
@@ -661,7 +664,7 @@ W_DH = 32
 W_V = 35  # 35..37 axis-law outputs: v (the PID position loop's F^d too), 38..40 s
 W_SS = 38
 W_IN = 41  # FNHNTSMC: 41..43 the integral of (64) per axis, 44..52 (e1, e2, s) per axis,
-W_B = 44  # 53..70 the bases of its 18 powers, 71..88 their exponents, 89..106 the powers
+W_B = 44  # 53..70 the bases of its 18 powers, 71..88 their exponents (lane 0), 89..106 the powers
 W_QB = 53
 W_QA = 71
 W_QP = 89
