@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from plant._rng import normal_pair, std_normal, uniform01
+from plant.wrap import mod_two_pi
 
 # ---- parameter row layout (per vehicle) ----
 C_MASS = 0  # total mass [kg]
@@ -767,7 +768,6 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ign
     rates = out[2]
     any_fresh = fresh_xy or fresh_z
     mode = int(cfg[SC_MODE])
-    two_pi = 2.0 * math.pi
     for i in range(x.shape[0]):
         g0 = _noise(rs, i, mode)
         g1 = _noise(rs, i, mode)
@@ -791,9 +791,9 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ign
         th = math.asin(st)
         psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         esd = cfg[SC_ESD]
-        euler[i, 0] = (phi + esd * e0 + math.pi) % two_pi - math.pi
+        euler[i, 0] = mod_two_pi(phi + esd * e0 + math.pi) - math.pi
         euler[i, 1] = min(max(th + esd * e1, -0.5 * math.pi), 0.5 * math.pi)
-        euler[i, 2] = (psi + esd * e2 + math.pi) % two_pi - math.pi
+        euler[i, 2] = mod_two_pi(psi + esd * e2 + math.pi) - math.pi
         if fresh_xy:
             held[i, 0] = x[i, 0] + cfg[SC_EXY] * p0
             held[i, 1] = x[i, 1] + cfg[SC_EXY] * p1

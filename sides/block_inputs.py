@@ -24,9 +24,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from plant.wrap import mod_two_pi
+
 F = NDArray[np.float64]
 
-_TWO_PI = 2 * np.pi
 _BIG = float(np.finfo(np.float64).max)
 
 
@@ -98,11 +99,8 @@ def _quat_args(state: F, args: F) -> None:
 @njit(cache=True, inline="always")
 def _wrap(a: float) -> float:
     """:func:`controller.angles.wrap_angle` of one value, ``-((-a + pi) % 2 pi - pi)`` with NumPy's
-    floor remainder. On [0, 2 pi) that remainder is its dividend (+0.0 for a zero), so only an angle
-    outside (-pi, pi] pays for ``fmod`` (numba's ``%`` on floats: the same floor remainder)."""
-    x = -a + np.pi
-    r = x + 0.0 if 0.0 <= x < _TWO_PI else x % _TWO_PI
-    return -(r - np.pi)
+    floor remainder (:func:`plant.wrap.mod_two_pi`: ``fmod`` only outside (-pi, pi])."""
+    return -(mod_two_pi(-a + np.pi) - np.pi)
 
 
 @njit(cache=True, inline="always")

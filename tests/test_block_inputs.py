@@ -9,9 +9,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from numba import njit
 
 from controller.angles import wrap_angle
 from plant.state import POS, QUAT, STATE_DIM, euler_from_quat
+from plant.wrap import mod_two_pi
 from sides.block_inputs import BlockInputs
 
 F = np.ndarray
@@ -134,3 +136,16 @@ def test_tilt_count_counts_active_ticks_on_the_limit_only() -> None:
     inputs.compute(state, np.zeros((4, 3)), sp, z, z3, z3, active,
                    attitude_only=True, rates_mode=False, max_tilt_rad=limit)  # fmt: skip
     assert inputs.tilt_count.tolist() == [0.0, 0.0]
+
+
+_mod_two_pi = njit(cache=False)(lambda x: mod_two_pi(x))
+
+
+@settings(deadline=None, max_examples=500)
+@given(st.one_of(_any, st.sampled_from([0.0, -0.0, 2 * np.pi, np.nextafter(2 * np.pi, 0.0), -1e-300])))
+def test_mod_two_pi_is_pythons_floor_remainder_bit_for_bit(x: float) -> None:
+    """The sensors' and the block pass's wrap: ``fmod`` skipped on [0, 2 pi)."""
+    with np.errstate(all="ignore"):
+        assert same_bits(np.float64(_mod_two_pi(x)), np.remainder(np.float64(x), 2 * np.pi))
+        if np.isfinite(x):
+            assert same_bits(np.float64(_mod_two_pi(x)), np.float64(x % (2 * np.pi)))
