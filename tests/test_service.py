@@ -120,6 +120,7 @@ def serve(secure: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # not on the wall clock, but 20 jobs in the service's own session (tests/conftest.py)
 def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> None:  # type: ignore[no-untyped-def]
     svc = serve("--workers", "2")
     jobs = [(who, seed) for seed in range(10) for who in ("alice", "bob")]
