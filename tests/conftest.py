@@ -39,14 +39,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     and two emulators at nice -10 on the same cores, and one of them misses its watchdog: a
     fresh-clone CI run ended the cancel test's rig job in the watchdog at 1.29 s, beside a
     flight test's real-time run (#13). One at a time, beside lockstep tests at nice 0, they
-    passed in fresh-clone runs. A test whose load runs in a session of its own (the twenty-job service
-    test: ``bench serve`` starts in a new session) is in the group too: where the kernel groups tasks by
-    session (``sched_autogroup_enabled``), CPU is shared between sessions before nice ranks threads, so
-    that load took half the machine from a real-time rig run beside it (a fresh-clone run's rig test
-    answered 193 stale commands and met the 0.2 s watchdog). The group is one work unit; put first, it
-    runs beside the rest of the suite instead of after it, and the other long (``slow``) tests come
-    next, so that the last minutes are not one long test on one worker (a fresh-clone run took 628 s
-    with the slow ones in file order, against 1 035 worker-seconds of tests).
+    passed in fresh-clone runs. A load test in a session of its own (the twenty-job service test's
+    ``bench serve``) lowers that session's CPU share instead (``tests/test_service.py``,
+    ``_yield_the_cpus``): with session groups (autogroup) nice only ranks threads inside a session.
+    The group is one work unit; put first, it runs beside the rest of the suite instead of after it,
+    and the other long (``slow``) tests come next, so that the last minutes are not one long test on
+    one worker (a fresh-clone run took 628 s with the slow ones in file order, against 1 035
+    worker-seconds of tests).
     """
     realtime = [item for item in items if item.get_closest_marker("realtime") is not None]
     for item in realtime:

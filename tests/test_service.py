@@ -44,10 +44,26 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
-class Serve:
-    """One `bench serve` subprocess on a fresh loopback TLS port."""
+def _yield_the_cpus() -> None:
+    """In a service's child, after its ``setsid``: its session's CPU share at the lowest weight
+    (``/proc/self/autogroup``, nice 19). Where the kernel groups tasks by session (autogroup), CPU is
+    shared between sessions before nice ranks threads, so a busy service beside a real-time test on
+    the other xdist worker took half the machine from it (a fresh-clone run's rig test answered 193
+    stale commands and met the rig's 0.2 s watchdog); at nice 19 it takes what the others leave.
+    Nothing to do where there are no session groups."""
+    try:
+        Path("/proc/self/autogroup").write_text("19")
+    except OSError:
+        pass
 
-    def __init__(self, secure: Path, store: Path, *extra: str, port: int | None = None) -> None:
+
+class Serve:
+    """One `bench serve` subprocess on a fresh loopback TLS port; ``background``: a load test's, in
+    a session that yields the CPUs to the rest of the machine (:func:`_yield_the_cpus`)."""
+
+    def __init__(
+        self, secure: Path, store: Path, *extra: str, port: int | None = None, background: bool = False
+    ) -> None:
         self.port = port or free_port()
         self.endpoint = f"tls/127.0.0.1:{self.port}"
         self.store, self.secure = store, secure
@@ -58,7 +74,8 @@ class Serve:
         argv += ["--secure", str(secure), "--store", str(store), *extra]
         with self.log.open("wb") as fh:
             self.proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=fh, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+                                         stdin=subprocess.DEVNULL, start_new_session=True,
+                                         preexec_fn=_yield_the_cpus if background else None)  # fmt: skip
         t_end = time.monotonic() + 60
         while "[serve] listening" not in self.text():
             assert self.proc.poll() is None, self.text()
@@ -109,8 +126,10 @@ class Serve:
 def serve(secure: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
     started: list[Serve] = []
 
-    def start(*extra: str, store: Path | None = None, port: int | None = None) -> Serve:
-        s = Serve(secure, store or tmp_path / "store", *extra, port=port)
+    def start(
+        *extra: str, store: Path | None = None, port: int | None = None, background: bool = False
+    ) -> Serve:
+        s = Serve(secure, store or tmp_path / "store", *extra, port=port, background=background)
         started.append(s)
         return s
 
@@ -120,9 +139,8 @@ def serve(secure: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.slow
-@pytest.mark.realtime  # not on the wall clock, but 20 jobs in the service's own session (tests/conftest.py)
 def test_twenty_jobs_of_two_identities_at_once_each_equal_bench_run(serve) -> None:  # type: ignore[no-untyped-def]
-    svc = serve("--workers", "2")
+    svc = serve("--workers", "2", background=True)  # a load beside the real-time tests: it yields the CPUs
     jobs = [(who, seed) for seed in range(10) for who in ("alice", "bob")]
 
     def submit(job: tuple[str, int]) -> int:
