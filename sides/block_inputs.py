@@ -59,8 +59,10 @@ class BlockInputs:
         """Fill ``e``, ``u`` and ``euler0`` for the ``B = state.shape[0]`` ticks of ``state`` (B, n,
         17; the plant's state layout), and ``tilt_count`` (n,) with each vehicle's active ticks whose
         set-point sat on the tilt limit (0 in attitude-only runs). Returns B."""
-        b = int(state.shape[0])
-        args, ang = self._args[:, :b], self._ang[:, :b]
+        b, n = int(state.shape[0]), int(state.shape[1])
+        args, ang = self._args, self._ang
+        if b != args.shape[1]:  # a run's last block: contiguous buffers of its size, so that the
+            args, ang = np.empty((5, b, n)), np.empty((3, b, n))  # kernels see one array layout
         _quat_args(state, args)
         np.arctan2(args[0], args[1], out=ang[0])
         np.arcsin(args[2], out=ang[1])
