@@ -414,13 +414,8 @@ def fnhntsmc_lanes(S, sb0, P, row0, W, dt, emax):  # type: ignore[no-untyped-def
             W[q + 3, l] = abs(e2)
             W[q + 4, l] = abs(sv)
             W[q + 5, l] = abs(sv)
-    # the exponents are the batch's (one P for every vehicle): one per row of bases
-    for j in range(3):
-        p = P[row0 + j]
-        for k in range(6):
-            W[W_QA + 6 * j + k, 0] = p[_EXPONENT_COLUMNS[k]]
     for r in range(18):
-        a = W[W_QA + r, 0]
+        a = P[row0 + r // 6, _EXPONENT_COLUMNS[r % 6]]  # the batch's (one P for every vehicle)
         for l in range(n):
             W[W_QP + r, l] = vpow(W[W_QB + r, l], a)
     for j in range(3):
@@ -664,11 +659,10 @@ W_DH = 32
 W_V = 35  # 35..37 axis-law outputs: v (the PID position loop's F^d too), 38..40 s
 W_SS = 38
 W_IN = 41  # FNHNTSMC: 41..43 the integral of (64) per axis, 44..52 (e1, e2, s) per axis,
-W_B = 44  # 53..70 the bases of its 18 powers, 71..88 their exponents (lane 0), 89..106 the powers
+W_B = 44  # 53..70 the bases of its 18 powers, 71..88 the powers
 W_QB = 53
-W_QA = 71
-W_QP = 89
-W_ROWS = 107
+W_QP = 71
+W_ROWS = 89
 
 
 @njit(cache=True, inline="always")
