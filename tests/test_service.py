@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.service.client import Refused, ServiceClient
+from bench.service.client import Refused, ServiceClient, Unreachable
 from tests.cli import bench_rc
 from tests.inprocess import assert_metrics_equal_in_process
 from tests.ports import free_port
@@ -102,9 +102,21 @@ class Serve:
         return self.as_("operator").ask("status", {"job": job})
 
     def wait_state(self, job: int, states: set[str], timeout_s: float = 180) -> dict:
+        """Poll ``job`` until its state is one of ``states`` (or ``timeout_s`` passes). A poll that
+        finds the service unreachable while its process lives is asked again until ``timeout_s``:
+        a CI run's twenty-job test once found no route to its ``background`` service at job 15 while
+        a real-time test ran beside it. A service SIGSTOPped for 14 s gives the same: its link's
+        lease lapses, and the client is back a second after it runs again. A service that exited
+        fails with its log."""
         t_end = time.monotonic() + timeout_s
         while True:
-            st = self.status(job)
+            try:
+                st = self.status(job)
+            except Unreachable:
+                assert self.proc.poll() is None, f"the service exited {self.proc.returncode}:\n{self.text()}"
+                assert time.monotonic() < t_end, f"unreachable for {timeout_s} s:\n{self.text()[-4000:]}"
+                time.sleep(1.0)
+                continue
             if st["state"] in states or time.monotonic() > t_end:
                 return st
             time.sleep(0.5)

@@ -93,7 +93,10 @@ def test_the_wire_controller_flies_bench_up_to_completion(
     assert up.returncode == 0, err[-2000:]
     run = json.loads(out.strip().splitlines()[-1])
     assert run["controller"] == "wire_pd" and run["exit_reason"] == "completed"
-    assert run["rejected_commands"] == 0 and run["loop"]["stale_commands"] == 0
+    # a command computed from a state older than the plant admits is a matter of load, not of the
+    # contract (benchmarks/loop.py measures lateness, #13): a fresh-clone CI run saw one of 1501
+    # beside a loaded service test; a wrong seq echo would make most of them stale or late
+    assert run["rejected_commands"] == 0 and run["loop"]["stale_commands"] <= 15
     assert run["metrics"]["z"]["rmse"] < 0.8  # it climbed the 1 m to the hover point
     assert "'states': 1501, 'commands': 1501, 'refused': 0" in wire.stdout
 
