@@ -46,6 +46,11 @@ class ReferencePath:
             sample_reference(scenario.reference, t).position_ned_m, dtype=np.float64
         )
 
+    @property
+    def positions(self) -> NDArray[np.float64]:
+        """(K, 3) the reference position of every tick (read-only use)."""
+        return self._pos
+
     def at(self, t_s: float) -> NDArray[np.float64]:
         """(3,) reference position of the tick at run time ``t_s`` (the last one after the end)."""
         k = min(max(round(t_s * self._hz), 0), self._pos.shape[0] - 1)

@@ -11,6 +11,11 @@ The semantics, shared by ``bench run`` (in-process) and ``bench up`` (Zenoh proc
 
 The two sides are separate objects with no shared state (the controller never sees the truth),
 so a node that carries them over Zenoh reproduces this run bit for bit.
+
+In this process, the ticks that need no Python (no disturbance switch, no vehicle to check
+exactly, no block to fold) run in one jitted loop over the same kernels, in the same order
+(:mod:`sides.fused`); ``fly(..., fuse=False)`` flies every tick through the sides' methods, with
+the same bits (tests/test_fused.py).
 """
 
 from __future__ import annotations
@@ -22,16 +27,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bus.exit import ExitReason
-from controller.interface import Command
 from metrics.accumulate import AXES, MetricAccumulator
 from metrics.accumulate import warm_up as warm_up_fold
 from metrics.runlog import Event, RunLog
-from plant.quadrotor import StepInfo
 from plant.state import POS, QUAT, RATES, ROTORS, STATE_DIM, VEL
 from scenarios.model import Scenario
 from sides.block_inputs import BlockInputs
-from sides.protocol import ControllerSide, PlantMeasurement, PlantSide
+from sides.fused import EXIT, FULL, FusedTicks
+from sides.protocol import ControllerSide, PlantSide
 from sides.sim import build_sides
+from sides.tick_block import LOG3, TickBlock
 
 F = NDArray[np.float64]
 
@@ -105,9 +110,12 @@ def fly(
     *,
     record: bool = True,
     block: int = 256,
+    fuse: bool = True,
 ) -> RunOutcome:
     """Run the lockstep loop. Per-tick work is the measurement, the command and the physics;
-    metrics and the log are computed in blocks of ``block`` ticks, vectorised."""
+    metrics and the log are computed in blocks of ``block`` ticks, vectorised. ``fuse``: fly the
+    ticks that need no Python in one jitted loop where it applies (:mod:`sides.fused`; the same
+    bits as ``fuse=False``, which flies every tick through the sides' methods)."""
     wall0 = time.perf_counter()
     n = plant.n
     t_ticks = ctrl.t_ticks
@@ -115,7 +123,7 @@ def fly(
     acc = MetricAccumulator(
         n, band_frac=scenario.metrics.settling_band, abs_floor=scenario.metrics.settling_abs
     )
-    buf = _Block(block, n, record)
+    buf = TickBlock(block, n, record)
     rec = LogBuilder(scenario, name, k_total) if record else None
     exit_reason = [ExitReason.COMPLETED.value] * n
     exit_t = np.full(n, t_ticks[-1])
@@ -148,7 +156,31 @@ def fly(
             rec.add_block(sl, b, inputs.euler0[:m], ctrl)
         buf.reset(buf.k0 + buf.size)
 
-    for k in range(k_total):
+    def check_exit(t: float) -> bool:
+        """The exit check after the tick at ``t``; True when no vehicle is left."""
+        ended = plant.check_exit(t)
+        newly = ended.alive_mask_ended & alive
+        if np.count_nonzero(newly):  # count_nonzero: ~5x cheaper than .any() on a small mask
+            for i in np.flatnonzero(newly):
+                exit_reason[i] = ended.reasons[i]
+                exit_t[i] = t
+            alive[newly] = False
+            plant.freeze(newly)
+        return not np.count_nonzero(alive)
+
+    # the ticks that need no Python run in one jitted loop (sides/fused.py), the others here
+    fused = FusedTicks(plant, ctrl, buf) if fuse and FusedTicks.applies(plant, ctrl) else None
+    k = 0
+    while k < k_total:
+        if fused is not None and 0 < k < k_last:
+            k_next, why = fused.run(k, k_last, alive)
+            if k_next > k:
+                k = k_next
+                if why & FULL:
+                    flush()
+                if why & EXIT and check_exit(float(t_ticks[k - 1])):
+                    break
+                continue
         t = float(t_ticks[k])
         meas = plant.measure(t)
         cmd = ctrl.step(k, meas)
@@ -157,16 +189,9 @@ def fly(
         buf.add_info(info)
         if buf.size == block:
             flush()
-        ended = plant.check_exit(t)
-        newly = ended.alive_mask_ended & alive
-        if np.count_nonzero(newly):  # count_nonzero: ~5x cheaper than .any() on a small mask
-            for i in np.flatnonzero(newly):
-                exit_reason[i] = ended.reasons[i]
-                exit_t[i] = t
-            alive &= ~newly
-            plant.freeze(newly)
-        if not np.count_nonzero(alive):
+        if check_exit(t):
             break
+        k += 1
     flush()
     events = plant.events + ctrl.events
     if exit_reason[0] != ExitReason.COMPLETED.value:
@@ -190,105 +215,6 @@ def fly(
     )
 
 
-class _Block:
-    """Up to ``size`` ticks of ``n`` vehicles, written into buffers allocated once (no per-tick list
-    of arrays to stack and free per block); :meth:`view` hands out slices of them, which the block's
-    consumers copy before :meth:`reset` reuses the buffers. With ``log``, vehicle 0's extras (its
-    measurement, the law's telemetry, the plant's disturbances) are copied row by row as they come:
-    stacking kept per-tick objects was 17 % of a recorded single flight.
-    """
-
-    def __init__(self, size: int, n: int, log: bool) -> None:
-        self.cap, self.n, self.log = size, n, log
-        self.k0 = 0
-        self._i = 0
-        self._t = np.empty(size)
-        self._state: F | None = None  # (cap, n, state size), allocated at the first tick
-        self._thrust = np.empty((size, n))
-        self._torque = np.empty((size, n, 3))
-        self._rates_sp = np.empty((size, n, 3))
-        self._euler_sp = np.empty((size, n, 3))
-        self._alive = np.empty((size, n), dtype=bool)
-        self._log3 = {name: np.empty((size, 3)) for name in _LOG3} if log else {}
-        self._sat = np.empty(size if log else 0, dtype=bool)
-
-    @property
-    def size(self) -> int:
-        return self._i
-
-    def add(self, t: float, state: F, cmd: Command, pm: PlantMeasurement, alive: NDArray[np.bool_]) -> None:
-        i = self._i
-        if self._state is None:
-            self._state = np.empty((self.cap, *state.shape))
-        self._t[i] = t
-        self._state[i] = state  # the plant updates its state in place: this is the copy
-        self._thrust[i] = cmd.thrust_n
-        self._torque[i] = cmd.torque_nm
-        self._rates_sp[i] = cmd.rates_sp_rad_s
-        self._euler_sp[i] = cmd.euler_sp_rad
-        self._alive[i] = alive
-        if self.log:
-            lg, m = self._log3, pm.measurement
-            lg["meas_position_ned_m"][i] = m.position_ned_m[0]
-            lg["meas_euler_rad"][i] = m.euler_rad[0]
-            lg["meas_body_rates_rad_s"][i] = m.body_rates_rad_s[0]
-            for name in _TELEMETRY:
-                lg[name][i] = getattr(cmd, name)[0]
-        self._i = i + 1
-
-    def add_info(self, info: StepInfo) -> None:
-        """The plant's step record of the tick just added (vehicle 0's, when logging)."""
-        if self.log:
-            i, lg = self._i - 1, self._log3
-            lg["wind_ned_m_s"][i] = info.wind_ned_m_s[0]
-            lg["disturbance_true_position"][i] = info.disturbance_accel_ned_m_s2[0]
-            lg["disturbance_true_attitude"][i] = info.disturbance_ang_accel_rad_s2[0]
-            self._sat[i] = info.saturated[0]
-
-    def view(self) -> dict[str, F]:
-        k = self._i
-        assert self._state is not None
-        out: dict[str, F] = {
-            "t": self._t[:k],
-            "state": self._state[:k],
-            "thrust": self._thrust[:k],
-            "torque": self._torque[:k],
-            "rates_sp": self._rates_sp[:k],
-            "euler_sp": self._euler_sp[:k],
-            "active": self._alive[:k],
-        }
-        if self.log:
-            out.update({name: a[:k] for name, a in self._log3.items()})
-            out["sat"] = self._sat[:k]
-        return out
-
-    def reset(self, k0: int) -> None:
-        self.k0 = k0
-        self._i = 0
-
-
-_TELEMETRY = (
-    "sliding_attitude",
-    "sliding_position",
-    "disturbance_est_attitude",
-    "disturbance_est_position",
-    "velocity_est_ned_m_s",
-)
-_LOG3 = (
-    "meas_position_ned_m",
-    "meas_euler_rad",
-    "meas_body_rates_rad_s",
-    "sliding_attitude",
-    "sliding_position",
-    "disturbance_est_attitude",
-    "disturbance_est_position",
-    "velocity_est_ned_m_s",
-    "wind_ned_m_s",
-    "disturbance_true_position",
-    "disturbance_true_attitude",
-)
-
-
 class LogBuilder:
     """Pre-allocated per-tick arrays of vehicle 0 -> :class:`RunLog`."""
 
@@ -298,7 +224,7 @@ class LogBuilder:
         names = (
             "position_ned_m velocity_ned_m_s euler_rad body_rates_rad_s ref_position_ned_m ref_euler_rad "
             "euler_sp_rad torque_nm rates_sp_rad_s"
-        ).split() + list(_LOG3)
+        ).split() + list(LOG3)
         self.a: dict[str, F] = {name: np.full((k, 3), np.nan) for name in names}
         self.a["t_s"] = np.full(k, np.nan)
         self.a["thrust_n"] = np.full(k, np.nan)
@@ -320,7 +246,7 @@ class LogBuilder:
         a["thrust_n"][sl] = b["thrust"][:, 0]
         a["torque_nm"][sl] = b["torque"][:, 0]
         a["rates_sp_rad_s"][sl] = b["rates_sp"][:, 0]
-        for name in _LOG3:
+        for name in LOG3:
             a[name][sl] = b[name]
         self.sat[sl] = b["sat"]
         self.k_used = sl.stop

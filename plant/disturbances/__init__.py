@@ -107,6 +107,12 @@ class Disturbances:
         return self._hi
 
     @property
+    def window(self) -> tuple[float, float]:
+        """``[lo, hi)``: every step starting in it, at the last prepared ``dt``, finds
+        :meth:`prepare` a no-op (empty before the first prepare)."""
+        return self._lo, self._hi
+
+    @property
     def is_bound(self) -> bool:
         return self.n > 0
 
