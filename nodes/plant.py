@@ -18,7 +18,8 @@ range, tick) in the subscriber callback: no payload reaches ``actuate`` otherwis
 command arrives for ``watchdog_s`` (wall), the node records a ``watchdog`` event and applies the
 failsafe: level attitude and hover thrust for
 ``failsafe_grace_s`` of run time, then motors idle, and the run ends with exit reason
-``watchdog``. See ``docs/nodes.md``.
+``watchdog`` (also when the scenario's last tick comes first: a run the failsafe flew is never
+``completed``). See ``docs/nodes.md``.
 """
 
 from __future__ import annotations
@@ -108,6 +109,13 @@ LOG_BLOCK_S = 0.02
 #: in a two-session script: 3000 B never, 4000 and 6000 B every time), which made real-time ticks
 #: late when a first big block went out.
 LOG_BLOCK_BYTES = 1200
+#: [s] Lockstep: of one wait for the controller's answer, at most this much more than the plant asked
+#: to sleep counts against the watchdog. A machine so loaded that the plant itself wakes seconds
+#: late (a CI run's service job: every process of its session at the lowest CPU share) stalls the
+#: controller as much, and the 1 s watchdog then ended a healthy run; a controller that is really
+#: gone still trips it within the watchdog on a machine that runs the plant on time, and within a
+#: few wake-ups more on one that does not. Engineering choice: one re-send period.
+OVERSLEEP_S = 0.05
 
 
 @dataclass
@@ -121,8 +129,10 @@ class PlantNodeConfig:
     watchdog_s : float or None
         [s, wall] Longest wait for a valid command before the failsafe. None: 0.1 s in
         realtime (5-10 control periods), 1.0 s in lockstep (where a stall of the machine must not
-        end a simulated run; engineering choice); the command line gives a hardware target its
-        adapter's own command timeout (``targets.registry.TargetEntry.realtime_watchdog_s``).
+        end a simulated run; engineering choice: there, time the plant spent descheduled beyond
+        its own sleep counts at most :data:`OVERSLEEP_S` a wake-up); the command line gives a
+        hardware target its adapter's own command timeout
+        (``targets.registry.TargetEntry.realtime_watchdog_s``).
     first_command_s : float
         [s, wall] Lockstep only: timeout for the very first command (the controller may still
         be loading its JIT cache). Engineering choice 10 s.
@@ -536,6 +546,8 @@ class RemoteControllerSide:
             self._event(t, "failsafe_idle", "failsafe grace period over: motors idle")
             self._idle = True
             self._end(ExitReason.WATCHDOG.value)
+        elif t >= self.t_ticks[-1]:  # the run's last tick, inside the grace period: a run whose end
+            self._end(ExitReason.WATCHDOG.value)  # the failsafe flew is never `completed`
         return failsafe_command(
             pm.measurement, self.failsafe_model, self.capability, self._yaw_hold, idle=self._idle
         )
@@ -551,9 +563,12 @@ class RemoteControllerSide:
         self, k: int, data: bytes
     ) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:
         first = self.stats.last_command_tick is None
-        timeout = self.cfg.first_command_s if first else self.cfg.watchdog
-        t_end = time.monotonic() + timeout
-        next_resend = time.monotonic() + self.cfg.resend_s
+        # [s] how long the controller may stay silent; time this thread spent descheduled beyond
+        # what it asked to wait does not count (OVERSLEEP_S): the machine stalled, not the link
+        budget = self.cfg.first_command_s if first else self.cfg.watchdog
+        last = time.monotonic()
+        asked = 0.0
+        next_resend = last + self.cfg.resend_s
 
         def ready() -> bool:
             c = self._cmd
@@ -562,7 +577,9 @@ class RemoteControllerSide:
         with self._cond:
             while not ready():
                 now = time.monotonic()
-                if now >= t_end or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
+                budget -= min(now - last, asked + OVERSLEEP_S)
+                last = now
+                if budget <= 0.0 or self.control.state in (NodeState.FAULT, NodeState.STOPPED):
                     return None
                 if now >= next_resend:
                     self._cond.release()
@@ -572,7 +589,8 @@ class RemoteControllerSide:
                     finally:
                         self._cond.acquire()
                     next_resend = now + self.cfg.resend_s
-                self._cond.wait(min(t_end, next_resend) - now)
+                asked = max(0.0, min(budget, next_resend - now))
+                self._cond.wait(asked)
             return self._take()
 
     def _wait_realtime(self, k: int) -> tuple[TorqueCommandMsg | RateCommandMsg, ObserverMsg | None] | None:

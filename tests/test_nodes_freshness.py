@@ -8,9 +8,15 @@ real state, and commands computed from states 100-300 ms old were flown until th
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +31,7 @@ from nodes.transport import session_config
 from plant import params as pp
 from scenarios.model import load_scenario
 from sides.runner import run
+from tests.inprocess import assert_metrics_equal_in_process
 
 pytestmark = pytest.mark.sockets
 
@@ -141,6 +148,102 @@ def test_commands_from_states_older_than_one_period_are_never_flown(free_port: C
     assert loop["stale_commands"] > 0
     assert loop["last_command_tick"] is None  # not one of them was applied
     assert np.isfinite(o.exit_times_s[0])
+
+
+@pytest.mark.slow
+def test_a_lockstep_run_whose_controller_goes_silent_near_its_end_never_says_completed(
+    free_port: Callable[[], int],
+) -> None:
+    """The controller answers until 20 ticks (40 ms) before the end, then nothing: the watchdog
+    trips and the failsafe flies the rest, shorter than its grace period. The run used to end
+    `completed` with the failsafe's metrics (a CI service job: ISE off in the 6th digit)."""
+    s = load_scenario("hover_smoke", ["duration_s=2"])
+    k_last = int(round(s.duration_s * s.rates.controller_hz))
+    silent_from = k_last - 20
+    pp_port = free_port()
+    topics = VehicleTopics("uav1")
+    answered: list[int] = []
+
+    def controller() -> None:
+        def act(session: Any, state: StateMsg) -> bool:
+            if state.seq >= silent_from:
+                return True
+            answered.append(state.seq)
+            session.put(topics.cmd, _hover(state.seq, state))
+            return False
+
+        _on_states(free_port, pp_port, act)
+
+    helper = threading.Thread(target=controller, daemon=True)
+    helper.start()
+    cfg = plant_node.PlantNodeConfig(mode="lockstep", watchdog_s=0.2, first_command_s=30.0, peers=())
+    o = plant_node.main(session_config(str(pp_port)), s, cfg=cfg, autostart=True)
+    helper.join(30)
+    assert o is not None
+    loop = plant_node.outcome_loop[id(o)]
+    assert max(answered) == silent_from - 1
+    assert loop["watchdog_tick"] == silent_from and loop["last_command_tick"] == silent_from - 1
+    assert o.exit_reasons == ["watchdog"]
+    assert o.exit_times_s[0] == pytest.approx(k_last / s.rates.controller_hz)
+
+
+@pytest.mark.slow
+def test_a_stall_of_the_whole_machine_mid_lockstep_changes_nothing(tmp_path: Path) -> None:
+    """A lockstep `bench up` whose processes all stall for 2 s (a starved machine), the plant
+    waiting for an answer and woken first: that is not a silent controller, the run completes
+    with `bench run`'s metrics. Before OVERSLEEP_S the plant's watchdog (1 s) tripped at its wake-up."""
+    sets = ["duration_s=60"]  # 10-15 s of lockstep: the stall lands inside it
+    argv = [sys.executable, "-m", "bench.cli", "up", "hover_smoke", "--json", "--no-recorder",
+            "--out", str(tmp_path), *(a for v in sets for a in ("--set", v))]  # fmt: skip
+    up = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    log = tmp_path / "logs" / "controller.log"
+    t_end = time.monotonic() + 120
+    while not (log.exists() and "scheduling" in log.read_text()):
+        assert up.poll() is None and time.monotonic() < t_end, up.communicate()
+        time.sleep(0.01)
+    time.sleep(2.0)  # its warm-up, READY and the first answers: the run is at its per-tick waits
+    procs = _session(up.pid)
+    plant = [pid for pid, argv in procs.items() if b"nodes.plant" in argv]
+    controller = [pid for pid, argv in procs.items() if b"nodes.controller" in argv]
+    assert len(plant) == len(controller) == 1, procs
+    # the controller stalls first, so the plant waits for its answer; then the plant stalls too,
+    # and wakes first (as on the starved CI machine): of the controller's 2.1 s of silence the
+    # plant was awake for about 0.1 s
+    _signal(controller, signal.SIGSTOP)
+    time.sleep(0.02)
+    _signal(list(procs), signal.SIGSTOP)
+    time.sleep(2.0)
+    _signal(plant, signal.SIGCONT)
+    time.sleep(0.1)
+    _signal(list(procs), signal.SIGCONT)
+    out, err = up.communicate(timeout=300)
+    obj = json.loads(out.strip().splitlines()[-1])
+    assert obj["exit_reason"] == "completed", err[-2000:]
+    assert obj["loop"]["watchdog_tick"] is None
+    assert_metrics_equal_in_process(obj, "hover_smoke", sets)
+
+
+def _session(sid: int) -> dict[int, list[bytes]]:
+    """pid -> argv of every process of session ``sid`` (`bench up` and the nodes it started, each
+    in a process group of its own)."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+                argv = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[3]) == sid:
+                out[int(d.name)] = argv
+    return out
+
+
+def _signal(pids: list[int], sig: int) -> None:
+    for pid in pids:
+        os.kill(pid, sig)
 
 
 def test_the_state_lag_is_the_queueing_time_on_any_clock_pair_and_ignores_drift() -> None:
