@@ -1,21 +1,131 @@
 """Optional measurement pre-filter (seed §5.2: GPS for x/y, lidar for z, IMU for attitude).
 
 A per-axis linear Kalman filter (constant-velocity or constant-acceleration) on position,
-vectorised over N vehicles. Predict every control tick, update an axis only when its source
-delivered a fresh sample (GPS x/y and lidar z run at their own rates). The model matrices
-are filterpy's (``filterpy.common.Q_discrete_white_noise``) and the equations are those of
-``filterpy.kalman.KalmanFilter.predict/update`` (tests check equality), written on stacked
-arrays so that N = 1000 vehicles cost one numpy call per step.
+for N vehicles. Predict every control tick, update an axis only when its source delivered a
+fresh sample (GPS x/y and lidar z run at their own rates). The model matrices are filterpy's
+(``filterpy.common.Q_discrete_white_noise``) and the equations those of
+``filterpy.kalman.KalmanFilter.predict/update`` (tests check agreement to 1e-12), in one jitted
+pass over the (vehicle, axis) filters (:func:`prefilter_step`): its small matrix products are
+plain loops in a fixed order, so the bits do not depend on the host's BLAS kernel (NumPy's
+stacked ``@`` did: 20 pinned cases differed under OpenBLAS's pre-AVX kernel), and the fused tick
+loop (``sides/fused.py``) runs the same function.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+
+@njit(cache=True)
+def commanded_accel(euler, thrust, mass, gravity, out):  # type: ignore[no-untyped-def]
+    """(N, 3) acceleration the last command produces on the nominal model, ``g e3 - (u_z / m) R e3``
+    (``euler`` (N, 3) measured roll, pitch, yaw; ``thrust`` (N,) the last u_z, non-finite as 0 or
+    the largest float, as ``np.nan_to_num``)."""
+    big = 1.7976931348623157e308
+    for i in range(euler.shape[0]):
+        u = thrust[i]
+        if math.isnan(u):
+            u = 0.0
+        elif math.isinf(u):
+            u = big if u > 0.0 else -big
+        a_over = -u / mass
+        cph, sph = math.cos(euler[i, 0]), math.sin(euler[i, 0])
+        cth, sth = math.cos(euler[i, 1]), math.sin(euler[i, 1])
+        cps, sps = math.cos(euler[i, 2]), math.sin(euler[i, 2])
+        out[i, 0] = a_over * (cph * sth * cps + sph * sps)
+        out[i, 1] = a_over * (cph * sth * sps - sph * cps)
+        out[i, 2] = a_over * (cph * cth) + gravity
+
+
+@njit(cache=True)
+def prefilter_step(x, P, init, F, Q, R, dt, z, fresh, accel, aided, out_p, out_v):  # type: ignore[no-untyped-def]
+    """One tick of every (vehicle, axis) filter, in place: predict (``x = F x + B a`` with ``B =
+    [dt^2/2, dt, (0)]`` when ``aided``, ``P = F P F^T + Q``), then a first fresh finite sample
+    initialises the axis, a later one updates it (``K = P[:, 0] / (P00 + R)``, ``P = (I - K H) P
+    (I - K H)^T + K R K^T``). ``x`` (N, 3, d), ``P`` (N, 3, d, d), ``init`` (N, 3) bool; ``z``,
+    ``accel`` (N, 3); ``fresh`` (N, 3) bool. Writes the position and velocity estimates (NaN where
+    never initialised) into ``out_p``, ``out_v``."""
+    d = F.shape[0]
+    xt = np.empty(d)
+    fp = np.empty((d, d))
+    k = np.empty(d)
+    ikh = np.empty((d, d))
+    t = np.empty((d, d))
+    for i in range(x.shape[0]):
+        for a in range(3):
+            xa = x[i, a]
+            pa = P[i, a]
+            for r in range(d):
+                acc = 0.0
+                for c in range(d):
+                    acc += xa[c] * F[r, c]
+                xt[r] = acc
+            if aided:
+                u = accel[i, a]
+                if not math.isfinite(u):
+                    u = 0.0
+                xt[0] += 0.5 * dt * dt * u
+                xt[1] += dt * u
+            for r in range(d):
+                xa[r] = xt[r]
+            for r in range(d):  # F P
+                for c in range(d):
+                    acc = 0.0
+                    for j in range(d):
+                        acc += F[r, j] * pa[j, c]
+                    fp[r, c] = acc
+            for r in range(d):  # (F P) F^T + Q
+                for c in range(d):
+                    acc = 0.0
+                    for j in range(d):
+                        acc += fp[r, j] * F[c, j]
+                    pa[r, c] = acc + Q[a, r, c]
+            zi = z[i, a]
+            m = fresh[i, a] and math.isfinite(zi)
+            if m and not init[i, a]:  # a first sample initialises, it does not also update
+                for r in range(d):
+                    xa[r] = 0.0
+                    for c in range(d):
+                        pa[r, c] = 0.0
+                    pa[r, r] = 10.0
+                xa[0] = zi
+                pa[0, 0] = R[a]
+                init[i, a] = True
+            elif m:
+                s = pa[0, 0] + R[a]
+                for r in range(d):
+                    k[r] = pa[r, 0] / s
+                y = zi - xa[0]
+                for r in range(d):
+                    xa[r] = xa[r] + k[r] * y
+                for r in range(d):
+                    for c in range(d):
+                        ikh[r, c] = (1.0 if r == c else 0.0) - (k[r] if c == 0 else 0.0)
+                for r in range(d):  # (I - K H) P
+                    for c in range(d):
+                        acc = 0.0
+                        for j in range(d):
+                            acc += ikh[r, j] * pa[j, c]
+                        t[r, c] = acc
+                for r in range(d):  # ... (I - K H)^T + K R K^T
+                    for c in range(d):
+                        acc = 0.0
+                        for j in range(d):
+                            acc += t[r, j] * ikh[c, j]
+                        pa[r, c] = acc + k[r] * k[c] * R[a]
+            if init[i, a]:
+                out_p[i, a] = xa[0]
+                out_v[i, a] = xa[1]
+            else:
+                out_p[i, a] = math.nan
+                out_v[i, a] = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,6 +188,7 @@ class PositionPrefilter:
         self.x = np.zeros((n, 3, d))
         self.P = np.zeros((n, 3, d, d))
         self._initialised = np.zeros((n, 3), dtype=bool)
+        self._no_accel = np.zeros((n, 3))
 
     def reset(self, position: FloatArray | None = None) -> None:
         """Forget everything; optionally initialise the position states."""
@@ -124,7 +235,7 @@ class PositionPrefilter:
         (position (N, 3) [m], velocity (N, 3) [m/s])
             Filtered; NaN for axes never initialised.
         """
-        z = np.asarray(position, dtype=float)
+        z = np.ascontiguousarray(position, dtype=np.float64)
         if z.shape != (self.n, 3):
             raise ValueError(f"position has shape {z.shape}, expected ({self.n}, 3)")
         m = np.asarray(fresh, dtype=bool)
@@ -132,30 +243,17 @@ class PositionPrefilter:
             m = np.repeat(m[:, None], 3, axis=1)
         if m.shape != (self.n, 3):
             raise ValueError(f"fresh has shape {np.shape(fresh)}, expected ({self.n},) or ({self.n}, 3)")
-        m = m & np.isfinite(z)
-        # predict (filterpy KalmanFilter.predict: x = F x + B u, P = F P F^T + Q)
-        self.x = self.x @ self.F.T
+        aided = accel_ned_m_s2 is not None
         if accel_ned_m_s2 is not None:
-            a = np.asarray(accel_ned_m_s2, dtype=float)
+            a = np.ascontiguousarray(accel_ned_m_s2, dtype=np.float64)
             if a.shape != (self.n, 3):
                 raise ValueError(f"accel_ned_m_s2 has shape {a.shape}, expected ({self.n}, 3)")
-            a = np.where(np.isfinite(a), a, 0.0)
-            self.x[..., 0] += 0.5 * self.dt_s * self.dt_s * a
-            self.x[..., 1] += self.dt_s * a
-        self.P = self.F @ self.P @ self.F.T + self.Q
-        new = m & ~self._initialised
-        self._init(z, new)
-        m = m & ~new  # a first sample initialises, it does not also update
-        # update with H = [1, 0, (0)]: S = P00 + R, K = P[:, 0] / S
-        s = self.P[..., 0, 0] + self.R
-        k = self.P[..., :, 0] / s[..., None]
-        y = np.where(m, z - self.x[..., 0], 0.0)
-        self.x = self.x + np.where(m[..., None], k * y[..., None], 0.0)
-        # Joseph-free form used by filterpy when no custom H: P = (I - K H) P (I - K H)^T + K R K^T
-        i_kh = np.eye(self.dim) - k[..., :, None] * np.eye(self.dim)[0][None, None, None, :]
-        krk = (k[..., :, None] * k[..., None, :]) * self.R[None, :, None, None]
-        p_new = i_kh @ self.P @ np.swapaxes(i_kh, -1, -2) + krk
-        self.P = np.where(m[..., None, None], p_new, self.P)
-        out_p = np.where(self._initialised, self.x[..., 0], np.nan)
-        out_v = np.where(self._initialised, self.x[..., 1], np.nan)
+        else:
+            a = self._no_accel
+        out_p = np.empty((self.n, 3))
+        out_v = np.empty((self.n, 3))
+        prefilter_step(
+            self.x, self.P, self._initialised, self.F, self.Q, self.R, self.dt_s, z,
+            np.ascontiguousarray(m), a, aided, out_p, out_v,
+        )  # fmt: skip
         return out_p, out_v

@@ -13,9 +13,9 @@ same order inside one jitted loop (:func:`_fly`) for as long as nothing needs Py
 
 The loop hands those ticks back (:class:`sides.runner` flies them as before), so a run gives the
 same bits either way (tests/test_fused.py). It applies where the runner's two sides are the
-simulated plant and a law of the cascade template, torque-commanded or attitude-only, without
-the position pre-filter, below the plant's multi-threaded batch size; anything else (a plug-in
-law, the rate-loop autopilot, the Kalman pre-filter) is flown tick by tick.
+simulated plant and a law of the cascade template, torque-commanded or attitude-only, with or
+without the Kalman position pre-filter, below the plant's multi-threaded batch size; anything
+else (a plug-in law, the rate-loop autopilot) is flown tick by tick.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from controller import _kernel as C
 from controller.cascade import CascadeController, ControllerInputError
 from controller.interface import Capability
+from controller.prefilter import commanded_accel, prefilter_step
 from metrics.runlog import Event
 from plant import _kernels as PK
 from plant.exit_screen import _screen, sanitize_inputs
@@ -88,6 +89,21 @@ def _fly(  # type: ignore[no-untyped-def]
     mflags,
     rig_meas,
     nan3,
+    pf_on,
+    pf_aided,
+    pf_x,
+    pf_P,
+    pf_init,
+    pf_F,
+    pf_Q,
+    pf_R,
+    pf_fresh,
+    pf_acc,
+    pf_p,
+    pf_v,
+    last_thrust,
+    mass,
+    gravity,
     P,
     S,
     W,
@@ -167,16 +183,34 @@ def _fly(  # type: ignore[no-untyped-def]
             fxy, nxy = _due(t, nxy, sched[2], sched[4])
             fz, nz = _due(t, nz, sched[3], sched[4])
         PK.sensor_sample(x, srs, sc, fxy, fz, held, mout, mflags)
-        pos = nan3 if rig_meas else mout[0]
+        raw = nan3 if rig_meas else mout[0]
+        # the pre-filter (LawControllerSide.step), aided by the last command's acceleration
+        if pf_on:
+            for i in range(n):
+                pf_fresh[i, 0] = mflags[1, i]
+                pf_fresh[i, 1] = mflags[1, i]
+                pf_fresh[i, 2] = mflags[2, i]
+            if pf_aided:
+                commanded_accel(mout[1], last_thrust, mass, gravity, pf_acc)
+            prefilter_step(
+                pf_x, pf_P, pf_init, pf_F, pf_Q, pf_R, dt_ctrl, raw, pf_fresh, pf_acc, pf_aided, pf_p, pf_v
+            )
+            pos = pf_p
+            vel = pf_v
+        else:
+            pos = raw
+            vel = nan3
         # the law (CascadeController.step on the tick's reference rows)
         status = C.cascade_step(
-            t, dt_ctrl, P, S, pos, nan3, mout[1], mout[2], rpos[k : k + 1], rvel[k : k + 1],
+            t, dt_ctrl, P, S, pos, vel, mout[1], mout[2], rpos[k : k + 1], rvel[k : k + 1],
             racc[k : k + 1], reul[k : k + 1], reulr[k : k + 1], reula[k : k + 1], cout, W, R,
         )  # fmt: skip
         if status < 0:
             why = REF_ERROR
             break
         counts[1] = status
+        for i in range(n):
+            last_thrust[i] = cout[i, C.O_THRUST]
         # the runner's block row (TickBlock.add), before the physics
         bt[bi] = t
         for i in range(n):
@@ -190,7 +224,7 @@ def _fly(  # type: ignore[no-untyped-def]
             balive[bi, i] = alive[i]
         if log:
             for j in range(3):
-                blog[_MPOS, bi, j] = pos[0, j]
+                blog[_MPOS, bi, j] = raw[0, j]
                 blog[_MEUL, bi, j] = mout[1, 0, j]
                 blog[_MRATES, bi, j] = mout[2, 0, j]
                 blog[_SATT, bi, j] = cout[0, C.O_SATT + j]
@@ -254,6 +288,17 @@ class FusedTicks:
         self._sus = np.zeros(n, dtype=np.bool_)
         self._counts = np.zeros(2, dtype=np.int64)
         self._nan3 = np.full((n, 3), np.nan)  # writable (numba types a read-only array apart)
+        pf = ctrl.prefilter
+        self._pf = (
+            (pf.x, pf.P, pf._initialised, pf.F, pf.Q, pf.R)
+            if pf is not None
+            else (np.zeros((n, 3, 2)), np.zeros((n, 3, 2, 2)), np.zeros((n, 3), np.bool_), np.eye(2),
+                  np.zeros((3, 2, 2)), np.ones(3))
+        )  # fmt: skip
+        self._pf_on = pf is not None
+        self._pf_aided = pf is not None and ctrl.scenario.prefilter.accel_aided
+        self._pf_io = (np.zeros((n, 3), np.bool_), np.zeros((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+        self._last_thrust = np.zeros(n)
         s = plant.sensors
         self._sched = np.array([0.0, 0.0, s._rate_xy, s._rate_z, s._eps])
         e = plant.envelope
@@ -295,7 +340,6 @@ class FusedTicks:
         return (
             isinstance(law, CascadeController)
             and type(law).step is CascadeController.step
-            and ctrl.prefilter is None
             and plant.autopilot is None
             and ctrl.capability is not Capability.RATES_THRUST
             and plant.n < PARALLEL_MIN_N
@@ -317,9 +361,15 @@ class FusedTicks:
         counts[:] = 0
         counts[1] = law.safe_reactions
         bi0 = buf._i
+        if self._pf_on:
+            assert ctrl._last_thrust is not None  # the first tick (the law's reset) is the runner's
+            self._last_thrust[:] = ctrl._last_thrust
+        nom = ctrl._nominal
         k_next, why, bi = _fly(  # type: ignore[call-arg]
             k, k_stop, ctrl.t_ticks, ctrl.dt,
             sensors._rs, sensors._c, sensors._held, sched, self._mout, self._mflags, plant.rig, self._nan3,
+            self._pf_on, self._pf_aided, *self._pf, *self._pf_io, self._last_thrust, nom.mass_kg,
+            nom.gravity_m_s2,
             law._P, law._S, law._W, law._R, *self._ref, self._cout,
             quad.state, plant._u, plant._last_u, plant._alive, quad._P, plant.dt_physics, quad._rig,
             dist.rs, dist.ds, dist.dc, quad._scr, plant.steps_per_tick, self._pcmd, self._b3, self._pflags,
@@ -335,7 +385,7 @@ class FusedTicks:
         buf._i = bi
         plant.rejected_commands += int(counts[0])
         law.safe_reactions = int(counts[1])
-        ctrl._last_thrust = self._cout[:, C.O_THRUST].copy()
+        ctrl._last_thrust = self._last_thrust.copy()
         # the saturation events the per-tick path writes (SimPlantSide.actuate), from the block's flags
         prev = bool(plant._saturating[0])
         for j in range(bi0, bi):

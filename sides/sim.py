@@ -20,7 +20,7 @@ from bus.exit import ExitReason
 from bus.targets import target_capability
 from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, Measurement, NominalModel, Reference
-from controller.prefilter import PositionPrefilter, PrefilterNoise
+from controller.prefilter import PositionPrefilter, PrefilterNoise, commanded_accel
 from controller.registry import make_controller
 from flight.rate_loop import RateLoop
 from metrics.runlog import Event
@@ -350,20 +350,10 @@ class LawControllerSide:
         the pre-filter's known control input, as PX4's EKF2 fuses the accelerometer (the bench
         models no accelerometer; controller/README.md, pre-filter finding)."""
         nom = self._nominal
-        phi, theta, psi = euler[:, 0], euler[:, 1], euler[:, 2]
-        cph, sph, cth, sth, cps, sps = (
-            np.cos(phi),
-            np.sin(phi),
-            np.cos(theta),
-            np.sin(theta),
-            np.cos(psi),
-            np.sin(psi),
-        )
-        a_over = -np.nan_to_num(np.asarray(self._last_thrust, dtype=float)) / nom.mass_kg
+        thrust = np.ascontiguousarray(self._last_thrust, dtype=np.float64)
         acc = np.empty((euler.shape[0], 3))
-        acc[:, 0] = a_over * (cph * sth * cps + sph * sps)
-        acc[:, 1] = a_over * (cph * sth * sps - sph * cps)
-        acc[:, 2] = a_over * (cph * cth) + nom.gravity_m_s2
+        eul = np.ascontiguousarray(euler, dtype=np.float64)
+        commanded_accel(eul, thrust, nom.mass_kg, nom.gravity_m_s2, acc)
         return acc
 
 

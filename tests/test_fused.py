@@ -54,6 +54,10 @@ CASES = [
     ("seed_4_2_trajectory", None, 1, None, ("duration_s=6", "disturbances.dryden.start_s=2.0005")),
     ("seed_4_2_trajectory", "fnhntsmc", 3, "ic", ("duration_s=4", "disturbances.dryden.start_s=2")),
     ("figure_eight", None, 1, None, ("duration_s=12",)),
+    # the Kalman pre-filter on 10 Hz GPS and 50 Hz lidar, aided by the commanded acceleration
+    ("seed_4_1_2_case1_realistic", None, 1, None, ("duration_s=10",)),
+    ("seed_4_2_trajectory_realistic", "fnhntsmc", 4, "ic", ("duration_s=6", "disturbances.dryden.start_s=3")),
+    ("seed_4_1_1_case2_realistic", "pid", 1, None, ("duration_s=8", "prefilter.accel_aided=false")),
     # the attitude loop alone
     ("seed_4_1_3_case3", None, 1, None, ()),
     # the rig: no position measured, joint stops, the load's parameter rows switched mid-run
@@ -89,10 +93,8 @@ def test_any_block_size_and_seed_give_the_per_tick_bits(block: int, seed: int, n
 
 
 def test_what_it_does_not_reproduce_is_flown_tick_by_tick() -> None:
-    for name in ("seed_5_2_outdoor", "seed_4_2_trajectory_realistic"):  # rates + thrust; pre-filter
-        sc = load_scenario(name)
-        plant, ctrl = build_sides(sc, sc.controller)
-        assert not FusedTicks.applies(plant, ctrl), name
+    sc = load_scenario("seed_5_2_outdoor")  # rates + thrust: the emulated autopilot's rate loop
+    assert not FusedTicks.applies(*build_sides(sc, sc.controller))
     sc = load_scenario("hover_smoke")
     assert FusedTicks.applies(*build_sides(sc, sc.controller))
     assert not FusedTicks.applies(*build_sides(sc, sc.controller, n=2048))
