@@ -69,6 +69,31 @@ def _at_stop(w, a, b, c, n2, jr, jp):  # type: ignore[no-untyped-def]
 
 _NO_REF = np.zeros(3)
 
+#: :func:`screen_limits` of an envelope: ``_screen``'s arguments after ``alive`` and before ``out``,
+#: the reference position's place (index 7) aside.
+ScreenLimits = tuple[float, float, float, bool, float, float, bool, float, bool, float, float]
+
+
+def screen_limits(envelope: Envelope, with_reference: bool = True) -> ScreenLimits:
+    """The numbers and switches :func:`_screen` checks ``envelope`` with (``with_reference``: a
+    reference position is given, so ``max_error_m`` applies). One place for both callers:
+    :func:`screen` and the fused tick loop (``sides/fused.py``)."""
+    e = envelope
+    joint = e.joint_limits_rad if e.joint_limits_rad is not None else (0.0, 0.0)
+    return (
+        float(e.position_bound_m),
+        float(e.speed_bound_m_s),
+        float(e.max_body_rate_rad_s),
+        e.ground_z_ned_m is not None,
+        0.0 if e.ground_z_ned_m is None else float(e.ground_z_ned_m),
+        math.cos(e.max_tilt_rad),
+        e.max_error_m is not None and with_reference,
+        float(e.max_error_m) if e.max_error_m is not None else 0.0,
+        e.joint_limits_rad is not None,
+        float(joint[0]),
+        float(joint[1]),
+    )
+
 
 def screen(
     x: NDArray[np.float64],
@@ -78,25 +103,11 @@ def screen(
 ) -> NDArray[np.bool_]:
     """(n,) mask of alive vehicles that may be outside ``envelope`` this tick."""
     out = np.zeros(x.shape[0], dtype=np.bool_)
-    e = envelope
-    err_on = e.max_error_m is not None and ref_position_ned_m is not None
-    joint = e.joint_limits_rad
-    _screen(
-        x,
-        alive,
-        e.position_bound_m,
-        e.speed_bound_m_s,
-        e.max_body_rate_rad_s,
-        e.ground_z_ned_m is not None,
-        0.0 if e.ground_z_ned_m is None else e.ground_z_ned_m,
-        math.cos(e.max_tilt_rad),
-        err_on,
-        ref_position_ned_m if ref_position_ned_m is not None else _NO_REF,
-        e.max_error_m if e.max_error_m is not None else 0.0,
-        joint is not None,
-        *(joint if joint is not None else (0.0, 0.0)),
-        out,
+    d, v, r, g_on, g_z, cos_tilt, err_on, max_err, j_on, jr, jp = screen_limits(
+        envelope, ref_position_ned_m is not None
     )
+    ref = ref_position_ned_m if ref_position_ned_m is not None else _NO_REF
+    _screen(x, alive, d, v, r, g_on, g_z, cos_tilt, err_on, ref, max_err, j_on, jr, jp, out)
     return out
 
 

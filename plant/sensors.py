@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from plant import _kernels as K
@@ -96,6 +97,20 @@ class SensorConfig:
             raise ValueError(
                 f"SensorConfig.distribution={self.distribution!r}: expected 'seed_uniform' or 'gaussian'"
             )
+
+
+@njit(cache=True)
+def next_sample(t_s, next_t, rate_hz, eps):  # type: ignore[no-untyped-def]
+    """Whether a sensor of ``rate_hz`` whose next sample is due at ``next_t`` samples at ``t_s``
+    (``eps`` early counts), and when it is due next: the first call (``next_t`` infinite) samples,
+    later ones keep the grid ``next_t + k / rate_hz`` (sample-and-hold between)."""
+    if t_s + eps < next_t:
+        return False, next_t
+    period = 1.0 / rate_hz
+    if not math.isfinite(next_t):
+        return True, t_s + period
+    k = math.floor((t_s + eps - next_t) / period) + 1
+    return True, next_t + k * period
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,13 +192,8 @@ class Sensors:
         self._xshape = (n, STATE_DIM)
 
     def _due(self, t_s: float, next_t: float, rate_hz: float) -> tuple[bool, float]:
-        if t_s + self._eps < next_t:
-            return False, next_t
-        period = 1.0 / rate_hz
-        if not math.isfinite(next_t):
-            return True, t_s + period
-        k = math.floor((t_s + self._eps - next_t) / period) + 1
-        return True, next_t + k * period
+        due, nxt = next_sample(t_s, next_t, rate_hz, self._eps)
+        return bool(due), float(nxt)
 
     def sample(self, t_s: float, state: ArrayLike) -> MeasuredState:
         """Measure the true ``state`` (n, 17) at sim time ``t_s`` [s].

@@ -20,7 +20,6 @@ else (a plug-in law, the rate-loop autopilot) is flown tick by tick.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -33,9 +32,10 @@ from controller.interface import Capability
 from controller.prefilter import commanded_accel, prefilter_step
 from metrics.runlog import Event
 from plant import _kernels as PK
-from plant.exit_screen import _screen, sanitize_inputs
+from plant.exit_screen import _screen, sanitize_inputs, screen_limits
 from plant.quadrotor import PARALLEL_MIN_N, _new_info
-from sides.sim import LawControllerSide, SimPlantSide
+from plant.sensors import next_sample
+from sides.sim import SATURATION_BEGAN, LawControllerSide, SimPlantSide
 from sides.tick_block import LOG3, TickBlock
 
 if TYPE_CHECKING:
@@ -61,18 +61,6 @@ FULL = 1  # the block buffers are full (flush them)
 EXIT = 2  # the pre-screen flagged a vehicle at the last tick flown (check it exactly)
 HANDBACK = 4  # the tick returned needs Python: a disturbance switch in its sub-steps
 REF_ERROR = 8  # the reference of the tick returned is not finite (its sensors were sampled)
-
-
-@njit(cache=True)
-def _due(t, next_t, rate, eps):  # type: ignore[no-untyped-def]
-    """:meth:`plant.sensors.Sensors._due`, the same operations."""
-    if t + eps < next_t:
-        return False, next_t
-    period = 1.0 / rate
-    if not math.isfinite(next_t):
-        return True, t + period
-    k = math.floor((t + eps - next_t) / period) + 1
-    return True, next_t + k * period
 
 
 @njit(cache=True)
@@ -132,8 +120,7 @@ def _fly(  # type: ignore[no-untyped-def]
     pflags,
     lo,
     hi,
-    env,
-    env_on,
+    lim,
     refpath,
     sus,
     alive,
@@ -180,8 +167,8 @@ def _fly(  # type: ignore[no-untyped-def]
         fxy = False
         fz = False
         if not (te < nxy and te < nz):
-            fxy, nxy = _due(t, nxy, sched[2], sched[4])
-            fz, nz = _due(t, nz, sched[3], sched[4])
+            fxy, nxy = next_sample(t, nxy, sched[2], sched[4])
+            fz, nz = next_sample(t, nz, sched[3], sched[4])
         PK.sensor_sample(x, srs, sc, fxy, fz, held, mout, mflags)
         raw = nan3 if rig_meas else mout[0]
         # the pre-filter (LawControllerSide.step), aided by the last command's acceleration
@@ -253,8 +240,8 @@ def _fly(  # type: ignore[no-untyped-def]
         # the exit pre-screen (SimPlantSide.check_exit) on the reference row of the tick
         kr = min(k - 1, refpath.shape[0] - 1)
         _screen(
-            x, plant_alive, env[0], env[1], env[2], env_on[0], env[3], env[4], env_on[1], refpath[kr],
-            env[5], env_on[2], env[6], env[7], sus,
+            x, plant_alive, lim[0], lim[1], lim[2], lim[3], lim[4], lim[5], lim[6], refpath[kr],
+            lim[7], lim[8], lim[9], lim[10], sus,
         )  # fmt: skip
         for i in range(n):
             if sus[i]:
@@ -301,22 +288,7 @@ class FusedTicks:
         self._last_thrust = np.zeros(n)
         s = plant.sensors
         self._sched = np.array([0.0, 0.0, s._rate_xy, s._rate_z, s._eps])
-        e = plant.envelope
-        joint = e.joint_limits_rad or (0.0, 0.0)
-        self._env = np.array(
-            [
-                e.position_bound_m,
-                e.speed_bound_m_s,
-                e.max_body_rate_rad_s,
-                0.0 if e.ground_z_ned_m is None else e.ground_z_ned_m,
-                math.cos(e.max_tilt_rad),
-                e.max_error_m if e.max_error_m is not None else 0.0,
-                joint[0],
-                joint[1],
-            ]
-        )
-        on = (e.ground_z_ned_m is not None, e.max_error_m is not None, e.joint_limits_rad is not None)
-        self._env_on = np.array(on)
+        self._limits = screen_limits(plant.envelope)  # check_exit gives the reference row
         r = ctrl.ref
         self._ref = tuple(
             np.ascontiguousarray(a, dtype=np.float64)
@@ -373,7 +345,7 @@ class FusedTicks:
             law._P, law._S, law._W, law._R, *self._ref, self._cout,
             quad.state, plant._u, plant._last_u, plant._alive, quad._P, plant.dt_physics, quad._rig,
             dist.rs, dist.ds, dist.dc, quad._scr, plant.steps_per_tick, self._pcmd, self._b3, self._pflags,
-            lo, hi, self._env, self._env_on, self._refpath, self._sus, alive,
+            lo, hi, self._limits, self._refpath, self._sus, alive,
             bi0, buf._t, buf._state, buf._thrust, buf._torque, buf._rates_sp, buf._euler_sp, buf._alive,
             buf.log, buf._log3_all, buf._sat, counts,
         )  # fmt: skip
@@ -391,8 +363,7 @@ class FusedTicks:
         for j in range(bi0, bi):
             s = bool(buf._sat[j])
             if s and not prev:
-                text = "rotor saturation began (vehicle 0)"
-                plant.events.append(Event(float(buf._t[j]), "saturation", text))
+                plant.events.append(Event(float(buf._t[j]), "saturation", SATURATION_BEGAN))
             prev = s
         fl = self._pflags
         plant._saturating = fl[0].copy()

@@ -221,7 +221,7 @@ class SimPlantSide:
                 t += self.dt_physics
             info = replace(info, saturated=sat)
         if info.saturated[0] and not self._saturating[0]:
-            self.events.append(Event(t_s, "saturation", "rotor saturation began (vehicle 0)"))
+            self.events.append(Event(t_s, "saturation", SATURATION_BEGAN))
         self._saturating = info.saturated
         self.last_info = info
         return info
@@ -260,6 +260,9 @@ class SimPlantSide:
     def exit_message(self, reason: str) -> str:
         return ExitReason.message_of(reason)
 
+
+#: The message of the ``saturation`` event: vehicle 0's rotors began to saturate at this tick.
+SATURATION_BEGAN = "rotor saturation began (vehicle 0)"
 
 _EVENT_TEXT = {
     "disturbance_on": "Dryden wind on",
