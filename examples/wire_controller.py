@@ -18,7 +18,9 @@ What a controller node does on the bus (docs/bus.md):
 3. answers control requests on ``bench/<vehicle>/ctl/<node>`` (STOP ends it);
 4. for every StateMsg on ``bench/<vehicle>/state``, puts one TorqueCommandMsg on
    ``bench/<vehicle>/cmd`` naming that state's ``seq`` and ``t_mono_ns`` (the plant takes only
-   answers to states it published, newest first);
+   answers to states it published, newest first); a state the plant re-sends (the same ``seq``
+   and ``t_mono_ns``: in lockstep it re-sends every 50 ms while it waits) gets the same bytes
+   again, and the law is not stepped twice (a second, different answer would be refused);
 5. ends when the plant's EventMsg of kind ``exit`` arrives on ``bench/<vehicle>/event/plant``.
 """
 
@@ -142,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     conf.insert_json5("scouting/multicast/enabled", "false")
     done = threading.Event()
     state = [STATE_READY]
-    counts = {"states": 0, "commands": 0, "refused": 0}
+    counts = {"states": 0, "commands": 0, "refused": 0, "repeats": 0}
+    last: list[tuple[int, int, bytes]] = []  # (seq, t_mono_ns, answer) of the last state answered
 
     session = None
     t_end = time.monotonic() + args.wait_s
@@ -165,11 +168,17 @@ def main(argv: list[str] | None = None) -> int:
                 counts["refused"] += 1
                 return
             seq, t_sim_us, t_mono_ns, body = got
+            if last and last[0][:2] == (seq, t_mono_ns):  # the plant re-sent it (our answer was slow):
+                counts["repeats"] += 1  # the same answer again, the law not stepped twice
+                cmd.put(last[0][2])
+                return
             f = STATE[2].unpack_from(body)
             counts["states"] += 1
             thrust, torque = law.step(dt, f[0:3], f[6:9], f[9:12])
             body_out = TORQUE[2].pack(seq, seq, t_mono_ns, True, thrust, *torque)
-            cmd.put(frame(TORQUE, body_out, counts["commands"], t_sim_us))
+            answer = frame(TORQUE, body_out, counts["commands"], t_sim_us)
+            cmd.put(answer)
+            last[:] = [(seq, t_mono_ns, answer)]
             counts["commands"] += 1
 
         def on_event(sample: zenoh.Sample) -> None:
