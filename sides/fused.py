@@ -325,8 +325,7 @@ class FusedTicks:
         sensors, quad = plant.sensors, plant.plant
         dist = quad.disturbances
         lo, hi = (float(v) for v in dist.window)  # a threshold may be an int: one signature
-        if buf._state is None:
-            buf._state = np.empty((buf.cap, *plant.state.shape))
+        states = buf.state_buffer(plant.state.shape)
         sched = self._sched
         sched[0], sched[1] = sensors._next_xy, sensors._next_z
         counts = self._counts
@@ -346,7 +345,7 @@ class FusedTicks:
             quad.state, plant._u, plant._last_u, plant._alive, quad._P, plant.dt_physics, quad._rig,
             dist.rs, dist.ds, dist.dc, quad._scr, plant.steps_per_tick, self._pcmd, self._b3, self._pflags,
             lo, hi, self._limits, self._refpath, self._sus, alive,
-            bi0, buf._t, buf._state, buf._thrust, buf._torque, buf._rates_sp, buf._euler_sp, buf._alive,
+            bi0, buf._t, states, buf._thrust, buf._torque, buf._rates_sp, buf._euler_sp, buf._alive,
             buf.log, buf._log3_all, buf._sat, counts,
         )  # fmt: skip
         sensors._next_xy, sensors._next_z = float(sched[0]), float(sched[1])

@@ -60,16 +60,20 @@ class TickBlock:
         self._log3 = {name: self._log3_all[j] for j, name in enumerate(LOG3)} if log else {}
         self._sat = np.empty(size, dtype=bool)
 
+    def state_buffer(self, shape: tuple[int, ...]) -> F:
+        """The (cap, n, state size) buffer of the true states, allocated at its first use."""
+        if self._state is None:
+            self._state = np.empty((self.cap, *shape))
+        return self._state
+
     @property
     def size(self) -> int:
         return self._i
 
     def add(self, t: float, state: F, cmd: Command, pm: PlantMeasurement, alive: NDArray[np.bool_]) -> None:
         i = self._i
-        if self._state is None:
-            self._state = np.empty((self.cap, *state.shape))
         self._t[i] = t
-        self._state[i] = state  # the plant updates its state in place: this is the copy
+        self.state_buffer(state.shape)[i] = state  # the plant updates its state in place: this is the copy
         self._thrust[i] = cmd.thrust_n
         self._torque[i] = cmd.torque_nm
         self._rates_sp[i] = cmd.rates_sp_rad_s
