@@ -7,6 +7,7 @@ error (a bug, or a broken installation: `bench doctor`).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import traceback
@@ -208,36 +209,40 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _commands() -> dict[str, Callable[[argparse.Namespace], int]]:
-    # lazy: the commands load numba kernels, zenoh and rerun (~1.5 s); --help, scenarios and doctor stay fast
-    from bench import commands, net, up
-    from bench.service import client, server
-    from nodes import link
+# each command's module, imported only when that command runs: the commands load numba kernels, zenoh
+# and rerun (bench.commands alone ~1.4 s), so `bench up` spawns its nodes and a client verb answers
+# without paying for the others' imports
+_COMMANDS: dict[str, str] = {
+    "router": "bench.net:cmd_router",
+    "link": "nodes.link:cmd_link",
+    "secure": "bench.net:cmd_secure",
+    **{verb: "bench.net:cmd_operator" for verb in OPERATOR_VERBS},
+    "controllers": "bench.commands:cmd_controllers",
+    "bounds": "bench.commands:cmd_bounds",
+    "run": "bench.commands:cmd_run",
+    "compare": "bench.commands:cmd_compare",
+    "campaign": "bench.commands:cmd_campaign",
+    "session": "bench.commands:cmd_session",
+    "view": "bench.commands:cmd_view",
+    "tune": "bench.commands:cmd_tune",
+    "serve": "bench.service.server:cmd_serve",
+    "submit": "bench.service.client:cmd_submit",
+    "jobs": "bench.service.client:cmd_jobs",
+    "result": "bench.service.client:cmd_result",
+    "cancel": "bench.service.client:cmd_cancel",
+    "confirm": "bench.service.client:cmd_confirm",
+    "up": "bench.up:cmd_up",
+    "node": "bench.up:cmd_node",
+}
 
-    return {
-        "router": net.cmd_router,
-        "link": link.cmd_link,
-        "secure": net.cmd_secure,
-        **{verb: net.cmd_operator for verb in OPERATOR_VERBS},
-        "doctor": _cmd_doctor,
-        "scenarios": _cmd_scenarios,
-        "controllers": commands.cmd_controllers,
-        "bounds": commands.cmd_bounds,
-        "run": commands.cmd_run,
-        "compare": commands.cmd_compare,
-        "campaign": commands.cmd_campaign,
-        "session": commands.cmd_session,
-        "view": commands.cmd_view,
-        "tune": commands.cmd_tune,
-        "serve": server.cmd_serve,
-        "submit": client.cmd_submit,
-        "jobs": client.cmd_jobs,
-        "result": client.cmd_result,
-        "cancel": client.cmd_cancel,
-        "confirm": client.cmd_confirm,
-        "up": up.cmd_up,
-        "node": up.cmd_node,
-    }
+
+def _command(name: str) -> Callable[[argparse.Namespace], int]:
+    local = {"doctor": _cmd_doctor, "scenarios": _cmd_scenarios}
+    if name in local:
+        return local[name]
+    module, _, attr = _COMMANDS[name].partition(":")
+    fn: Callable[[argparse.Namespace], int] = getattr(importlib.import_module(module), attr)
+    return fn
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -247,7 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     try:
-        return _commands()[args.command](args)
+        return _command(args.command)(args)
     except (SchemaError, UsageError) as exc:
         print(f"bench {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -169,6 +169,11 @@ def _limits_row(nominal: NominalModel, lim: CascadeLimits, bounds: CommandBounds
 
 def _as_n3(a: FloatArray, n: int | None, what: str) -> FloatArray:
     arr = np.ascontiguousarray(a, dtype=np.float64)
+    if not arr.flags.writeable:
+        # numba compiles a kernel once per argument type, and a read-only array is another type:
+        # the sides' shared NaN rows (no velocity sensor, the rig's position) made cascade_step
+        # compile three times (about 20 s each on an empty cache). The kernels never write these.
+        arr = arr.copy()
     if arr.ndim != 2 or arr.shape[1] != 3 or (n is not None and arr.shape[0] != n):
         want = f"({n}, 3)" if n is not None else "(1, 3) or (N, 3)"
         raise ControllerInputError(f"{what} has shape {np.shape(a)}, expected {want}")
@@ -194,7 +199,13 @@ _IX_VEST = (slice(None), slice(K.O_VEST, K.O_VEST + 3))
 
 def _meas(a: FloatArray, shape: tuple[int, int], what: str) -> FloatArray:
     """``a`` itself if it is already a C-contiguous float64 array of ``shape``, else validated."""
-    if a.__class__ is np.ndarray and a.dtype is _F8 and a.shape == shape and a.flags.c_contiguous:
+    if (
+        a.__class__ is np.ndarray
+        and a.dtype is _F8
+        and a.shape == shape
+        and a.flags.c_contiguous
+        and a.flags.writeable
+    ):
         return a
     return _as_n3(a, shape[0], what)
 
@@ -206,6 +217,7 @@ def _refrow(a: FloatArray, shape: tuple[int, int], what: str) -> FloatArray:
         and a.dtype is _F8
         and (a.shape == _ROW13 or a.shape == shape)
         and a.flags.c_contiguous
+        and a.flags.writeable
     ):
         return a
     arr = _as_n3(a, None, what)
@@ -341,8 +353,9 @@ class CascadeController:
         A vehicle whose measurement is non-finite gets the safe reaction (m g thrust, zero
         torque/rates, level attitude set-point) and its controller state is left untouched.
         The returned arrays are fresh views of one new output block (never overwritten later).
-        Inputs that are already C-contiguous float64 arrays of the right shape are used as they
-        are (no copy); anything else is converted and checked.
+        Inputs that are already writable C-contiguous float64 arrays of the right shape are used
+        as they are (no copy); anything else is converted and checked (a read-only array is
+        copied: one compiled kernel for every caller).
         """
         if not (0.0 < dt_s <= 1.0):  # also rejects NaN
             raise ControllerInputError(f"dt_s={dt_s} must be in (0, 1] s")

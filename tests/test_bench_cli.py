@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 import pytest
 
-from bench.cli import main
+from bench.cli import _command, build_parser, main
 
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 
@@ -16,6 +17,16 @@ def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> tuple[int, dic
     code = main(argv)
     out = capsys.readouterr().out
     return code, json.loads(out)
+
+
+def test_every_command_of_the_parser_resolves_to_its_function() -> None:
+    # the commands' modules are imported by name when one runs: a name the parser offers but the
+    # table misses, or a renamed function, would fail only on a user's machine
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert sub.choices
+    for name in sub.choices:
+        assert callable(_command(name)), name
 
 
 def test_run_json_has_the_documented_shape(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

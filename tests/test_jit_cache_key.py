@@ -8,6 +8,10 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from controller import _kernel as K
+from scenarios.model import load_scenario
+from sides.runner import build_sides, fly
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -51,3 +55,16 @@ def test_a_missing_tree_is_an_error_not_the_key_of_nothing(tmp_path: Path) -> No
         [str(ROOT / "tools" / "jit_cache_key.sh"), str(tmp_path / "nope")], capture_output=True, text=True
     )
     assert r.returncode == 2 and "no such directory" in r.stderr and r.stdout == ""
+
+
+def test_the_law_kernel_compiles_once_for_the_plain_plant_the_rig_and_the_prefilter() -> None:
+    # numba compiles a kernel once per argument type and a read-only array is a type of its own:
+    # the sides' shared NaN rows (no velocity sensor; the rig measures no position) were read-only,
+    # and cascade_step, the largest kernel (about 20 s on an empty cache), compiled three times
+    for name in ("hover_smoke", "seed_4_1_1_case1_realistic", "seed_5_1_3_1_rig_load"):
+        scenario = load_scenario(name, ["duration_s=0.1"])
+        plant, ctrl = build_sides(scenario, scenario.controller)
+        fly(scenario, scenario.controller, plant, ctrl, record=False, fuse=False)
+    arrays = [sig[4:14] for sig in K.cascade_step.signatures]  # measurement and reference rows
+    assert arrays and all(a.mutable for sig in arrays for a in sig), arrays
+    assert len(K.cascade_step.signatures) == 1

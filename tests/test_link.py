@@ -12,7 +12,7 @@ import random
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -27,6 +27,9 @@ from nodes.link_faults import FaultPlan, LinkFaults
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = [sys.executable, "-m", "bench.cli"]
 SCENARIO = ["hover_smoke", "--set", "duration_s=2"]
+# the lossy lockstep run's flight: 500 ticks still cross the link about 15 times per fault and way
+# (3 %), and each tick is four Python hops that queue for the CPUs under the parallel suite
+LOSSY_SCENARIO = ["hover_smoke", "--set", "duration_s=1"]
 
 faults_st = st.builds(
     LinkFaults,
@@ -95,7 +98,11 @@ def test_bad_link_flags_exit_2_naming_the_flag(
 
 @contextmanager
 def _bridged(
-    free_port: Callable[[], int], tmp: Path, *link_flags: str, mode: str = "lockstep"
+    free_port: Callable[[], int],
+    tmp: Path,
+    *link_flags: str,
+    mode: str = "lockstep",
+    scenario: Sequence[str] = SCENARIO,
 ) -> Iterator[str]:
     """Router at A, `bench link` A <-> B with ``link_flags``, the controller at B; yields A."""
     a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
@@ -106,7 +113,7 @@ def _bridged(
         procs.append(subprocess.Popen([*BENCH, "link", "--connect", a, "--listen", b, *link_flags], cwd=ROOT,
                                       stdout=logs["link"], stderr=subprocess.STDOUT))  # fmt: skip
         procs.append(subprocess.Popen(
-            [*BENCH, "node", "controller", "--connect", b, "--mode", mode, "--scenario", *SCENARIO],
+            [*BENCH, "node", "controller", "--connect", b, "--mode", mode, "--scenario", *scenario],
             cwd=ROOT, stdout=logs["controller"], stderr=subprocess.STDOUT,
         ))  # fmt: skip
         yield a
@@ -119,9 +126,11 @@ def _bridged(
                 p.kill()
 
 
-def _up(a: str, tmp: Path, *extra: str) -> tuple[int, dict, str]:  # type: ignore[type-arg]
+def _up(  # type: ignore[type-arg]
+    a: str, tmp: Path, *extra: str, scenario: Sequence[str] = SCENARIO
+) -> tuple[int, dict, str]:
     r = subprocess.run(
-        [*BENCH, "up", *SCENARIO, "--connect", a, "--remote", "controller", "--no-recorder", "--json",
+        [*BENCH, "up", *scenario, "--connect", a, "--remote", "controller", "--no-recorder", "--json",
          "--out", str(tmp / "run"), *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
@@ -142,11 +151,11 @@ def test_lockstep_through_a_delaying_lossy_duplicating_reordering_link_equals_th
 ) -> None:
     flags = ["--delay-ms", "2", "--jitter-ms", "1", "--loss", "0.03", "--duplicate", "0.03",
              "--reorder", "0.03", "--seed", "7"]  # fmt: skip
-    with _bridged(free_port, tmp_path, *flags) as a:
+    with _bridged(free_port, tmp_path, *flags, scenario=LOSSY_SCENARIO) as a:
         time.sleep(1.0)
-        rc, obj, err = _up(a, tmp_path)
+        rc, obj, err = _up(a, tmp_path, scenario=LOSSY_SCENARIO)
     assert rc == 0, (obj, err)
-    assert_metrics_equal_in_process(obj, SCENARIO[0], [SCENARIO[2]])
+    assert_metrics_equal_in_process(obj, LOSSY_SCENARIO[0], [LOSSY_SCENARIO[2]])
     loop = obj["loop"]
     assert loop["latency_p50_us"] > 4000.0  # two crossings of >= 2 ms each
     assert loop["resent_states"] > 0  # lost states or answers were re-sent
