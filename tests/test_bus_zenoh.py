@@ -215,9 +215,11 @@ def acl_router(free_port: Callable[[], int], tmp_path: Path) -> Iterator[str]:
         yield endpoint
 
 
-def as_user(endpoint: str, user: str, password: str | None = None) -> zenoh.Session:
+def as_user(
+    endpoint: str, user: str, password: str | None = None, connect_timeout_ms: int | None = None
+) -> zenoh.Session:
     auth = UserPassword(user, USERS[user] if password is None else password)
-    return open_session(client_config([endpoint], auth=auth))
+    return open_session(client_config([endpoint], auth=auth, connect_timeout_ms=connect_timeout_ms))
 
 
 def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
@@ -250,10 +252,12 @@ def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
 
 @pytest.mark.slow
 def test_sessions_without_valid_credentials_cannot_connect(acl_router: str) -> None:
+    # each refused session keeps retrying (every 0.25-2 s) until its connect timeout: 2 s here, not
+    # the nodes' 15 s, is still several refused attempts
     with pytest.raises(zenoh.ZError):
-        as_user(acl_router, "controller", password="wrong")
+        as_user(acl_router, "controller", password="wrong", connect_timeout_ms=2000)
     with pytest.raises(zenoh.ZError):
-        open_session(client_config([acl_router]))  # anonymous
+        open_session(client_config([acl_router], connect_timeout_ms=2000))  # anonymous
 
 
 # --------------------------------------------------------------------------- TLS + CN ACL

@@ -192,7 +192,7 @@ def test_a_stall_of_the_whole_machine_mid_lockstep_changes_nothing(tmp_path: Pat
     """A lockstep `bench up` whose processes all stall for 2 s (a starved machine), the plant
     waiting for an answer and woken first: that is not a silent controller, the run completes
     with `bench run`'s metrics. Before OVERSLEEP_S the plant's watchdog (1 s) tripped at its wake-up."""
-    sets = ["duration_s=60"]  # 10-15 s of lockstep: the stall lands inside it
+    sets = ["duration_s=40"]  # 6-10 s of lockstep: the stall lands inside it (asserted below)
     argv = [sys.executable, "-m", "bench.cli", "up", "hover_smoke", "--json", "--no-recorder",
             "--out", str(tmp_path), *(a for v in sets for a in ("--set", v))]  # fmt: skip
     up = subprocess.Popen(
@@ -222,6 +222,8 @@ def test_a_stall_of_the_whole_machine_mid_lockstep_changes_nothing(tmp_path: Pat
     obj = json.loads(out.strip().splitlines()[-1])
     assert obj["exit_reason"] == "completed", err[-2000:]
     assert obj["loop"]["watchdog_tick"] is None
+    # the stall landed mid-run: the plant, awake first, re-sent the state it waited on
+    assert obj["loop"]["resent_states"] >= 1, obj["loop"]
     assert_metrics_equal_in_process(obj, "hover_smoke", sets)
 
 
