@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from plant._rng import normal_pair, std_normal, uniform01
+from plant._rng import next_u64, normal_pair, std_normal, uniform01
 from plant.wrap import mod_two_pi
 
 # ---- parameter row layout (per vehicle) ----
@@ -755,9 +755,23 @@ def _noise(rs, i, mode):  # type: ignore[no-untyped-def]
     return std_normal(rs, i)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _noise3(rs, i, mode, scale):  # type: ignore[no-untyped-def]
+    """Three variates of ``mode``; where ``scale`` is 0 (the model off) the stream advances by the
+    same draws without their arithmetic (a uniform takes one 64-bit draw, a normal two) and the
+    variates are 0: ``scale * v`` is a zero either way, and no result changes."""
+    if scale != 0.0:
+        return _noise(rs, i, mode), _noise(rs, i, mode), _noise(rs, i, mode)
+    for _ in range(3 if mode == 0 else 6):
+        next_u64(rs, i)
+    return 0.0, 0.0, 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ignore[no-untyped-def]
-    """Seed Sec. 4.1.2(b) measurement models; 9 draws per vehicle per call (fixed order).
+    """Seed Sec. 4.1.2(b) measurement models; 9 draws per vehicle per call (fixed order), none
+    with ideal sensors (every noise scale 0); a model whose scale is 0 advances the stream without
+    computing its variates (:func:`_noise3`).
 
     Writes ``out[0]`` the held position (a copy of ``held`` after the update), ``out[1]`` the
     Euler angles, ``out[2]`` the gyro rates, each (N, 3), and ``flags`` (3, N): fresh position,
@@ -768,16 +782,17 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ign
     rates = out[2]
     any_fresh = fresh_xy or fresh_z
     mode = int(cfg[SC_MODE])
+    gsd = cfg[SC_GSD]
+    esd = cfg[SC_ESD]
+    psd = max(cfg[SC_EXY], cfg[SC_EZ])
+    # ideal sensors draw nothing: the streams are the sensors' own and the noise is fixed for a run
+    drawn = gsd != 0.0 or esd != 0.0 or psd != 0.0
+    g0 = g1 = g2 = e0 = e1 = e2 = p0 = p1 = p2 = 0.0
     for i in range(x.shape[0]):
-        g0 = _noise(rs, i, mode)
-        g1 = _noise(rs, i, mode)
-        g2 = _noise(rs, i, mode)
-        e0 = std_normal(rs, i)
-        e1 = std_normal(rs, i)
-        e2 = std_normal(rs, i)
-        p0 = _noise(rs, i, mode)
-        p1 = _noise(rs, i, mode)
-        p2 = _noise(rs, i, mode)
+        if drawn:
+            g0, g1, g2 = _noise3(rs, i, mode, gsd)
+            e0, e1, e2 = _noise3(rs, i, 1, esd)
+            p0, p1, p2 = _noise3(rs, i, mode, psd)
         sd = cfg[SC_GSD]
         rates[i, 0] = x[i, 10] + cfg[SC_BIAS] + sd * g0
         rates[i, 1] = x[i, 11] + cfg[SC_BIAS + 1] + sd * g1

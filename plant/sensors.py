@@ -149,7 +149,8 @@ class Sensors:
         Number of vehicles.
     rng : numpy.random.Generator or sequence of Generator
         The run's seeded Generator (split per vehicle with ``spawn``) or one per vehicle.
-        Every call draws 9 variates per vehicle, whatever sensor is fresh.
+        Every call draws 9 variates per vehicle, whatever sensor is fresh (none with ideal sensors;
+        a model whose scale is 0 skips its arithmetic, not its draws).
     position_xy_rate_hz, position_z_rate_hz : float
         GPS and barometer/lidar rates [Hz] (sample-and-hold between samples): the scenario's
         ``rates.position_xy_hz`` / ``rates.position_z_hz``.

@@ -54,6 +54,28 @@ def test_sensors_are_reproducible_per_seed() -> None:
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
+@pytest.mark.parametrize("distribution", ["seed_uniform", "gaussian"])
+def test_a_model_switched_off_leaves_the_others_noise_as_it_was(distribution: str) -> None:
+    # a zero scale skips a model's arithmetic but not its draws: turning the attitude noise on or
+    # off (or the gyro's) must not shift the other models' variates
+    base = {"noise": True, "distribution": distribution}
+    for key, value, untouched in (
+        ("attitude_noise_rad", 0.01, "body_rates_rad_s"),
+        ("gyro_noise_rad_s", 0.02, "euler_rad"),
+    ):
+        a = _run(SensorConfig(**base, **{key: 0.0}), 300)  # type: ignore[arg-type]
+        b = _run(SensorConfig(**base, **{key: value}), 300)  # type: ignore[arg-type]
+        assert not np.array_equal(
+            a[-1].euler_rad + a[-1].body_rates_rad_s, b[-1].euler_rad + b[-1].body_rates_rad_s
+        )
+        for ma, mb in zip(a, b, strict=True):
+            assert np.array_equal(ma.position_ned_m, mb.position_ned_m), key
+            assert np.array_equal(getattr(ma, untouched), getattr(mb, untouched)), key
+    ideal = _run(SensorConfig(noise=False), 300)  # ideal sensors: the truth, whatever the stream
+    assert all(np.array_equal(m.body_rates_rad_s[:, 0], [0.5, 0.5]) for m in ideal)
+    assert all(np.array_equal(m.position_ned_m[0], [1.0, 2.0, -8.0]) for m in ideal)
+
+
 def test_sensor_config_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match="gyro_noise_rad_s"):
         SensorConfig(gyro_noise_rad_s=-1.0)
