@@ -91,13 +91,13 @@ def test_truncation_at_every_offset_of_the_tail_returns_the_complete_prefix(
         assert ext.complete_bytes == expect, cut
         assert ext.ignored_bytes == cut - expect
         assert ext.finished == (cut == len(closed))
-        rows = len(temporal_columns(path).get(THRUST, ([], []))[0])  # never raises
+        cols = temporal_columns(path)  # never raises
+        rows = len(cols.get(THRUST, ([], []))[0])
         assert rows >= last_rows, f"cut at {cut} lost rows a shorter cut had"
         last_rows = rows
         if cut >= ends[-1]:
             # all data frames are complete: the same series as the closed file
-            got = temporal_columns(path)[THRUST]
-            np.testing.assert_array_equal(got[0], full[THRUST][0])
+            np.testing.assert_array_equal(cols[THRUST][0], full[THRUST][0])
     assert last_rows == 60
 
 
