@@ -759,7 +759,8 @@ def _noise(rs, i, mode):  # type: ignore[no-untyped-def]
 def _noise3(rs, i, mode, scale):  # type: ignore[no-untyped-def]
     """Three variates of ``mode``; where ``scale`` is 0 (the model off) the stream advances by the
     same draws without their arithmetic (a uniform takes one 64-bit draw, a normal two) and the
-    variates are 0: ``scale * v`` is a zero either way, and no result changes."""
+    variates are 0: the term ``scale * v`` they feed was a zero before too (of either sign; the
+    pinned metrics are unchanged)."""
     if scale != 0.0:
         return _noise(rs, i, mode), _noise(rs, i, mode), _noise(rs, i, mode)
     for _ in range(3 if mode == 0 else 6):
@@ -793,10 +794,9 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ign
             g0, g1, g2 = _noise3(rs, i, mode, gsd)
             e0, e1, e2 = _noise3(rs, i, 1, esd)
             p0, p1, p2 = _noise3(rs, i, mode, psd)
-        sd = cfg[SC_GSD]
-        rates[i, 0] = x[i, 10] + cfg[SC_BIAS] + sd * g0
-        rates[i, 1] = x[i, 11] + cfg[SC_BIAS + 1] + sd * g1
-        rates[i, 2] = x[i, 12] + cfg[SC_BIAS + 2] + sd * g2
+        rates[i, 0] = x[i, 10] + cfg[SC_BIAS] + gsd * g0
+        rates[i, 1] = x[i, 11] + cfg[SC_BIAS + 1] + gsd * g1
+        rates[i, 2] = x[i, 12] + cfg[SC_BIAS + 2] + gsd * g2
         qw = x[i, 6]
         qx = x[i, 7]
         qy = x[i, 8]
@@ -805,7 +805,6 @@ def sensor_sample(x, rs, cfg, fresh_xy, fresh_z, held, out, flags):  # type: ign
         st = min(max(2.0 * (qw * qy - qz * qx), -1.0), 1.0)
         th = math.asin(st)
         psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        esd = cfg[SC_ESD]
         euler[i, 0] = mod_two_pi(phi + esd * e0 + math.pi) - math.pi
         euler[i, 1] = min(max(th + esd * e1, -0.5 * math.pi), 0.5 * math.pi)
         euler[i, 2] = mod_two_pi(psi + esd * e2 + math.pi) - math.pi
