@@ -9,6 +9,7 @@ Equation numbers refer to the seed paper (Sec. 2.2.1).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -580,16 +581,18 @@ def _rk4_lane(t, pt, l, dt, rig):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _rk4_tile(t, pt, dt, rig, lanes):  # type: ignore[no-untyped-def]
-    """RK4 of a tile's lanes; ``rig`` is a literal inside each loop. The free-flight loop runs all
-    TILE lanes and vectorises; the rig's calls ``tanh`` (no vector version without a vector math
-    library), so it stays scalar and runs only the ``lanes`` that hold a vehicle."""
-    if rig:
-        for l in range(lanes):
-            _rk4_lane(t, pt, l, dt, True)
-    else:
-        for l in range(TILE):
-            _rk4_lane(t, pt, l, dt, False)
+def _rk4_tile_free(t, pt, dt):  # type: ignore[no-untyped-def]
+    """RK4 of a free-flight tile: all TILE lanes, vectorised."""
+    for l in range(TILE):
+        _rk4_lane(t, pt, l, dt, False)
+
+
+@njit(cache=True, error_model="numpy")
+def _rk4_tile_rig(t, pt, dt, lanes):  # type: ignore[no-untyped-def]
+    """RK4 of a rig tile: the rig's dynamics call ``tanh`` (no vector version without a vector
+    math library), so the loop stays scalar and runs only the ``lanes`` that hold a vehicle."""
+    for l in range(lanes):
+        _rk4_lane(t, pt, l, dt, True)
 
 
 def tile_scratch(n: int) -> np.ndarray:
@@ -632,7 +635,7 @@ def _mix_lane(t, pt, l):  # type: ignore[no-untyped-def]
     t[T_INV * TILE + l] = 1.0 if inv else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
     """``steps`` ZOH steps of the vehicles of tile ``k`` under their held ``u``.
 
@@ -670,7 +673,10 @@ def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  #
         for l in range(nl, TILE):
             for j in range(T_WIND, T_WIND + 3):
                 t[j * TILE + l] = t[j * TILE + nl - 1]
-        _rk4_tile(t, pt, dt, rig, nl)
+        if rig:
+            _rk4_tile_rig(t, pt, dt, nl)
+        else:
+            _rk4_tile_free(t, pt, dt)
         if rig:
             for l in range(nl):
                 for j in range(6):
@@ -695,19 +701,45 @@ def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  #
             b3[2, i, j] = t[(T_EXT + 3 + j) * TILE + l]
 
 
+# The batched step's four entries: free flight or the rig, one thread or many. ``rig`` is a
+# constant in each, so numba prunes the other plant's branches of the inlined tile step before
+# typing them, and a process compiles only the RK4 it flies (the RK4 lanes are most of a cold
+# start's compile: a sim-only plant node or emulator no longer compiles the rig's, nor the rig's
+# the free flight's). Same arithmetic as one entry with a run-time flag: same bits.
 @njit(cache=True, error_model="numpy")
-def step_serial(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
-    """``steps`` plant steps of every vehicle; ``scr`` from :func:`tile_scratch`, parameters
-    packed by :func:`pack_params` from the same ``P``."""
+def step_serial(x, u, P, dt, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """``steps`` free-flight plant steps of every vehicle; ``scr`` from :func:`tile_scratch`,
+    parameters packed by :func:`pack_params` from the same ``P``."""
     for k in range(scr.shape[0]):
-        _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
+        _tile_steps(k, x, u, P, dt, False, rs, ds, dc, scr, steps, cmd, b3, flags)
+
+
+@njit(cache=True, error_model="numpy")
+def step_serial_rig(x, u, P, dt, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """:func:`step_serial` of the 3-DoF rig (joint friction and stops)."""
+    for k in range(scr.shape[0]):
+        _tile_steps(k, x, u, P, dt, True, rs, ds, dc, scr, steps, cmd, b3, flags)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def step_parallel(x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+def step_parallel(x, u, P, dt, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
     """Multi-threaded :func:`step_serial` (same results, bit for bit: tiles are independent)."""
     for k in prange(scr.shape[0]):
-        _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags)
+        _tile_steps(k, x, u, P, dt, False, rs, ds, dc, scr, steps, cmd, b3, flags)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def step_parallel_rig(x, u, P, dt, rs, ds, dc, scr, steps, cmd, b3, flags):  # type: ignore[no-untyped-def]
+    """Multi-threaded :func:`step_serial_rig`."""
+    for k in prange(scr.shape[0]):
+        _tile_steps(k, x, u, P, dt, True, rs, ds, dc, scr, steps, cmd, b3, flags)
+
+
+def step_kernel(*, rig: bool, parallel: bool) -> Any:
+    """The batched step's entry for the rig or free flight, on one thread or many."""
+    if rig:
+        return step_parallel_rig if parallel else step_serial_rig
+    return step_parallel if parallel else step_serial
 
 
 @njit(cache=True, error_model="numpy")

@@ -224,7 +224,7 @@ class _RigidBodyPlant:
         lags = [q.motor_time_constant_s for q in quads if q.motor_time_constant_s > 0.0]
         self._dt_max = min([*lags, 0.02])  # RK4 resolves the motor lag; ideal motors have none
         self._ushape = (n, 4)
-        self._kernel = K.step_parallel if n >= PARALLEL_MIN_N else K.step_serial
+        self._kernel = K.step_kernel(rig=self._rig, parallel=n >= PARALLEL_MIN_N)
         self.state: FloatArray = make_state(n, params=quads[0])
         for i, q in enumerate(quads):
             self.state[i, ROTORS] = math.sqrt(q.mass_kg * q.gravity_m_s2 / (4.0 * q.thrust_coeff))
@@ -353,7 +353,6 @@ class _RigidBodyPlant:
                 ua,
                 self._P,
                 dt_s,
-                self._rig,
                 dist.rs,
                 dist.ds,
                 dist.dc,

@@ -228,7 +228,10 @@ def _fly(  # type: ignore[no-untyped-def]
         for i in range(n):
             pflags[0, i] = False
             pflags[1, i] = False
-        PK.step_serial(x, u, Pq, dt_phys, rig, rs, ds, dc, scr, steps, pcmd, b3, pflags)
+        if rig:
+            PK.step_serial_rig(x, u, Pq, dt_phys, rs, ds, dc, scr, steps, pcmd, b3, pflags)
+        else:
+            PK.step_serial(x, u, Pq, dt_phys, rs, ds, dc, scr, steps, pcmd, b3, pflags)
         bsat[bi] = pflags[0, 0]
         if log:
             for j in range(3):
