@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 from controller import _kernel as K
@@ -68,3 +69,26 @@ def test_the_law_kernel_compiles_once_for_the_plain_plant_the_rig_and_the_prefil
     arrays = [sig[4:14] for sig in K.cascade_step.signatures]  # measurement and reference rows
     assert arrays and all(a.mutable for sig in arrays for a in sig), arrays
     assert len(K.cascade_step.signatures) == 1
+
+
+def test_a_free_flight_plant_never_types_the_rigs_rk4() -> None:
+    # the batched step has one entry per plant, the tile step inlined with the plant as a constant:
+    # numba prunes the rig's branches before typing them, so a simulated plant's process compiles
+    # (on an empty cache) only the free-flight RK4, the largest part of a cold start. Re-jitting the
+    # entry without the cache types it anew here; a surviving rig branch would type the rig's RK4
+    code = """
+import numba, numpy as np
+from plant import Quadrotor, nominal
+from plant import _kernels as K
+q = Quadrotor(nominal(), 3)
+u = np.tile([[q._quads[0].mass_kg * 9.81, 0.0, 0.0, 0.0]], (3, 1))
+q.step(0.0, 1e-3, u)
+fresh = numba.njit(error_model="numpy")(K.step_serial.py_func)
+d = q._dist
+fresh(q.state, u, q._P, 1e-3, d.rs, d.ds, d.dc, q._scr, 1, np.empty((3, 4)), np.empty((3, 3, 3)),
+      np.zeros((2, 3), dtype=np.bool_))
+print(len(K._rk4_tile_free.signatures), len(K._rk4_tile_rig.signatures), len(K.step_serial_rig.signatures))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["1", "0", "0"], r.stdout  # the free-flight RK4 typed, not the rig's
