@@ -673,11 +673,8 @@ def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  #
         for l in range(nl, TILE):
             for j in range(T_WIND, T_WIND + 3):
                 t[j * TILE + l] = t[j * TILE + nl - 1]
-        if rig:
+        if rig:  # the RK4, then the joint stops (scalar)
             _rk4_tile_rig(t, pt, dt, nl)
-        else:
-            _rk4_tile_free(t, pt, dt)
-        if rig:
             for l in range(nl):
                 for j in range(6):
                     xi[j] = 0.0
@@ -686,6 +683,8 @@ def _tile_steps(k, x, u, P, dt, rig, rs, ds, dc, scr, steps, cmd, b3, flags):  #
                 _project_joint_limits(xi, P[i0 + l])
                 for j in range(17):
                     t[j * TILE + l] = xi[j]
+        else:
+            _rk4_tile_free(t, pt, dt)
     for l in range(nl):
         i = i0 + l
         for j in range(17):
