@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from plant._rng import next_u64, normal_pair, std_normal, uniform01
+from plant._rng import next_u64, normal_pair, normal_pair_held, std_normal, uniform01
 from plant.wrap import mod_two_pi
 
 # ---- parameter row layout (per vehicle) ----
@@ -316,7 +316,7 @@ def _deriv(x, c0, c1, c2, c3, wx, wy, wz, pt, l, rig):  # type: ignore[no-untype
     return dx, (a0, a1, a2, b0, b1, b2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _wind_update(i, rs, ds, dc):  # type: ignore[no-untyped-def]
     """Advance vehicle ``i``'s wind filters one step; return its NED wind (wx, wy, wz).
 
@@ -327,9 +327,14 @@ def _wind_update(i, rs, ds, dc):  # type: ignore[no-untyped-def]
     wy = 0.0
     wz = 0.0
     if dc[D_DRY_EN] > 0.5:
-        n0, n1 = normal_pair(rs, i)
-        n2, n3 = normal_pair(rs, i)
-        n4, m0 = normal_pair(rs, i)
+        s0, s1, s2, s3 = rs[i, 0], rs[i, 1], rs[i, 2], rs[i, 3]  # held in registers for 3 pairs
+        n0, n1, s0, s1, s2, s3 = normal_pair_held(s0, s1, s2, s3)
+        n2, n3, s0, s1, s2, s3 = normal_pair_held(s0, s1, s2, s3)
+        n4, m0, s0, s1, s2, s3 = normal_pair_held(s0, s1, s2, s3)
+        rs[i, 0] = s0
+        rs[i, 1] = s1
+        rs[i, 2] = s2
+        rs[i, 3] = s3
         xu = dc[D_AU] * ds[i, 0] + dc[D_BU] * n0
         v1 = ds[i, 1]
         v2 = ds[i, 2]

@@ -91,16 +91,44 @@ def std_normal(s, i):  # type: ignore[no-untyped-def]
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always")
+def _advance(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
+    """One xoshiro256** step on a state held in locals: (64 random bits, next state)."""
+    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def normal_pair_held(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
+    """:func:`normal_pair` on a state held in locals (the caller loads and stores the row once
+    for several pairs): (n0, n1, next state). Same draws, bit for bit."""
+    while True:
+        r0, s0, s1, s2, s3 = _advance(s0, s1, s2, s3)
+        r1, s0, s1, s2, s3 = _advance(s0, s1, s2, s3)
+        a = 2.0 * ((float(r0 >> np.uint64(11)) + 0.5) * _INV_2_53) - 1.0
+        b = 2.0 * ((float(r1 >> np.uint64(11)) + 0.5) * _INV_2_53) - 1.0
+        r = a * a + b * b
+        if 0.0 < r < 1.0:
+            f = math.sqrt(-2.0 * math.log(r) / r)
+            return a * f, b * f, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def normal_pair(s, i):  # type: ignore[no-untyped-def]
     """Two independent standard normals (Marsaglia polar method: one log, no trigonometry).
 
     The number of uniforms consumed varies (rejection), but deterministically per stream.
     """
-    while True:
-        a = 2.0 * uniform01(s, i) - 1.0
-        b = 2.0 * uniform01(s, i) - 1.0
-        r = a * a + b * b
-        if 0.0 < r < 1.0:
-            f = math.sqrt(-2.0 * math.log(r) / r)
-            return a * f, b * f
+    n0, n1, s0, s1, s2, s3 = normal_pair_held(s[i, 0], s[i, 1], s[i, 2], s[i, 3])
+    s[i, 0] = s0
+    s[i, 1] = s1
+    s[i, 2] = s2
+    s[i, 3] = s3
+    return n0, n1
