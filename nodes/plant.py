@@ -62,7 +62,13 @@ from controller.failsafe import failsafe_command
 from controller.interface import Capability, Command, NominalModel
 from metrics.runlog import Event
 from nodes.convert import command_from_msgs, command_limits, state_msg
-from nodes.realtime import PLANT_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
+from nodes.realtime import (
+    CALLBACK_PRIORITY,
+    PLANT_PRIORITY,
+    RtStatus,
+    enter_realtime,
+    hold_cpu_wakeup_latency,
+)
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -314,6 +320,10 @@ class RemoteControllerSide:
         self.counters = Counters()
         self.window = LatencyWindow(1000)
         self._cond = threading.Condition()
+        #: The command callback's thread follows the loop thread into SCHED_FIFO, one priority
+        #: below it, at its first command once the loop thread is FIFO (``follow_loop_thread``).
+        self._callback_priority: int | None = None
+        self.callback_rt: RtStatus | None = None
         self._cmd: TorqueCommandMsg | RateCommandMsg | None = None
         self._cmd_applied = True
         self._last_cmd_bytes = b""
@@ -348,6 +358,8 @@ class RemoteControllerSide:
             self.states.reset()
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        if self.callback_rt is None and self._callback_priority is not None:
+            self.callback_rt = enter_realtime(self._callback_priority)
         data = sample.payload.to_bytes()
         with self._cond:
             if data == self._last_cmd_bytes:  # the answer to a re-sent state: a duplicate, not an attack
@@ -372,6 +384,23 @@ class RemoteControllerSide:
                 self._cond.notify_all()
         if full:
             self.flush_log()
+
+    def follow_loop_thread(self, loop_rt: RtStatus) -> None:
+        """The loop thread's scheduling is ``loop_rt``: a FIFO loop thread takes the command
+        callback's thread along (``nodes/realtime.py``: it holds the GIL the loop thread needs)."""
+        if loop_rt.policy == "SCHED_FIFO":
+            self._callback_priority = CALLBACK_PRIORITY
+
+    def callback_scheduling(self, loop_rt: RtStatus) -> dict[str, Any]:
+        """What the command callback's thread ran at, for the loop object (and why not FIFO)."""
+        if self.callback_rt is not None:
+            return self.callback_rt.as_dict()
+        why = (
+            "no command came while the loop flew"
+            if loop_rt.policy == "SCHED_FIFO"
+            else f"follows the loop thread ({loop_rt.why_not or loop_rt.policy})"
+        )
+        return {"policy": "SCHED_OTHER", "priority": 0, "why_not": why}
 
     # -- tick ---------------------------------------------------------------------------
     @property
@@ -903,6 +932,7 @@ def _main(
                 off_reason=_rt_off_reason(cfg, hw_side is not None),
             )
             print(f"[plant] scheduling: {rt.as_dict()}", flush=True)
+            ctrl.follow_loop_thread(rt)
             ctrl.start_clock()
             try:
                 outcome = fly(scenario, name, plant, ctrl, record=False)
@@ -923,7 +953,7 @@ def _main(
             loop["mode"] = cfg.mode
             loop["rate_hz"] = scenario.rates.controller_hz
             loop["watchdog_s"] = cfg.watchdog
-            loop["scheduling"] = rt.as_dict()
+            loop["scheduling"] = {**rt.as_dict(), "command_callback": ctrl.callback_scheduling(rt)}
             if hw_side is not None:
                 loop["hardware"] = hw_side.link_stats(outcome.wall_s)
             outcome.rejected_commands += ctrl.rejects.total

@@ -10,7 +10,13 @@ may not (no root or CAP_SYS_NICE, ``RLIMIT_RTPRIO`` 0, a container without the c
 stays SCHED_OTHER and says why: the loop object of the run reports the :class:`RtStatus`.
 
 Both hot paths are event-driven, and neither spins (a spinning FIFO thread would starve its
-CPU): the plant's loop thread waits on the condition its command callback notifies. The
+CPU): the plant's loop thread waits on the condition its command callback notifies. That callback's
+thread (zenoh-python's own thread for the subscriber, which only blocks on its channel and runs
+the callback) follows the loop thread into SCHED_FIFO at :data:`CALLBACK_PRIORITY`, unpinned, from
+its first command on: left SCHED_OTHER, it could be preempted by other processes while it held
+the GIL, and the FIFO loop thread then waited for the GIL behind it (three alternating pairs of
+20 s runs, 2026-12-24: 500 Hz p99 812 / 882 / 672 us against 1039 / 1017 / 841, 1 kHz missed
+deadlines 20 / 27 / 12 against 30 / 40 / 21 of 20 000). The
 controller's law runs in the Zenoh callback that delivers the state, and that Zenoh thread is
 *not* made FIFO: made FIFO, it failed every real-time test of the suite under load (Zenoh's
 threads may busy-wait). Measured on this 2-core machine, this design beat a plant loop thread
@@ -39,6 +45,9 @@ from typing import Any
 #: SCHED_FIFO priority (1-99) of the plant's loop thread: below the kernel's own threads
 #: (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
 PLANT_PRIORITY = 40
+#: SCHED_FIFO priority of the plant's command callback's thread, once its loop thread is FIFO: one
+#: below the loop thread, which thus preempts it. Engineering choice (measured: docs/nodes.md).
+CALLBACK_PRIORITY = PLANT_PRIORITY - 1
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 #: [us] The CPU wake-up latency a real-time node asks for: 0, idle CPUs poll (engineering choice,
 #: the usual one of real-time Linux measurements).

@@ -257,6 +257,10 @@ def test_realtime_mode_flies_hover_and_measures_latency(free_port) -> None:  # t
     assert o.exit_reasons == ["completed"]
     assert loop["latency_samples"] > 0 and loop["latency_p50_us"] > 0
     assert loop["latency_p50_us"] <= loop["latency_p99_us"] <= loop["latency_max_us"]
+    # the library default keeps the test process's scheduling: the command callback's thread says why
+    assert loop["scheduling"]["policy"] == "SCHED_OTHER"
+    cb = loop["scheduling"]["command_callback"]
+    assert cb["policy"] == "SCHED_OTHER" and cb["why_not"].startswith("follows the loop thread"), cb
 
 
 def test_state_message_round_trip_gives_the_same_measurement_bits() -> None:

@@ -242,6 +242,13 @@ def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies
     assert loop["dropped"] > 0  # the backlog queued during the stall was skipped, not answered
     events = json.loads((tmp_path / "plant_outcome.json").read_text())["events"]
     assert any(e["kind"] == "level_hold" for e in events)
+    # where the loop thread is FIFO (root), the thread that admits its commands follows it, one below
+    sched = loop["scheduling"]["plant"]
+    cb = sched["command_callback"]
+    if sched["policy"] == "SCHED_FIFO":
+        assert cb["policy"] == "SCHED_FIFO" and cb["priority"] == sched["priority"] - 1, cb
+    else:
+        assert cb["policy"] == "SCHED_OTHER" and cb["why_not"], cb
 
 
 class _NodeThatGetsCancelled:
