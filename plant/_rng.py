@@ -56,12 +56,8 @@ def _rotl(x, k):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def next_u64(s, i):  # type: ignore[no-untyped-def]
-    """Advance row ``i`` of the (N, 4) state ``s``; return 64 random bits."""
-    s0 = s[i, 0]
-    s1 = s[i, 1]
-    s2 = s[i, 2]
-    s3 = s[i, 3]
+def _advance(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
+    """One xoshiro256** step on a state held in locals: (64 random bits, next state)."""
     result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
     t = s1 << np.uint64(17)
     s2 ^= s0
@@ -70,6 +66,13 @@ def next_u64(s, i):  # type: ignore[no-untyped-def]
     s0 ^= s3
     s2 ^= t
     s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def next_u64(s, i):  # type: ignore[no-untyped-def]
+    """Advance row ``i`` of the (N, 4) state ``s``; return 64 random bits."""
+    result, s0, s1, s2, s3 = _advance(s[i, 0], s[i, 1], s[i, 2], s[i, 3])
     s[i, 0] = s0
     s[i, 1] = s1
     s[i, 2] = s2
@@ -89,20 +92,6 @@ def std_normal(s, i):  # type: ignore[no-untyped-def]
     u1 = uniform01(s, i)
     u2 = uniform01(s, i)
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
-
-
-@njit(cache=True, inline="always")
-def _advance(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
-    """One xoshiro256** step on a state held in locals: (64 random bits, next state)."""
-    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
-    t = s1 << np.uint64(17)
-    s2 ^= s0
-    s3 ^= s1
-    s1 ^= s2
-    s0 ^= s3
-    s2 ^= t
-    s3 = _rotl(s3, 45)
-    return result, s0, s1, s2, s3
 
 
 @njit(cache=True, inline="always", error_model="numpy")
