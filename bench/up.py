@@ -794,10 +794,11 @@ def _report(args, scenario, out, procs, health, notes, outcome_json, print_summa
 
 
 def _scheduling_of(p: NodeProcess | None) -> Any:
-    """The ``[<node>] scheduling: {...}`` line a loop node prints when its loop starts."""
+    """The last ``[<node>] scheduling: {...}`` line a loop node printed (when its loop started;
+    the controller prints a second one when its law's thread changes policy at its first state)."""
     if p is None:
         return None
-    for line in p.tail(200).splitlines():
+    for line in reversed(p.tail(200).splitlines()):
         if "] scheduling: " in line:
             with contextlib.suppress(ValueError, SyntaxError):
                 return ast.literal_eval(line.split("] scheduling: ", 1)[1].strip())

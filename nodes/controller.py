@@ -44,7 +44,7 @@ from controller.interface import Capability, Measurement
 from controller.plugins import PluginError
 from controller.registry import GainsError, UnknownControllerError, flyable
 from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
-from nodes.realtime import enter_realtime, hold_cpu_wakeup_latency
+from nodes.realtime import LAW_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -153,8 +153,12 @@ class ControllerNode:
         node: str,
         plant: str = "plant",
         realtime: bool = False,
+        law_priority: int | None = None,
     ) -> None:
         self.side = LawControllerSide(scenario, controller)
+        # the law's thread (this node's state callback) enters SCHED_FIFO at this priority at its
+        # first state (None: it keeps the process's scheduling); it says so in a scheduling line
+        self._law_priority = law_priority
         # real time: a state that queued longer than one period is stale at the plant whatever
         # the law answers (its max_state_age_s), and answering it delays the current one: skip
         self._skip_after_ns = int(1e9 / scenario.rates.controller_hz) if realtime else None
@@ -197,6 +201,9 @@ class ControllerNode:
             self.finished.set()
 
     def _on_state(self, _key: str, msg: StateMsg) -> None:
+        if self._law_priority is not None:
+            priority, self._law_priority = self._law_priority, None
+            print(f"[controller] scheduling: {enter_realtime(priority).as_dict()}", flush=True)
         if self.control.state not in (NodeState.READY, NodeState.ARMED, NodeState.RUNNING) or self._faulted:
             return
         with self._lock:
@@ -273,6 +280,7 @@ def main(
     ready_timeout_s: float = 60.0,
     run_timeout_s: float | None = None,
     realtime: bool = False,
+    rt: bool = False,
 ) -> int:
     """Serve ``scenario`` with ``controller`` until the run's exit event, STOP or KILL.
 
@@ -294,6 +302,10 @@ def main(
         The plant runs in real time: states that queued here longer than one control period
         are skipped (counted as dropped), so a controller that fell behind answers the current
         state next instead of working through a backlog the plant would refuse as stale.
+    rt : bool
+        Real time only: the law's thread enters SCHED_FIFO (``nodes.realtime.LAW_PRIORITY``) at
+        its first state where the process may, and prints what it got. The command line turns it
+        on (``--rt``, default); off, a test process calling this keeps its own scheduling.
 
     Returns
     -------
@@ -305,7 +317,10 @@ def main(
     freeze_heap()  # after the warm-up: a full collection of the start-up heap stalled the law 0.1-0.3 s
     topics = VehicleTopics(vehicle)
     with zenoh.open(conf) as session:
-        cn = ControllerNode(session, topics, scenario, name, node, plant, realtime=realtime)
+        law_priority = LAW_PRIORITY if rt and realtime else None
+        cn = ControllerNode(
+            session, topics, scenario, name, node, plant, realtime=realtime, law_priority=law_priority
+        )
         try:
             try:
                 cap = plant_capability(session, topics, plant, ready_timeout_s)
@@ -363,11 +378,17 @@ def _cli(argv: list[str] | None) -> int:
     setup_logging(args.log_level)
     scenario = node_scenario(args, "bench node controller")
     args.controller = node_law(args.controller or scenario.controller, scenario, "bench node controller")
-    # the law runs on a Zenoh thread, never made FIFO: one that busy-waits would starve its CPU
-    # (a FIFO receive thread here failed every real-time test of the suite under load)
+    # the law runs on its state callback's thread, which goes SCHED_FIFO at its first state (a
+    # second scheduling line says what it got); Zenoh's own threads are never made FIFO (one that
+    # busy-waits would starve its CPU: FIFO receive threads failed the suite's real-time tests)
     why = "lockstep (no deadline to keep)" if args.mode != "realtime" else "--no-rt"
+    hardware = scenario.target != "sim"  # as the plant: an adapter's threads must not wait behind it
     if args.rt and args.mode == "realtime":
-        why = "the law runs on a Zenoh thread (kept SCHED_OTHER)"
+        why = (
+            "hardware target (its adapter threads must not wait behind the law)"
+            if hardware
+            else "until the first state: then the law's thread enters SCHED_FIFO"
+        )
         # before the session opens: its threads, the law's among them, inherit the nice value
         nice_why_not = raise_priority(LOOP_NICE)
         why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
@@ -384,6 +405,7 @@ def _cli(argv: list[str] | None) -> int:
         node=args.node,
         plant=args.plant,
         realtime=args.mode == "realtime",
+        rt=args.rt and not hardware,
     )
 
 

@@ -10,19 +10,23 @@ may not (no root or CAP_SYS_NICE, ``RLIMIT_RTPRIO`` 0, a container without the c
 stays SCHED_OTHER and says why: the loop object of the run reports the :class:`RtStatus`.
 
 Both hot paths are event-driven, and neither spins (a spinning FIFO thread would starve its
-CPU): the plant's loop thread waits on the condition its command callback notifies. That callback's
-thread (zenoh-python's own thread for the subscriber, which only blocks on its channel and runs
-the callback) follows the loop thread into SCHED_FIFO at :data:`CALLBACK_PRIORITY`, unpinned, from
-its first command on: left SCHED_OTHER, it could be preempted by other processes while it held
-the GIL, and the FIFO loop thread then waited for the GIL behind it (three alternating pairs of
-20 s runs, 2026-12-24: 500 Hz p99 812 / 882 / 672 us against 1039 / 1017 / 841, 1 kHz missed
-deadlines 20 / 27 / 12 against 30 / 40 / 21 of 20 000). The
-controller's law runs in the Zenoh callback that delivers the state, and that Zenoh thread is
-*not* made FIFO: made FIFO, it failed every real-time test of the suite under load (Zenoh's
-threads may busy-wait). Measured on this 2-core machine, this design beat a plant loop thread
-polling channels (its sleeps stretch under load, so commands arrived late) and a controller
-loop thread blocked on a channel (one more wake-up per tick). The kernel's RT throttling
-(``sched_rt_runtime_us``, 95 % by default) keeps a runaway loop from locking the machine.
+CPU): the plant's loop thread waits on the condition its command callback notifies, and the
+controller's law runs in the callback that delivers the state. Those two callbacks' threads
+(zenoh-python's own thread per subscriber: it blocks on its channel and runs the callback, nothing
+else) go SCHED_FIFO too, unpinned, when their first message comes: the plant's once its loop
+thread is FIFO, at :data:`CALLBACK_PRIORITY`; the controller's in real time, at
+:data:`LAW_PRIORITY`. Left SCHED_OTHER, the plant's could be preempted by other processes while it
+held the GIL, and the FIFO loop thread then waited for the GIL behind it; a law preempted half-way
+is a late answer. Three alternating pairs of 20 s runs each (2026-12-24): the plant's callback
+FIFO, 500 Hz p99 812 / 882 / 672 us against 1039 / 1017 / 841 and 1 kHz missed deadlines 20 / 27 /
+12 against 30 / 40 / 21 of 20 000; then the law's thread FIFO as well, 500 Hz p99 666 / 673 / 601
+us against 831 / 815 / 752 and 1 kHz p99 628 / 601 / 558 against 646 / 731 / 686. Zenoh's own
+threads (its network and receive tasks) are *not* made FIFO: made FIFO, they failed every
+real-time test of the suite under load (they may busy-wait). Measured on this 2-core machine, this
+design beat a plant loop thread polling channels (its sleeps stretch under load, so commands
+arrived late) and a controller loop thread blocked on a channel (one more wake-up per tick). The
+kernel's RT throttling (``sched_rt_runtime_us``, 95 % by default) keeps a runaway loop from
+locking the machine.
 
 :func:`hold_cpu_wakeup_latency` asks the kernel's PM QoS (``/dev/cpu_dma_latency``, as
 ``cyclictest`` does) for a CPU wake-up latency of 0 while the node process lives: idle CPUs
@@ -48,6 +52,9 @@ PLANT_PRIORITY = 40
 #: SCHED_FIFO priority of the plant's command callback's thread, once its loop thread is FIFO: one
 #: below the loop thread, which thus preempts it. Engineering choice (measured: docs/nodes.md).
 CALLBACK_PRIORITY = PLANT_PRIORITY - 1
+#: SCHED_FIFO priority of the controller's law thread in real time (the thread of its state
+#: callback): below both plant threads, which thus preempt it on a shared CPU. Engineering choice.
+LAW_PRIORITY = CALLBACK_PRIORITY - 1
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 #: [us] The CPU wake-up latency a real-time node asks for: 0, idle CPUs poll (engineering choice,
 #: the usual one of real-time Linux measurements).

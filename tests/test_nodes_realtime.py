@@ -58,7 +58,7 @@ def test_a_process_without_the_privilege_stays_sched_other_and_says_why() -> Non
 
 
 def test_a_raised_priority_is_inherited_by_the_threads_started_after_or_says_why_not() -> None:
-    # the controller's law runs on a Zenoh thread and a hardware target's adapter has its own:
+    # the controller's law runs on its state callback's thread and a hardware target's adapter has its own:
     # they get the loop's nice value only because they start after it is set
     d = _in_child(
         "import json, os, threading; from sides.pacing import LOOP_NICE, raise_priority;"

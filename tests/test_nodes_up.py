@@ -245,10 +245,13 @@ def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies
     # where the loop thread is FIFO (root), the thread that admits its commands follows it, one below
     sched = loop["scheduling"]["plant"]
     cb = sched["command_callback"]
+    law = loop["scheduling"]["controller"]  # its law's thread, from its first state on
     if sched["policy"] == "SCHED_FIFO":
         assert cb["policy"] == "SCHED_FIFO" and cb["priority"] == sched["priority"] - 1, cb
+        assert law["policy"] == "SCHED_FIFO" and law["priority"] == cb["priority"] - 1, law
     else:
         assert cb["policy"] == "SCHED_OTHER" and cb["why_not"], cb
+        assert law["policy"] == "SCHED_OTHER" and law["why_not"], law
 
 
 class _NodeThatGetsCancelled:
