@@ -44,7 +44,7 @@ from controller.interface import Capability, Measurement
 from controller.plugins import PluginError
 from controller.registry import GainsError, UnknownControllerError, flyable
 from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
-from nodes.realtime import LAW_PRIORITY, enter_realtime, hold_cpu_wakeup_latency
+from nodes.realtime import LAW_PRIORITY, enter_realtime, hold_cpu_wakeup_latency, lock_memory
 from nodes.transport import (
     Counters,
     EventPublisher,
@@ -392,6 +392,8 @@ def _cli(argv: list[str] | None) -> int:
         # before the session opens: its threads, the law's among them, inherit the nice value
         nice_why_not = raise_priority(LOOP_NICE)
         why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
+    if args.rt and args.mode == "realtime" and not hardware:
+        lock_memory()  # now, not on the law's thread at its first state (it takes ~0.1 s)
     if args.rt:  # lockstep too: a lockstep tick is a round trip, and its wake-ups are most of it
         hold_cpu_wakeup_latency()  # the scheduling line below says whether the kernel took it
     print(

@@ -63,6 +63,8 @@ _PM_QOS = "/dev/cpu_dma_latency"
 #: The process's PM QoS request once made: ([us] held, or None if refused; why not). Its file
 #: descriptor stays open until the process exits (closing it withdraws the request).
 _held: tuple[int | None, str] | None = None
+#: Why the process's memory could not be locked ("" once locked; None: not tried yet).
+_locked: str | None = None
 
 
 @dataclass(frozen=True)
@@ -147,16 +149,27 @@ def held_cpu_wakeup_latency(reasons: list[str] | None = None) -> int | None:
     return _held[0]
 
 
+def lock_memory() -> str:
+    """Lock the process's memory, present and future (``mlockall``), once per process; returns
+    "" or why not. It faults in every mapped page (about 0.1 s in a node process here), so a
+    node calls it before its loop, never on a thread that must answer in time."""
+    global _locked
+    if _locked is None:
+        name = ctypes.util.find_library("c")
+        if name is None:
+            _locked = "mlockall: no libc"
+        else:
+            libc = ctypes.CDLL(name, use_errno=True)
+            failed = libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0
+            _locked = f"mlockall: {os.strerror(ctypes.get_errno())} (RLIMIT_MEMLOCK)" if failed else ""
+    return _locked
+
+
 def _lock_memory(reasons: list[str]) -> bool:
-    name = ctypes.util.find_library("c")
-    if name is None:
-        reasons.append("mlockall: no libc")
-        return False
-    libc = ctypes.CDLL(name, use_errno=True)
-    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-        reasons.append(f"mlockall: {os.strerror(ctypes.get_errno())} (RLIMIT_MEMLOCK)")
-        return False
-    return True
+    why = lock_memory()
+    if why:
+        reasons.append(why)
+    return not why
 
 
 def is_realtime() -> bool:
