@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -71,7 +73,7 @@ def signal_when_armed(
     argv: list[str],
     child: str,
     after_s: float,
-    signals: list[tuple[int, float]],
+    signals: Sequence[tuple[int, float]],
     wait_s: float = 90,
 ) -> int:
     """As :func:`kill_when_armed`, sending each ``(signal, then sleep seconds)`` in turn."""
@@ -84,11 +86,28 @@ def signal_when_armed(
         for sig, pause in signals:
             os.kill(pids[0], sig)
             time.sleep(pause)
-        return proc.wait(wait_s)
+        try:
+            return proc.wait(wait_s)
+        except subprocess.TimeoutExpired:  # say which node hung, from the logs a CI run leaves no trace of
+            alive = [cmdline(c)[-120:] for c in children(proc.pid)]
+            why = f"bench up still running {wait_s} s later; alive {alive}\n{log_tails(tmp_path)}"
+            raise AssertionError(why) from None
     finally:
         if proc.poll() is None:
+            for c in children(proc.pid):  # its nodes too: none may fly on into the next test
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(c, signal.SIGKILL)
             proc.kill()
             proc.wait()
+
+
+def log_tails(out: Path, lines: int = 15) -> str:
+    """The last ``lines`` of every node log of the run in ``out``."""
+    tails = []
+    for log in sorted((out / "logs").glob("*.log")):
+        tail = log.read_text(errors="replace").splitlines()[-lines:]
+        tails.append(f"--- {log.name}\n" + "\n".join(t[:300] for t in tail))
+    return "\n".join(tails)
 
 
 def test_real_rig_without_arm_flag_is_refused_before_anything_starts(tmp_path: Path) -> None:
