@@ -36,12 +36,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from nodes.plant import PlantNodeConfig  # noqa: E402
 from nodes.realtime import PLANT_PRIORITY, enter_realtime, hold_cpu_wakeup_latency  # noqa: E402
 from nodes.transport import NODE_SWITCH_INTERVAL_S  # noqa: E402
 from sides.pacing import Pacer  # noqa: E402
 
-#: The plant node's default share of a period it waits for a command (``PlantNodeConfig``).
-DEADLINE_FRAC = 0.8
+#: The plant node's default share of a period it waits for a command.
+DEADLINE_FRAC = PlantNodeConfig().deadline_frac
 
 
 def _cpu_times() -> tuple[int, int]:

@@ -304,8 +304,9 @@ def main(
         state next instead of working through a backlog the plant would refuse as stale.
     rt : bool
         Real time only: the law's thread enters SCHED_FIFO (``nodes.realtime.LAW_PRIORITY``) at
-        its first state where the process may, and prints what it got. The command line turns it
-        on (``--rt``, default); off, a test process calling this keeps its own scheduling.
+        its first state where the process may (memory locked before the session opens), and prints
+        what it got. The command line turns it on (``--rt``, default); off, a test process calling
+        this keeps its own scheduling.
 
     Returns
     -------
@@ -316,8 +317,10 @@ def main(
     warm_up(scenario, name)
     freeze_heap()  # after the warm-up: a full collection of the start-up heap stalled the law 0.1-0.3 s
     topics = VehicleTopics(vehicle)
+    law_priority = LAW_PRIORITY if rt and realtime else None
+    if law_priority is not None:
+        lock_memory()  # now, not on the law's thread at its first state (it takes ~0.1 s)
     with zenoh.open(conf) as session:
-        law_priority = LAW_PRIORITY if rt and realtime else None
         cn = ControllerNode(
             session, topics, scenario, name, node, plant, realtime=realtime, law_priority=law_priority
         )
@@ -392,8 +395,6 @@ def _cli(argv: list[str] | None) -> int:
         # before the session opens: its threads, the law's among them, inherit the nice value
         nice_why_not = raise_priority(LOOP_NICE)
         why += f"; {nice_why_not}" if nice_why_not else f", at nice {LOOP_NICE}"
-    if args.rt and args.mode == "realtime" and not hardware:
-        lock_memory()  # now, not on the law's thread at its first state (it takes ~0.1 s)
     if args.rt:  # lockstep too: a lockstep tick is a round trip, and its wake-ups are most of it
         hold_cpu_wakeup_latency()  # the scheduling line below says whether the kernel took it
     print(
