@@ -455,10 +455,9 @@ def cmd_up(args: argparse.Namespace) -> int:
                     _control(session, args.vehicle, "plant", ControlVerb.STOP)
                 remote_plant.close()
             else:
-                try:
-                    procs["plant"].proc.wait(limit)
-                except subprocess.TimeoutExpired:
-                    notes.append(f"plant did not finish within {limit:.0f} s; stopped")
+                why_not = _wait_plant(procs["plant"], out / "plant_outcome.json", limit)
+                if why_not is not None:
+                    notes.append(why_not)
                     _control(session, args.vehicle, "plant", ControlVerb.STOP)
             for node in (ctl_node, "recorder"):
                 if node in procs and procs[node].alive():
@@ -518,6 +517,40 @@ def _view_after_the_run(recording: Path, mode: str) -> None:
         pass
     finally:
         handle.stop()
+
+
+#: [s, wall] How long a plant node that wrote its outcome may take to exit: its hardware side
+#: closes within 15 s (the flight adapter 10 s, its loop thread 5 s) and its session within 10 s.
+#: Past that it hangs (a thread it cannot join): it is terminated, and the run says so.
+_AFTER_OUTCOME_S = 30.0
+
+
+def _wait_plant(plant: NodeProcess, outcome: Path, limit_s: float) -> str | None:
+    """Wait for the local plant node to exit; why not (a note for the run), or None.
+
+    A plant still running ``limit_s`` after START did not finish its run (bench up then sends it
+    STOP); one still running :data:`_AFTER_OUTCOME_S` after it wrote ``outcome`` finished its run
+    but hangs on its way out, and is terminated here (SIGTERM, then SIGKILL) instead of holding the
+    whole run until ``limit_s``."""
+    t_end = time.monotonic() + limit_s
+    written_at: float | None = None
+    while True:
+        try:
+            plant.proc.wait(0.2)
+            return None
+        except subprocess.TimeoutExpired:
+            pass
+        now = time.monotonic()
+        if written_at is None and outcome.exists():
+            written_at = now
+        if written_at is not None and now - written_at > _AFTER_OUTCOME_S:
+            rc = plant.stop(grace_s=0.0)
+            return (
+                f"the plant wrote its outcome but had not exited {_AFTER_OUTCOME_S:.0f} s later: "
+                f"terminated (exit code {rc}; its log: {plant.log})"
+            )
+        if now >= t_end:
+            return f"plant did not finish within {limit_s:.0f} s; stopped"
 
 
 #: [s, wall] How long a node may take to finish after the run before it is terminated. The

@@ -26,8 +26,9 @@ import threading
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -182,6 +183,48 @@ class SafetyLimits:
         check_ranges(self)
 
 
+#: [s] How long :meth:`FlightAdapter.close` waits for the MAVSDK calls still running in its worker
+#: threads before it destroys MAVSDK. Each ends within MAVSDK's own command timeout (an unanswered
+#: command is sent 4 times 0.5 s apart: 2 s); destroying it under one drops that command unanswered.
+CALL_DRAIN_S = 5.0
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+class CallPool(ThreadPoolExecutor):
+    """The adapter loop's default executor: MAVSDK's asyncio API runs every blocking C call (a
+    set-point, a mode change, an action) in one of its threads, and this pool knows which are running.
+
+    Why it must: ``Mavsdk.destroy`` drops a pending command without ever answering it, so a thread
+    still waiting on that answer waits forever, and Python joins every executor thread at exit: the
+    plant node wrote its outcome and then never exited (once in CI, after a vanished vehicle: the
+    take-back's HOLD went out as its 2 s timeout fired, and the run's teardown destroyed MAVSDK under
+    it). :meth:`FlightAdapter.close` waits for :meth:`running` to drain first.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(thread_name_prefix="mavsdk-call")
+        self._lock = threading.Lock()
+        self._running: set[Future[Any]] = set()
+
+    def submit(self, fn: Callable[_P, _R], /, *args: _P.args, **kwargs: _P.kwargs) -> Future[_R]:
+        fut = super().submit(fn, *args, **kwargs)
+        with self._lock:
+            self._running.add(fut)
+        fut.add_done_callback(self._forget)  # at once if it is already done
+        return fut
+
+    def _forget(self, fut: Future[Any]) -> None:
+        with self._lock:
+            self._running.discard(fut)
+
+    def running(self) -> list[Future[Any]]:
+        """The calls submitted and not yet finished (queued or in a thread)."""
+        with self._lock:
+            return list(self._running)
+
+
 @dataclass(frozen=True, slots=True)
 class HealthReport:
     """MAVSDK ``telemetry.health()`` plus battery, with the failed checks in words."""
@@ -287,6 +330,7 @@ class FlightAdapter:
         self._offboard: Any = None
         self._tasks: list[asyncio.Task[None]] = []
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._pool: CallPool | None = None
         self.state = _State()
         #: Recent STATUSTEXTs (t_mono, text), newest last: the vehicle's refusal reasons.
         self.status_texts: deque[tuple[float, str]] = deque(maxlen=50)
@@ -317,6 +361,8 @@ class FlightAdapter:
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         self._loop = asyncio.get_running_loop()
+        self._pool = CallPool()  # before the first MAVSDK call: every one of them runs in it
+        self._loop.set_default_executor(self._pool)
         self._cmd_event = asyncio.Event()
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
@@ -366,8 +412,28 @@ class FlightAdapter:
                     await t
             self._tasks.clear()
             if self._mavsdk is not None:
-                self._mavsdk.destroy()
+                still = await self._drain_calls(CALL_DRAIN_S)
+                if still:  # destroying MAVSDK under them would leave their threads waiting forever
+                    self._event(
+                        "mavsdk_not_released",
+                        f"{still} MAVSDK call(s) still running {CALL_DRAIN_S} s after the run: "
+                        "MAVSDK is left to the process's exit, not destroyed under them",
+                    )
+                else:
+                    self._mavsdk.destroy()
                 self._mavsdk = None
+            if self._pool is not None:
+                self._pool.shutdown(wait=False)
+                self._pool = None
+
+    async def _drain_calls(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for the MAVSDK calls still running (a cancelled await leaves
+        its call running: a thread cannot be cancelled); the number still running then."""
+        running = self._pool.running() if self._pool is not None else []
+        if not running:
+            return 0
+        _, pending = await asyncio.wait([asyncio.wrap_future(f) for f in running], timeout=timeout_s)
+        return len(pending)
 
     async def __aenter__(self) -> FlightAdapter:
         return self

@@ -655,6 +655,9 @@ class FlightPlantSide(_HardwareSide):
         """Every exit path: failsafe if still offboard, release MAVSDK, stop the loop thread."""
         with contextlib.suppress(Exception):
             self._run(self.adapter.close(), 10.0)
+        for kind, msg in self._adapter_events:  # after the outcome: the node's log is where they go
+            print(f"[plant] flight adapter, after the run: {kind}: {msg}", flush=True)
+        self._adapter_events.clear()
         self.loop.call_soon_threadsafe(self.loop.stop)
         self._thread.join(timeout=5.0)
 

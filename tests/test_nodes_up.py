@@ -96,6 +96,36 @@ def test_ready_handshake_names_the_node_that_never_came_up(tmp_path: Path, free_
             p.close()
 
 
+def test_a_plant_that_hangs_after_writing_its_outcome_is_terminated_and_the_run_says_so(  # type: ignore[no-untyped-def]
+    tmp_path: Path, monkeypatch
+) -> None:
+    # as the flight plant once did: outcome written, then stuck joining a thread at exit
+    monkeypatch.setattr(up, "_AFTER_OUTCOME_S", 0.5)
+    outcome = tmp_path / "plant_outcome.json"
+    code = f"import pathlib, time; pathlib.Path({str(outcome)!r}).write_text('{{}}'); time.sleep(600)"
+    hung = up.NodeProcess("plant", ["-c", code], tmp_path / "plant.log")
+    try:
+        note = up._wait_plant(hung, outcome, limit_s=300.0)
+        assert note is not None and "wrote its outcome but had not exited" in note, note
+        assert not hung.alive() and hung.proc.returncode < 0  # terminated by a signal
+    finally:
+        hung.stop(grace_s=0.0)
+        hung.close()
+    # one that exits after its outcome, and one that never writes it within the run's limit
+    quick = up.NodeProcess("plant", ["-c", "raise SystemExit(1)"], tmp_path / "quick.log")
+    slow = up.NodeProcess("plant", ["-c", "import time; time.sleep(600)"], tmp_path / "slow.log")
+    try:
+        assert up._wait_plant(quick, tmp_path / "none.json", limit_s=60.0) is None
+        assert quick.proc.returncode == 1
+        note = up._wait_plant(slow, tmp_path / "none.json", limit_s=1.0)
+        assert note == "plant did not finish within 1 s; stopped"
+        assert slow.alive()  # bench up stops it the usual way (STOP, its grace, SIGTERM)
+    finally:
+        for p in (quick, slow):
+            p.stop(grace_s=0.0)
+            p.close()
+
+
 def test_control_requests_follow_the_life_cycle_and_nobody_listening_is_reported(free_port) -> None:  # type: ignore[no-untyped-def]
     pa, pb = free_port(), free_port()
     with zenoh.open(session_config(str(pa))) as node_s, zenoh.open(session_config(f"{pb}:{pa}")) as op:

@@ -13,6 +13,7 @@ import pytest
 from test_up_rig import (
     ENV,
     ROOT,
+    assert_plant_exited_by_itself,
     bench_up,
     children,
     cmdline,
@@ -148,6 +149,8 @@ def test_a_vanished_vehicle_ends_the_run_as_link_lost_and_says_no_safe_action_wa
     kinds = [e["kind"] for e in rec["events"]]
     assert "vehicle_unreachable" in kinds, rec["events"]
     assert "take_back_ack" not in kinds
+    # once in CI the plant hung on its way out here (MAVSDK destroyed under a running HOLD; CallPool)
+    assert_plant_exited_by_itself(tmp_path)
 
 
 def test_refused_offboard_is_reported_with_the_reason_and_nothing_flies(tmp_path: Path) -> None:

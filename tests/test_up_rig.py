@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -77,7 +78,8 @@ def signal_when_armed(
     wait_s: float = 90,
 ) -> int:
     """As :func:`kill_when_armed`, sending each ``(signal, then sleep seconds)`` in turn."""
-    proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with open(tmp_path / "bench_up.stdout", "wb") as stdout:  # its --json line: up_json(tmp_path)
+        proc = subprocess.Popen(argv, cwd=ROOT, env=ENV, stdout=stdout, stderr=subprocess.DEVNULL)
     try:
         wait_for_line(tmp_path / "logs" / "plant.log", "[plant] armed", proc)
         time.sleep(after_s)
@@ -99,6 +101,18 @@ def signal_when_armed(
                     os.kill(c, signal.SIGKILL)
             proc.kill()
             proc.wait()
+
+
+def up_json(out: Path) -> dict[str, Any]:
+    """The ``--json`` summary a :func:`signal_when_armed` run of `bench up` printed last."""
+    return dict(json.loads((out / "bench_up.stdout").read_text().strip().splitlines()[-1]))
+
+
+def assert_plant_exited_by_itself(out: Path) -> None:
+    """The plant node ended on its own after its run: bench up did not have to terminate it."""
+    loop = up_json(out)["loop"]
+    assert loop["exit_codes"]["plant"] in (0, 1), loop
+    assert not [n for n in loop.get("notes", []) if "plant" in n], loop["notes"]
 
 
 def log_tails(out: Path, lines: int = 15) -> str:
@@ -217,6 +231,7 @@ def test_a_vanished_rig_ends_the_run_as_link_lost_and_says_the_disarm_was_not_co
     assert rec["exit_reasons"] == ["link_lost"]
     kinds = [e["kind"] for e in rec["events"]]
     assert "link_lost" in kinds and "vehicle_unreachable" in kinds, rec["events"]
+    assert_plant_exited_by_itself(tmp_path)
 
 
 @pytest.mark.sockets
