@@ -761,13 +761,21 @@ class FlightAdapter:
         return None
 
     async def _monitor(self) -> None:
-        while True:
-            await asyncio.sleep(0.01)
-            if not self.offboard_engaged or self._failsafe_task is not None:
-                continue
-            reason = self._check_envelope(self._clock())
-            if reason is not None:
-                self._failsafe_task = asyncio.ensure_future(self._failsafe(reason))
+        """Every 10 ms while offboard: the envelope (link, commands, tilt, rates, geofence, battery,
+        mode); a breach takes the vehicle back. The watch failing is itself a trip (ERROR): a task
+        that died would otherwise leave the flight unwatched, a vanished vehicle never noticed."""
+        try:
+            while True:
+                await asyncio.sleep(0.01)
+                if not self.offboard_engaged or self._failsafe_task is not None:
+                    continue
+                reason = self._check_envelope(self._clock())
+                if reason is not None:
+                    self._failsafe_task = asyncio.ensure_future(self._failsafe(reason))
+        except Exception as exc:  # not CancelledError (a BaseException): close() ends it so
+            self._event("monitor_failed", f"the envelope watch failed ({type(exc).__name__}: {exc})")
+            if self.offboard_engaged and self._failsafe_task is None:
+                self._failsafe_task = asyncio.ensure_future(self._failsafe(OffboardEnd.ERROR))
 
     async def _failsafe(self, reason: OffboardEnd) -> None:
         if not self.offboard_engaged:

@@ -570,8 +570,8 @@ class FlightPlantSide(_HardwareSide):
                 if self.end_reason is None:
                     why = self.adapter.exit_reason
                     self._end((why.run_exit if why is not None else ExitReason.FAILSAFE).value)
-            elif kind in ("take_back_ack", "vehicle_unreachable"):  # the safe action's outcome
-                self.event(t_s, kind, f"flight adapter: {msg}")
+            elif kind in ("take_back_ack", "vehicle_unreachable", "monitor_failed"):
+                self.event(t_s, kind, f"flight adapter: {msg}")  # the safe action's outcome, or why
 
     def measure(self, t_s: float) -> PlantMeasurement:
         self._pace(t_s)

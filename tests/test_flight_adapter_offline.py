@@ -1,9 +1,10 @@
-"""The flight adapter never destroys MAVSDK under a call still running in one of its threads.
+"""The flight adapter's own logic without a vehicle: its teardown and its envelope watch.
 
-MAVSDK's destroy drops a pending command unanswered, and Python joins every executor thread at
-exit: a plant node once wrote its outcome and then never exited (flight/adapter.py, CallPool).
-These tests stand a recording fake in for MAVSDK (no vehicle, no sockets) and run real blocking
-calls through the adapter's pool, the way MAVSDK's asyncio API does (``run_in_executor(None, ...)``).
+It never destroys MAVSDK under a call still running in one of its threads: MAVSDK's destroy drops
+a pending command unanswered, and Python joins every executor thread at exit, so a plant node once
+wrote its outcome and then never exited (flight/adapter.py, CallPool). These tests stand recording
+fakes in for MAVSDK (no vehicle, no sockets) and run real blocking calls through the adapter's
+pool, the way MAVSDK's asyncio API does (``run_in_executor(None, ...)``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import threading
 import pytest
 
 import flight.adapter as fa_mod
-from flight.adapter import CallPool, FlightAdapter
+from flight.adapter import CallPool, FlightAdapter, OffboardEnd
 
 
 class _FakeMavsdk:
@@ -106,3 +107,29 @@ def test_the_pool_forgets_finished_calls_and_counts_running_ones() -> None:
     finally:
         gate.set()
         pool.shutdown(wait=True)
+
+
+def test_an_envelope_watch_that_fails_takes_the_vehicle_back() -> None:
+    class _Offboard:
+        async def stop(self) -> None:  # the vehicle acknowledges HOLD
+            return None
+
+    def broken(now: float) -> OffboardEnd | None:
+        raise RuntimeError("telemetry state corrupt")
+
+    async def main() -> tuple[list[tuple[str, str]], FlightAdapter]:
+        events: list[tuple[str, str]] = []
+        fa = FlightAdapter(on_event=lambda kind, msg: events.append((kind, msg)))
+        fa._loop = asyncio.get_running_loop()
+        fa._offboard = _Offboard()
+        fa.offboard_engaged = True
+        fa._check_envelope = broken  # type: ignore[method-assign]
+        watch = asyncio.ensure_future(fa._monitor())
+        await asyncio.wait_for(fa.failsafe_done.wait(), 10.0)
+        await asyncio.wait_for(watch, 10.0)  # it ended (and did not raise)
+        return events, fa
+
+    events, fa = asyncio.run(main())
+    assert [k for k, _ in events] == ["monitor_failed", "failsafe", "take_back_ack"], events
+    assert "RuntimeError: telemetry state corrupt" in events[0][1]
+    assert fa.exit_reason is OffboardEnd.ERROR and not fa.offboard_engaged
