@@ -26,6 +26,7 @@ import pyarrow.parquet as pq
 
 from bench.campaign import ROW_COLUMNS, Columns
 from bench.output import UsageError
+from metrics.run_table import save_table
 
 _SHARD = re.compile(r"^samples-(\d{8})-(\d{8})\.parquet$")
 #: The keys that say two campaigns are the same experiment (``samples`` may grow).
@@ -77,7 +78,7 @@ class CampaignStore:
         first, last = int(cols["sample"][0]), int(cols["sample"][-1])
         path = self.shards / f"samples-{first:08d}-{last:08d}.parquet"
         tmp = self.shards / f".{path.name}.tmp"
-        pq.write_table(to_table(cols), tmp)
+        save_table(to_table(cols), tmp)
         os.replace(tmp, path)
         return path
 
@@ -96,7 +97,7 @@ class CampaignStore:
         meta = {"campaign": json.dumps(self.manifest, sort_keys=True)}
         table = to_table(cols).replace_schema_metadata(meta)
         tmp = self.root / ".samples.parquet.tmp"
-        pq.write_table(table, tmp)
+        save_table(table, tmp)
         os.replace(tmp, self.root / "samples.parquet")
         _write_atomic(self.root / "summary.json", json.dumps(summary, indent=2, allow_nan=False).encode())
         return {"samples": str(self.root / "samples.parquet"), "summary": str(self.root / "summary.json")}

@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dashboards.record import VehicleGeometry, write_rrd
-from metrics.run_table import run_arrays, run_table
+from metrics.run_table import run_arrays, run_table, save_table
 from metrics.runlog import Event, RunLog
 from plant.params import RigParams, nominal
 
@@ -34,7 +34,7 @@ def to_table(log: RunLog) -> pa.Table:
 
 def write_parquet(log: RunLog, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(to_table(log), path)
+    save_table(to_table(log), path)
     return path
 
 

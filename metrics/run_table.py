@@ -13,10 +13,12 @@ seconds. NaN: not produced by this law or target.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 XYZ = ("x", "y", "z")
 EUL = ("phi", "theta", "psi")
@@ -129,6 +131,15 @@ def run_arrays(table: pa.Table) -> dict[str, np.ndarray]:
         cols = [table.column(n).to_numpy() for n in _names(base, comps)]
         out[field] = np.stack(cols, axis=1) if comps else cols[0]
     return out
+
+
+def save_table(table: pa.Table, path: str | Path) -> None:
+    """Write ``table`` as the bench writes every Parquet file: dictionary pages for its text columns
+    only. On float columns, where every value is distinct, dictionary encoding (pyarrow's default)
+    doubled the write's CPU and made the file 10-15 % larger (a recorder part of 1000 states: 3.7 ->
+    1.7 ms, 311 -> 272 kB)."""
+    text = [f.name for f in table.schema if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
+    pq.write_table(table, path, use_dictionary=text)
 
 
 def markdown() -> str:

@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 from bus import ObserverMsg, RateCommandMsg, ReferenceMsg, StateMsg, TorqueCommandMsg, TruthState
 from bus.batch import BatchDecoder
 from bus.schema import unit_of
+from metrics.run_table import save_table
 
 _TRUTH_TEMPLATE = TruthState(
     position_ned_m=(math.nan,) * 3,
@@ -203,7 +204,7 @@ class PartTable:
         self.dir.mkdir(parents=True, exist_ok=True)
         name = f"part-{self.parts:06d}.parquet"
         tmp = self.dir / f".{name}.tmp"
-        pq.write_table(table, tmp)
+        save_table(table, tmp)
         os.replace(tmp, self.dir / name)
         self.parts += 1
         self.rows_written += table.num_rows

@@ -8,11 +8,12 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from bench.cli import main
-from metrics.run_table import markdown, run_schema
+from metrics.run_table import markdown, run_schema, save_table
 
 ROOT = Path(__file__).resolve().parents[1]
 #: What happened during the step after a tick's command travels with the next state, which the
@@ -76,3 +77,17 @@ def test_every_run_column_declares_its_unit_and_meaning() -> None:
 def test_docs_recordings_md_holds_the_generated_column_reference() -> None:
     doc = (ROOT / "docs" / "recordings.md").read_text()
     assert markdown() in doc, "regenerate the table in docs/recordings.md: python -m metrics.run_table"
+
+
+def test_saved_tables_use_dictionary_pages_for_text_columns_only(tmp_path: Path) -> None:
+    n = 500
+    rng = np.random.default_rng(0)
+    table = pa.table(
+        {"key": ["uav1/state"] * n, "x": rng.normal(size=n), "seq": np.arange(n, dtype=np.uint64)}
+    )
+    save_table(table, tmp_path / "t.parquet")
+    meta = pq.ParquetFile(tmp_path / "t.parquet").metadata.row_group(0)
+    encodings = {meta.column(i).path_in_schema: meta.column(i).encodings for i in range(meta.num_columns)}
+    assert any("DICTIONARY" in e for e in encodings["key"]), encodings
+    assert not any("DICTIONARY" in e for e in encodings["x"] + encodings["seq"]), encodings
+    assert pq.read_table(tmp_path / "t.parquet").equals(table)
