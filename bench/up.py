@@ -412,9 +412,13 @@ def cmd_up(args: argparse.Namespace) -> int:
                 # the plant's link times out on a silent emulator: start it once the emulator
                 # streams (its physics' first JIT load, on a fresh install, takes tens of seconds)
                 if not emulator.wait_for_line(EMULATOR_STREAMING, args.ready_timeout_s):
+                    why = (
+                        f"did not start streaming within {args.ready_timeout_s:g} s"
+                        if emulator.alive()
+                        else f"exited (code {emulator.proc.returncode}) before it streamed"
+                    )
                     print(
-                        f"bench up: error: the emulator did not start streaming within "
-                        f"{args.ready_timeout_s:g} s; log {emulator.log}:\n{emulator.tail()}",
+                        f"bench up: error: the emulator {why}; log {emulator.log}:\n{emulator.tail()}",
                         file=sys.stderr,
                     )
                     failed_early = True

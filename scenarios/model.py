@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import tomllib
 from dataclasses import MISSING, dataclass, field, replace
 from pathlib import Path
@@ -327,13 +328,18 @@ def overlay_path(name_or_path: str) -> Path:
 
 def _toml_path(name_or_path: str, shipped: Path, noun: str) -> Path:
     p = Path(name_or_path)
+    cand = shipped / f"{name_or_path}.toml"
+    bare = p.suffix != ".toml" and "/" not in name_or_path and os.sep not in name_or_path
+    if bare and not p.is_file() and cand.is_file():
+        # a shipped name: a directory of that name here (`bench up NAME --out NAME`, whose nodes
+        # resolve NAME where they run) never shadows it; a file of that name still does
+        return cand
     if p.suffix == ".toml" or p.exists():
         if not p.exists():
             raise SchemaError(str(p), "<file>", f"no such {noun} file")
         if not p.is_file():
             raise SchemaError(str(p), "<file>", f"not a file (a {noun} is one .toml file)")
         return p
-    cand = shipped / f"{name_or_path}.toml"
     if not cand.exists():
         known = ", ".join(s.stem for s in sorted(shipped.glob("*.toml")))
         raise SchemaError(name_or_path, "<name>", f"no shipped {noun} of that name (known: {known})")

@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from scenarios.model import load_scenario
+from scenarios.schema import SchemaError
 from sides.pacing import LOOP_NICE, freeze_heap, raise_priority
 from sides.sim import warm_up_plant
 from targets.registry import target_entry
@@ -33,7 +34,11 @@ def emulate_cli(argv: list[str] | None = None) -> int:
     ap.add_argument("--fault", action="append", default=[], metavar="prearm=TEXT|offboard=TEXT")
     args = ap.parse_args(argv)
     ov = list(args.overrides) + ([f"seed={args.seed}"] if args.seed is not None else [])
-    scenario = load_scenario(args.scenario, ov, overlays=args.overlays)
+    try:
+        scenario = load_scenario(args.scenario, ov, overlays=args.overlays)
+    except SchemaError as exc:  # one line naming the file and key, as every node says it
+        print(f"python -m targets.emulate: error: {exc}", file=sys.stderr, flush=True)
+        return 2
     entry = target_entry(scenario.target)
     if entry.emulator is None:
         print(f"emulator: target {scenario.target!r} has no emulator", file=sys.stderr)

@@ -108,6 +108,23 @@ def test_unknown_scenario_name_lists_the_shipped_ones() -> None:
         load_scenario("hover_smok")
 
 
+def test_a_directory_named_as_a_shipped_scenario_never_shadows_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # `bench up hover_smoke --out hover_smoke`: its nodes, run here, resolved the name to the run's
+    # own output directory and refused to fly ("not a file")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "hover_smoke").mkdir()
+    assert load_scenario("hover_smoke").name == "hover_smoke"
+    with pytest.raises(SchemaError, match="not a file"):  # named as a path, it is the directory
+        load_scenario("./hover_smoke")
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(SchemaError, match="not a file"):  # no shipped one of that name
+        load_scenario("mine")
+    (tmp_path / "seed_4_2_trajectory").write_text((SCENARIO_DIR / "hover_smoke.toml").read_text())
+    assert load_scenario("seed_4_2_trajectory").name == "hover_smoke"  # a file of that name still wins
+
+
 def test_list_scenarios_has_name_description_and_path() -> None:
     items = list_scenarios()
     assert {n for n, _, _ in items} == set(SHIPPED)

@@ -223,5 +223,6 @@ def test_an_emulator_that_never_streams_is_one_error_naming_its_log_and_nothing_
     argv = bench_up(tmp_path, *flight, "--emulator-fault", "no=x")
     r = subprocess.run(argv, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
     assert r.returncode == 1, r.stderr
-    assert "the emulator did not start streaming" in r.stderr and "unknown fault(s) ['no']" in r.stderr
+    assert "the emulator exited (code 2) before it streamed" in r.stderr, r.stderr
+    assert "unknown fault(s) ['no']" in r.stderr
     assert "emulator.log" in r.stderr and not (tmp_path / "plant_outcome.json").exists()
