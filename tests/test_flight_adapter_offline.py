@@ -27,13 +27,18 @@ class _FakeMavsdk:
         self.destroyed.append(self.call_done.is_set())
 
 
-def _adapter_with_pool(events: list[tuple[str, str]]) -> FlightAdapter:
+def _adapter_on_fake_mavsdk() -> tuple[FlightAdapter, _FakeMavsdk, list[tuple[str, str]]]:
+    """An adapter as connect() leaves it (its CallPool the loop's default executor), on a fake
+    MAVSDK; with the events it reports."""
+    events: list[tuple[str, str]] = []
     fa = FlightAdapter(on_event=lambda kind, msg: events.append((kind, msg)))
     loop = asyncio.get_running_loop()
     fa._loop = loop
     fa._pool = CallPool()  # as connect() does, before any MAVSDK call
     loop.set_default_executor(fa._pool)
-    return fa
+    fake = _FakeMavsdk(threading.Event())
+    fa._mavsdk = fake
+    return fa, fake, events
 
 
 async def _abandoned_call(release_after_s: float, call_done: threading.Event) -> threading.Event:
@@ -53,12 +58,8 @@ async def _abandoned_call(release_after_s: float, call_done: threading.Event) ->
 
 def test_close_waits_for_an_abandoned_call_before_it_destroys_mavsdk() -> None:
     async def main() -> tuple[list[bool], list[tuple[str, str]], int]:
-        events: list[tuple[str, str]] = []
-        call_done = threading.Event()
-        fa = _adapter_with_pool(events)
-        fake = _FakeMavsdk(call_done)
-        fa._mavsdk = fake
-        await _abandoned_call(0.3, call_done)
+        fa, fake, events = _adapter_on_fake_mavsdk()
+        await _abandoned_call(0.3, fake.call_done)
         pool = fa._pool
         assert pool is not None and len(pool.running()) == 1
         await fa.close()
@@ -75,12 +76,8 @@ def test_a_call_outliving_the_drain_bound_leaves_mavsdk_undestroyed_and_says_so(
     monkeypatch.setattr(fa_mod, "CALL_DRAIN_S", 0.2)
 
     async def main() -> tuple[list[bool], list[tuple[str, str]], FlightAdapter]:
-        events: list[tuple[str, str]] = []
-        call_done = threading.Event()
-        fa = _adapter_with_pool(events)
-        fake = _FakeMavsdk(call_done)
-        fa._mavsdk = fake
-        release = await _abandoned_call(5.0, call_done)
+        fa, fake, events = _adapter_on_fake_mavsdk()
+        release = await _abandoned_call(5.0, fake.call_done)
         await fa.close()  # returns after the drain bound, the call still running
         release.set()  # let the thread end, as MAVSDK's own timeout would
         return fake.destroyed, events, fa
