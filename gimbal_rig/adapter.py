@@ -48,6 +48,11 @@ FloatArray = NDArray[np.float64]
 MAX_SUPPORTED_PX4 = (1, 13, 255)
 
 
+#: Messages one :meth:`RigAdapter.poll` takes at most: the safety loop runs its checks between two
+#: polls however fast the link delivers (a flood never starves them; the rig streams ~750 a second).
+POLL_MAX_MESSAGES = 256
+
+
 class RigAdapterError(Exception):
     """Base of the rig adapter's errors."""
 
@@ -172,6 +177,8 @@ class RigAdapter:
         self.mode: FlightMode | None = None
         self.cut_reason: CutReason | None = None
         self.bad_packets = 0
+        #: Reads that raised (:meth:`poll`).
+        self.read_errors = 0
         #: Messages received per type (telemetry rates for benchmarks and the run's loop record).
         self.rx_counts: dict[str, int] = {}
         self._acks: dict[int, int] = {}
@@ -204,13 +211,20 @@ class RigAdapter:
             self._autopilot_version = msg
 
     def poll(self) -> None:
-        """Read everything pending (never raises on garbage)."""
-        while True:
+        """Read what is pending, at most :data:`POLL_MAX_MESSAGES` (never raises).
+
+        A read that raises ends this poll and counts as ``read_errors``: junk the parser chokes
+        on, or a link gone bad for good (a serial port unplugged or taken by another program, a
+        closed socket: pymavlink raises on every read then). Retrying it at once spun forever:
+        ``connect`` never reached its timeout and the safety loop never its checks. The next poll
+        tries again; a link that stays dead goes silent, and its heartbeat and attitude age into
+        the link-lost path."""
+        for _ in range(POLL_MAX_MESSAGES):
             try:
                 msg = self.conn.recv_match(blocking=False)
-            except Exception:  # noqa: BLE001 - junk on a serial line must not kill the safety loop
-                self.bad_packets += 1
-                continue
+            except Exception:  # noqa: BLE001 - no read error may kill the safety loop
+                self.read_errors += 1
+                return
             if msg is None:
                 return
             with self.lock:

@@ -409,6 +409,7 @@ class RigPlantSide(_HardwareSide):
             "attitude_rate_hz": a.rx_counts.get("ATTITUDE", 0) / w,
             "imu_rate_hz": a.rx_counts.get("HIGHRES_IMU", 0) / w,
             "bad_packets": a.bad_packets,
+            "read_errors": a.read_errors,
             "cut_reason": a.cut_reason.name if a.cut_reason is not None else None,
         }
 

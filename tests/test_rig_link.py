@@ -13,7 +13,15 @@ from test_flight_emulator import free_port
 from flight.actuators import actuator_scale_from_params
 from flight.mavlink_vehicle import FlightMode, LinkConfig
 from flight.px4_control import quat_to_euler
-from gimbal_rig.adapter import ArmNotConfirmed, CutReason, RigAdapter, RigLimits, UnsupportedFirmware
+from gimbal_rig.adapter import (
+    POLL_MAX_MESSAGES,
+    ArmNotConfirmed,
+    CutReason,
+    RigAdapter,
+    RigLimits,
+    RigLinkError,
+    UnsupportedFirmware,
+)
 from gimbal_rig.emulator import RigEmulator
 from plant.params import RigParams
 
@@ -170,3 +178,37 @@ def test_known_torque_gives_known_angular_acceleration() -> None:
     finally:
         ad.close()
         emu.stop()
+
+
+def test_a_link_whose_every_read_fails_ends_each_poll_and_connect_times_out() -> None:
+    # a serial port unplugged (or a closed socket): pymavlink raises on every read. poll() used to
+    # retry at once, forever: connect never reached its timeout, the safety loop never its checks
+    ad = RigAdapter(f"udpin:127.0.0.1:{free_port()}", SCALE)
+    try:
+
+        def dead(**_: object) -> None:
+            raise OSError(5, "Input/output error")
+
+        ad.conn.recv_match = dead
+        ad.poll()
+        assert ad.read_errors == 1
+        with pytest.raises(RigLinkError, match="no heartbeat"):
+            ad.connect(timeout_s=0.2)
+        assert ad.read_errors > 1
+    finally:
+        ad.close()
+
+
+def test_a_flooding_link_hands_the_safety_loop_back_after_a_bounded_poll() -> None:
+    ad = RigAdapter(f"udpin:127.0.0.1:{free_port()}", SCALE)
+    try:
+
+        class _Msg:
+            def get_type(self) -> str:
+                return "SYS_STATUS"
+
+        ad.conn.recv_match = lambda **_: _Msg()  # never runs dry
+        ad.poll()
+        assert ad.rx_counts["SYS_STATUS"] == POLL_MAX_MESSAGES
+    finally:
+        ad.close()
