@@ -70,12 +70,16 @@ def check_mavsdk() -> Check:
 def check_pymavlink() -> Check:
     try:
         # lazy: the check is the import itself
+        import serial  # noqa: F401  (pymavlink opens serial devices through it)
         from pymavlink.dialects.v20 import common  # noqa: F401
 
-        return Check("pymavlink", True, "pymavlink (MAVLink 2 common dialect) imports", "")
+        return Check("pymavlink", True, "pymavlink (MAVLink 2 common dialect) and pyserial import", "")
     except Exception as exc:  # noqa: BLE001
         return Check(
-            "pymavlink", False, f"{type(exc).__name__}: {exc}", "pip install -c constraints.txt pymavlink"
+            "pymavlink",
+            False,
+            f"{type(exc).__name__}: {exc}",
+            "pip install -c constraints.txt pymavlink pyserial",
         )
 
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 import socket
 import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 from test_flight_emulator import free_port
 
 from flight.actuators import actuator_scale_from_params
@@ -212,3 +214,24 @@ def test_a_flooding_link_hands_the_safety_loop_back_after_a_bounded_poll() -> No
         assert ad.rx_counts["SYS_STATUS"] == POLL_MAX_MESSAGES
     finally:
         ad.close()
+
+
+def test_a_serial_device_opens_and_its_heartbeat_is_read() -> None:
+    # the README's real rig is `--mavlink /dev/ttyACM0`: pymavlink opens it through pyserial, which
+    # it does not depend on itself (a fresh install died with ModuleNotFoundError there)
+    master, slave = os.openpty()
+    ad = RigAdapter(os.ttyname(slave), SCALE, baud=921600)
+    try:
+        px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        hb = px4.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        os.write(master, hb.pack(px4))
+        for _ in range(200):
+            ad.poll()
+            if ad.rx_counts.get("HEARTBEAT"):
+                break
+            time.sleep(0.005)
+        assert ad.rx_counts.get("HEARTBEAT") == 1 and math.isfinite(ad.heartbeat_t_mono)
+    finally:
+        ad.close()
+        os.close(master)
+        os.close(slave)
