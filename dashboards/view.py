@@ -82,14 +82,14 @@ def optimize_rrd(path: Path, timeout_s: float = 60.0) -> bool:
             [rerun_binary(), "rrd", "optimize", str(path), "-o", str(tmp)],
             env=viewer_env(), capture_output=True, timeout=timeout_s, check=False,
         )  # fmt: skip
+        if r.returncode != 0 or not tmp.exists():
+            return False
+        os.replace(tmp, path)
+        return True
     except (OSError, subprocess.TimeoutExpired):
-        tmp.unlink(missing_ok=True)
         return False
-    if r.returncode != 0 or not tmp.exists():
+    finally:  # an interrupt too (a node's SIGTERM raises KeyboardInterrupt): no half file left
         tmp.unlink(missing_ok=True)
-        return False
-    os.replace(tmp, path)
-    return True
 
 
 def free_port() -> int:

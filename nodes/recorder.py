@@ -463,12 +463,14 @@ class Recorder:
             self.stream.close(exit_reason=exit_reason)
         if self._viewer is not None:
             self._viewer.stop()
-        if self.stream is not None and not optimize_rrd(self.out / "run.rrd"):
-            _LOG.warning("could not optimize %s (kept as written)", self.out / "run.rrd")
         self.heartbeat.close()
         self.control.close()
         s = self.summary()
+        # the summary before the compaction, which may take up to a minute: a teardown that
+        # terminates the recorder during it leaves the recording whole, only not compacted
         write_json(self.out / "recorder_summary.json", s)
+        if self.stream is not None and not optimize_rrd(self.out / "run.rrd"):
+            _LOG.warning("could not optimize %s (kept as written)", self.out / "run.rrd")
         return s
 
 

@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import dashboards.view
 from dashboards.live import start_live_view
 from dashboards.readback import entity_paths, temporal_columns
 from dashboards.record import write_rrd
 from dashboards.synthetic import synthetic_runlog
-from dashboards.view import ViewerError, merge_for_compare, resolve_recordings, view
+from dashboards.view import ViewerError, merge_for_compare, optimize_rrd, resolve_recordings, view
 
 
 @pytest.fixture(scope="module")
@@ -111,3 +112,30 @@ def test_live_view_streams_and_keeps_writing_the_file_with_no_viewer_attached(tm
         viewer.stop()
     assert not viewer.running
     assert len(temporal_columns(out)["/plots/control/thrust"][0]) == 10_000
+
+
+def test_an_interrupted_optimize_leaves_the_recording_whole_and_no_half_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a teardown's SIGTERM raises KeyboardInterrupt in a node: mid-compaction it left the
+    # half-written `.run.rrd.optimized` beside the recording
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(b"recorded")
+
+    def interrupted(argv: list[str], **_: object) -> None:
+        Path(argv[argv.index("-o") + 1]).write_bytes(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(dashboards.view.subprocess, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        optimize_rrd(rrd)
+    assert rrd.read_bytes() == b"recorded"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+
+
+def test_optimize_compacts_a_recording_in_place(run_dir: Path, tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(next(run_dir.glob("*.rrd")).read_bytes())
+    assert optimize_rrd(rrd)
+    assert rrd.stat().st_size > 0 and sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+    assert entity_paths(rrd)  # still a recording rerun reads
