@@ -66,7 +66,12 @@ from targets.registry import target_entry
 #: [s] How often idle scheduler threads look at the store (a submit or an arm wakes them at once).
 POLL_S = 0.5
 #: [s] After a cancel's SIGTERM, how long a job's ``bench up`` has to stop its nodes before SIGKILL.
-CANCEL_GRACE_S = 30.0
+#: Longer than its own worst teardown (bench/up.py): a cancel that lands after the run ended gives
+#: each node its full grace (recorder 60 s, hardware plant 30 s, controller 10 s) and then 3 s to
+#: SIGTERM and 5 s to SIGKILL, about 125 s in all. 30 s used to cut that short: the SIGKILLed bench
+#: up never printed its result, and its nodes (process groups of their own) got only the
+#: parent-death SIGTERM, with no SIGKILL after it.
+CANCEL_GRACE_S = 150.0
 
 
 @dataclass(frozen=True, slots=True)
