@@ -538,16 +538,25 @@ class RemoteControllerSide:
         return out
 
     def _publish_state(self, k: int, t: float, pm: PlantMeasurement) -> tuple[StateMsg, bytes]:
-        msg = state_msg(k, t, pm, self._truth())
+        """Publish tick ``k``'s state: the measurement only, as a real vehicle's telemetry; the
+        truth block goes only into the recorder's log. A controller node never receives the truth
+        (no ground-truth side channel on the wire, docs/bus.md), and the state is 134 bytes on
+        the link instead of 335."""
+        msg = state_msg(k, t, pm, None)
         data = encode(msg)
         with self._cond:  # before the put: its answer may arrive before put() returns
             self.states.published(k, msg.t_mono_ns)
-            self._log.append(data)
-            self._log_states += 1
-            self._log_bytes += len(data)
-            full = self._log_states >= self._log_block_ticks or self._log_bytes >= LOG_BLOCK_BYTES
         self._pub_state.put(data)
-        if full:  # after the state's put: the block is off the round trip's path
+        # after the put, off the round trip: the recorder's copy with the truth (its answer may be
+        # logged first; the recorder joins by tick, each stream in its own order)
+        truth = self._truth()
+        logged = data if truth is None else encode(replace(msg, truth=truth))
+        with self._cond:
+            self._log.append(logged)
+            self._log_states += 1
+            self._log_bytes += len(logged)
+            full = self._log_states >= self._log_block_ticks or self._log_bytes >= LOG_BLOCK_BYTES
+        if full:
             self.flush_log()
         return msg, data
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import random
 import signal
@@ -372,6 +373,12 @@ def test_the_recorders_log_gets_every_state_and_every_framed_answer_refused_or_n
             ctrl.close()
             control.close()
     assert ctrl.rejects.total == 2 + len(flood)  # the forged commands and the garbage, as the plant counts
-    assert split_frames(got, 16) == [state, answer, forged]  # in arrival order, each whole
+    frames = split_frames(got, 16)
+    assert frames[1:] == [answer, forged]  # in arrival order, each whole
+    # the state as published, plus the truth: only the recorder's copy carries it, not the wire
+    logged = decode(frames[0])
+    assert isinstance(logged, StateMsg) and logged.truth is not None
+    assert decode(state).truth is None  # type: ignore[attr-defined]
+    assert encode(dataclasses.replace(logged, truth=None)) == state
     assert len(blocks) > 2 and max(map(len, blocks)) < 3000, [len(b) for b in blocks]
     assert [f for b in blocks for f in split_frames(b, 4096)] == flood  # in order, none lost
