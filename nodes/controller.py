@@ -43,7 +43,7 @@ from controller.cascade import UnsupportedCapabilityError
 from controller.interface import Capability, Measurement
 from controller.plugins import PluginError
 from controller.registry import GainsError, UnknownControllerError, flyable
-from nodes.convert import command_msg, observer_msg, plant_measurement, reference_msg
+from nodes.convert import ReferenceTable, command_msg, observer_msg, plant_measurement
 from nodes.realtime import LAW_PRIORITY, enter_realtime, hold_cpu_wakeup_latency, lock_memory
 from nodes.transport import (
     Counters,
@@ -156,6 +156,7 @@ class ControllerNode:
         law_priority: int | None = None,
     ) -> None:
         self.side = LawControllerSide(scenario, controller)
+        self._ref = ReferenceTable(self.side.ref)  # the reference record of each tick, ready
         # the law's thread (this node's state callback) enters SCHED_FIFO at this priority at its
         # first state (None: it keeps the process's scheduling); it says so in a scheduling line
         self._law_priority = law_priority
@@ -238,7 +239,7 @@ class ControllerNode:
             now_ns = time.monotonic_ns()
             try:
                 o = encode(observer_msg(self._seq, k, t, cmd))
-                ref = encode(reference_msg(self._seq, k, msg.t_sim_us, now_ns, self.side.reference_at(k)))
+                ref = encode(self._ref.msg(self._seq, k, msg.t_sim_us, now_ns))
             except EncodeError as exc:
                 self._fault(t, k, exc)
                 return

@@ -1,8 +1,8 @@
 """Conversions between the bus records (``bus.messages``) and the sides' objects.
 
 :func:`state_msg` / :func:`plant_measurement` (plant -> controller), :func:`command_msg` /
-:func:`command_from_msgs` / :func:`observer_msg` (controller -> plant), :func:`command_limits` (the
-plant's validation bounds). Pure: nothing here opens a session or reads a clock.
+:func:`command_from_msgs` / :func:`observer_msg` / :class:`ReferenceTable` (controller -> plant),
+:func:`command_limits` (the plant's validation bounds). Pure: nothing here opens a session or reads a clock.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from bus import (
     TorqueCommandMsg,
     TruthState,
 )
-from controller.interface import Command, Measurement, Reference
+from controller.interface import Command, Measurement
+from scenarios.references import ReferenceSamples
 from sides.protocol import PlantMeasurement
 
 F = NDArray[np.float64]
@@ -127,27 +128,49 @@ def command_from_msgs(
     )
 
 
+class ReferenceTable:
+    """The reference a law tracks, one row of 18 floats per tick in ``ReferenceMsg``'s field order,
+    built once: a tick's record is one row's ``tolist`` (the controller node's hot path: six slices
+    of the samples and six conversions a tick took 6.4 µs, a row takes 2.9)."""
+
+    def __init__(self, ref: ReferenceSamples) -> None:
+        self._rows = np.ascontiguousarray(
+            np.concatenate(
+                (
+                    ref.position_ned_m,
+                    ref.velocity_ned_m_s,
+                    ref.acceleration_ned_m_s2,
+                    ref.euler_rad,
+                    ref.euler_rate_rad_s,
+                    ref.euler_accel_rad_s2,
+                ),
+                axis=1,
+            ),
+            dtype=np.float64,
+        )
+
+    def msg(self, seq: int, tick: int, t_sim_us: int, t_mono_ns: int) -> ReferenceMsg:
+        """The ``ReferenceMsg`` of vehicle 0 of the reference the law tracked at ``tick``."""
+        v = self._rows[tick].tolist()
+        return ReferenceMsg(
+            seq=seq,
+            t_sim_us=t_sim_us,
+            t_mono_ns=t_mono_ns,
+            tick=tick,
+            position_ned_m=(v[0], v[1], v[2]),
+            velocity_ned_m_s=(v[3], v[4], v[5]),
+            acceleration_ned_m_s2=(v[6], v[7], v[8]),
+            euler_rad=(v[9], v[10], v[11]),
+            euler_rate_rad_s=(v[12], v[13], v[14]),
+            euler_accel_rad_s2=(v[15], v[16], v[17]),
+        )
+
+
 def _nan_ok(v: F) -> tuple[float, float, float]:
     """Telemetry vector: NaN allowed, infinities become NaN (the codec refuses them)."""
     a, b, c = v[:3].tolist()  # Python floats first: math.isfinite on NumPy scalars costs 5x more
     isf = math.isfinite
     return (a if isf(a) else math.nan, b if isf(b) else math.nan, c if isf(c) else math.nan)
-
-
-def reference_msg(seq: int, tick: int, t_sim_us: int, t_mono_ns: int, r: Reference) -> ReferenceMsg:
-    """``ReferenceMsg`` of vehicle 0 of the reference the law tracked at ``tick``."""
-    return ReferenceMsg(
-        seq=seq,
-        t_sim_us=t_sim_us,
-        t_mono_ns=t_mono_ns,
-        tick=tick,
-        position_ned_m=_t(r.position_ned_m[0]),
-        velocity_ned_m_s=_t(r.velocity_ned_m_s[0]),
-        acceleration_ned_m_s2=_t(r.acceleration_ned_m_s2[0]),
-        euler_rad=_t(r.euler_rad[0]),
-        euler_rate_rad_s=_t(r.euler_rate_rad_s[0]),
-        euler_accel_rad_s2=_t(r.euler_accel_rad_s2[0]),
-    )
 
 
 def observer_msg(seq: int, tick: int, t_s: float, cmd: Command) -> ObserverMsg:
