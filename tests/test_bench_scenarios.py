@@ -146,3 +146,14 @@ def test_the_scenario_schema_accepts_exactly_the_declared_targets() -> None:
     from scenarios.model import Target
 
     assert get_args(Target) == TARGET_NAMES
+
+
+def test_the_emulator_refuses_a_bad_scenario_in_one_line_with_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from targets.emulate import emulate_cli  # lazy: the emulator's entry point, only here
+
+    assert emulate_cli(["--scenario", "no_such_scenario", "--port", "14999"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m targets.emulate: error: no_such_scenario: key '<name>'"), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
