@@ -46,6 +46,8 @@ import threading
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from sides.pacing import session_group_nice, set_session_group_nice
+
 #: SCHED_FIFO priority (1-99) of the plant's loop thread: below the kernel's own threads
 #: (priority 50 for interrupt threads on PREEMPT_RT). Engineering choice.
 PLANT_PRIORITY = 40
@@ -81,6 +83,9 @@ class RtStatus:
     #: [us] The CPU wake-up latency this process holds the kernel to (PM QoS); None: none
     #: requested, or refused (``why_not`` says why).
     cpu_wakeup_latency_us: int | None = None
+    #: The nice value of the process's session CPU group (``sides.pacing.session_group_nice``);
+    #: None where the kernel shares the CPUs by thread only.
+    group_nice: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -98,8 +103,9 @@ def enter_realtime(
     cpus = tuple(sorted(os.sched_getaffinity(0)))
     nice = os.getpriority(os.PRIO_PROCESS, 0)
     qos = held_cpu_wakeup_latency(reasons)
+    group = session_group_nice()
     if not enabled:
-        return RtStatus("SCHED_OTHER", 0, cpus, False, "; ".join([off_reason, *reasons]), nice, qos)
+        return RtStatus("SCHED_OTHER", 0, cpus, False, "; ".join([off_reason, *reasons]), nice, qos, group)
     if cpu is not None and cpu in cpus and len(cpus) > 1:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -115,7 +121,7 @@ def enter_realtime(
             f"SCHED_FIFO: {exc.strerror} (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority})"
         )
     locked = _lock_memory(reasons)
-    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons), nice, qos)
+    return RtStatus(policy, prio, cpus, locked, "; ".join(reasons), nice, qos, group)
 
 
 def hold_cpu_wakeup_latency(us: int = CPU_WAKEUP_LATENCY_US) -> str:
@@ -182,9 +188,12 @@ class Background:
 
     :meth:`enter`, at start-up, adds ``nice`` to the niceness of every thread of the process
     (the threads started at import, Rerun's among them, too) and of those started afterwards
-    (Zenoh's, a live viewer's process), and tries on a throwaway thread whether the process could
-    leave ``SCHED_IDLE`` again. :meth:`idle`, once the recorder's session and viewer are up, makes
-    the calling thread ``SCHED_IDLE``, and the threads it starts afterwards inherit it: the thread
+    (Zenoh's, a live viewer's process), raises its session CPU group's nice to ``nice`` where it
+    leads its session (``bench up`` starts it in one of its own: a group of SCHED_IDLE threads
+    alone still takes a whole group's share from the other sessions), and tries on a throwaway
+    thread whether the process could leave ``SCHED_IDLE`` again. :meth:`idle`, once the recorder's
+    session and viewer are up, makes the calling thread ``SCHED_IDLE``, and the threads it starts
+    afterwards inherit it: the thread
     that decodes and writes, most of the recorder's CPU. A loop thread that wakes on a CPU where a
     nice-10 recorder runs waits for the scheduler's wake-up granularity (about a millisecond on
     this kernel); it preempts a ``SCHED_IDLE`` one at once. Zenoh's receive threads stay
@@ -193,8 +202,9 @@ class Background:
 
     A ``SCHED_IDLE`` thread gets almost nothing while other work keeps every CPU busy (several
     jobs of ``bench serve`` side by side), so :meth:`catch_up` puts every thread back to
-    SCHED_OTHER at its nice value, for good: the recorder calls it when it falls behind, when the
-    run has ended and when it closes (its tail and footer then cannot starve).
+    SCHED_OTHER at its nice value, and its session group back to the nice it had, for good: the
+    recorder calls it when it falls behind, when the run has ended and when it closes (its tail and
+    footer then cannot starve).
 
     Leaving ``SCHED_IDLE`` needs CAP_SYS_NICE or an ``RLIMIT_NICE`` that allows the nice value
     (Linux's ``can_nice``): where the trial is refused, :meth:`idle` does nothing rather than
@@ -208,6 +218,8 @@ class Background:
         self.caught_up = ""
         self.why_not = ""
         self._may_idle = False
+        #: The session group's nice before :meth:`enter` raised it (None: left as it was).
+        self._group_before: int | None = None
 
     def enter(self) -> dict[str, Any]:
         """Lower every thread's priority by ``nice`` and try whether SCHED_IDLE could be left
@@ -220,6 +232,9 @@ class Background:
                 pass
             except OSError as exc:
                 self.why_not = f"nice +{self.nice}: {exc.strerror}"
+        group = session_group_nice()
+        if group is not None and group < self.nice and not set_session_group_nice(self.nice):
+            self._group_before = group
         if not hasattr(os, "SCHED_IDLE"):
             self.why_not = "no SCHED_IDLE on this platform"
             return self.as_dict()
@@ -241,6 +256,9 @@ class Background:
 
     def catch_up(self, why: str) -> None:
         """Every thread of the process back to SCHED_OTHER (once; a no-op unless :meth:`idle` took)."""
+        if self._group_before is not None:
+            set_session_group_nice(self._group_before)
+            self._group_before = None
         if self.policy != "SCHED_IDLE":
             return
         for tid in _threads():
@@ -252,7 +270,10 @@ class Background:
         self.policy, self.caught_up = "SCHED_OTHER", why
 
     def as_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("policy", "nice", "caught_up", "why_not")}
+        return {
+            **{k: getattr(self, k) for k in ("policy", "nice", "caught_up", "why_not")},
+            "group_nice": session_group_nice(),
+        }
 
 
 def _threads() -> list[int]:

@@ -204,7 +204,7 @@ def test_a_stall_of_the_whole_machine_mid_lockstep_changes_nothing(tmp_path: Pat
         assert up.poll() is None and time.monotonic() < t_end, up.communicate()
         time.sleep(0.01)
     time.sleep(2.0)  # its warm-up, READY and the first answers: the run is at its per-tick waits
-    procs = _session(up.pid)
+    procs = _process_tree(up.pid)
     plant = [pid for pid, argv in procs.items() if b"nodes.plant" in argv]
     controller = [pid for pid, argv in procs.items() if b"nodes.controller" in argv]
     assert len(plant) == len(controller) == 1, procs
@@ -227,20 +227,24 @@ def test_a_stall_of_the_whole_machine_mid_lockstep_changes_nothing(tmp_path: Pat
     assert_metrics_equal_in_process(obj, "hover_smoke", sets)
 
 
-def _session(sid: int) -> dict[int, list[bytes]]:
-    """pid -> argv of every process of session ``sid`` (`bench up` and the nodes it started, each
-    in a process group of its own)."""
-    out = {}
+def _process_tree(root: int) -> dict[int, list[bytes]]:
+    """pid -> argv of process ``root`` (`bench up`) and of its descendants (the nodes it started,
+    each leading a session of its own)."""
+    parent, argvs = {}, {}
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
                 stat = (d / "stat").read_text()
-                argv = (d / "cmdline").read_bytes().split(b"\0")
+                argvs[int(d.name)] = (d / "cmdline").read_bytes().split(b"\0")
             except OSError:
                 continue
-            if int(stat.rsplit(")", 1)[1].split()[3]) == sid:
-                out[int(d.name)] = argv
-    return out
+            parent[int(d.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    tree, grew = {root}, True
+    while grew:
+        more = {pid for pid, pp in parent.items() if pp in tree} - tree
+        tree |= more
+        grew = bool(more)
+    return {pid: argvs[pid] for pid in tree if pid in argvs}
 
 
 def _signal(pids: list[int], sig: int) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from nodes.realtime import RtStatus
+from sides.pacing import LOOP_NICE, session_group_nice
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,7 +31,7 @@ def test_disabled_reports_the_current_scheduling_and_why() -> None:
         "print(json.dumps(enter_realtime(40, cpu=0, enabled=False).as_dict()))"
     )
     st = RtStatus(**{**d, "cpus": tuple(d["cpus"])})
-    assert st == RtStatus("SCHED_OTHER", 0, st.cpus, False, "--no-rt", st.nice)
+    assert st == RtStatus("SCHED_OTHER", 0, st.cpus, False, "--no-rt", st.nice, None, session_group_nice())
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
@@ -68,7 +69,7 @@ def test_a_raised_priority_is_inherited_by_the_threads_started_after_or_says_why
         "print(json.dumps({'why': why, 'main': os.getpriority(os.PRIO_PROCESS, 0), 'thread': box['n'],"
         "'want': LOOP_NICE}))"
     )
-    if d["why"]:  # no privilege: the run goes on at its own nice value, and says why
+    if "nice -" in d["why"]:  # no privilege: the run goes on at its own nice value, and says why
         assert "needs root or CAP_SYS_NICE" in d["why"] and d["main"] >= 0
     else:
         assert d["main"] == d["thread"] == d["want"] < 0
@@ -166,7 +167,10 @@ def test_a_background_process_idles_its_writer_thread_until_it_catches_up() -> N
     assert d["before"] == "SCHED_IDLE"
     # every thread, the running one included, leaves it at once, and keeps its nice value
     assert d["after"] == d["main_after"] == "SCHED_OTHER"
-    assert d["status"] == {"policy": "SCHED_OTHER", "nice": 10, "caught_up": "the run ended", "why_not": ""}
+    assert d["status"] == {
+        "policy": "SCHED_OTHER", "nice": 10, "caught_up": "the run ended", "why_not": "",
+        "group_nice": session_group_nice(),  # not its session's leader: its group left alone
+    }  # fmt: skip
 
 
 def test_a_process_that_could_not_leave_sched_idle_never_enters_it_and_says_why() -> None:
@@ -183,3 +187,79 @@ def test_a_process_that_could_not_leave_sched_idle_never_enters_it_and_says_why(
     assert d["idle"] == "SCHED_OTHER" and d["before"] == d["after"] == "SCHED_OTHER"
     assert d["thread_nice"] >= 10 and d["status"]["caught_up"] == ""
     assert "could not be left again" in d["status"]["why_not"]
+
+
+needs_session_groups = pytest.mark.skipif(
+    session_group_nice() is None, reason="this kernel shares the CPUs by thread only (no autogroup)"
+)
+
+_SPAWN_WITH_BENCH = """
+import json, subprocess, sys
+from bench.children import die_with_parent
+from sides.pacing import set_session_group_nice
+set_session_group_nice(5)  # this process leads its session (started with start_new_session)
+code = ("import json, os; from sides.pacing import session_group_nice;"
+        "print(json.dumps({'leader': os.getsid(0) == os.getpid(), 'group_nice': session_group_nice()}))")
+r = subprocess.run([sys.executable, "-c", code], preexec_fn=die_with_parent, capture_output=True, text=True)
+print(r.stdout.strip())
+"""
+
+
+@needs_session_groups
+def test_a_child_of_bench_leads_a_session_of_its_own_at_its_parents_group_nice() -> None:
+    # bench up's nodes (and bench serve's jobs): each its own session CPU group, which a real-time
+    # node then sets to its own nice; a service's job started in the background stays there (nice 5)
+    r = subprocess.run(
+        [sys.executable, "-c", _SPAWN_WITH_BENCH], capture_output=True, text=True, cwd=ROOT, timeout=60,
+        start_new_session=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"leader": True, "group_nice": 5}
+
+
+_RAISE = (
+    "import json; from sides.pacing import LOOP_NICE, raise_priority, session_group_nice;"
+    "why = raise_priority(LOOP_NICE); print(json.dumps({'why': why, 'group_nice': session_group_nice()}))"
+)
+
+
+@needs_session_groups
+def test_a_real_time_process_that_leads_its_session_sets_its_group_nice_or_says_why() -> None:
+    r = subprocess.run(
+        [sys.executable, "-c", _RAISE], capture_output=True, text=True, cwd=ROOT, timeout=60,
+        start_new_session=True,
+    )  # fmt: skip
+    d = json.loads(r.stdout.strip().splitlines()[-1])
+    if os.geteuid() == 0:
+        assert d == {"why": "", "group_nice": LOOP_NICE}, d
+    else:  # a lower nice needs CAP_SYS_NICE: said, and the run goes on
+        assert "session CPU group nice" in d["why"] and d["group_nice"] == 0, d
+
+
+@needs_session_groups
+def test_a_real_time_process_in_someone_elses_session_leaves_its_group_alone_and_says_so() -> None:
+    # a node run by hand from a shell: the shell's session group is not the node's to change
+    d = _in_child(_RAISE)
+    assert "not its session's leader" in d["why"] and d["group_nice"] == session_group_nice(), d
+
+
+_BACKGROUND_LEADER = """
+import json
+from nodes.realtime import Background
+from sides.pacing import session_group_nice
+b = Background(10)
+b.enter(); entered = session_group_nice(); b.idle(); b.catch_up('the run ended')
+print(json.dumps({'entered': entered, 'caught_up': session_group_nice()}))
+"""
+
+
+@needs_session_groups
+def test_the_recorder_leading_its_session_puts_its_group_in_the_background_until_it_catches_up() -> None:
+    # a group of SCHED_IDLE threads alone still takes a whole group's share from the other sessions:
+    # its group goes to the recorder's nice, and back to what it was when it catches up
+    r = subprocess.run(
+        [sys.executable, "-c", _BACKGROUND_LEADER], capture_output=True, text=True, cwd=ROOT, timeout=60,
+        start_new_session=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"entered": 10, "caught_up": 0}

@@ -21,6 +21,7 @@ from bus import ControlVerb, NodeState, VehicleTopics
 from nodes import controller as controller_node
 from nodes.transport import NodeControl, session_config
 from scenarios.model import load_scenario
+from sides.pacing import LOOP_NICE, session_group_nice
 
 pytestmark = pytest.mark.sockets
 
@@ -282,6 +283,11 @@ def test_a_controller_that_stalls_briefly_gets_the_vehicle_held_level_then_flies
     else:
         assert cb["policy"] == "SCHED_OTHER" and cb["why_not"], cb
         assert law["policy"] == "SCHED_OTHER" and law["why_not"], law
+    # each node leads a session of its own, whose CPU group (where the kernel has them) is at the
+    # loop's nice: Zenoh's threads, SCHED_OTHER, do not share one group with every other process
+    # of `bench up`'s session
+    if session_group_nice() is not None and os.geteuid() == 0:
+        assert sched["group_nice"] == law["group_nice"] == LOOP_NICE, (sched, law)
 
 
 class _NodeThatGetsCancelled:

@@ -121,6 +121,18 @@ class Serve:
                 return st
             time.sleep(0.5)
 
+    def story(self, job: int) -> str:
+        """What a failed job's run said: its events, its loop's figures and scheduling, its log's
+        tail (a real-time job that met the watchdog on a loaded CI machine tells why)."""
+        d = self.store / "jobs" / str(job)
+        try:
+            r = json.loads((d / "result.json").read_text() or "{}")
+        except (OSError, ValueError) as exc:
+            r = {"unreadable": str(exc)}
+        log = (d / "log.txt").read_text(errors="replace")[-3000:] if (d / "log.txt").exists() else ""
+        events = [f"{e.get('t_s')} {e.get('kind')}: {e.get('message')}" for e in r.get("events", [])]
+        return json.dumps({"events": events, "loop": r.get("loop"), "log": log}, indent=1, default=str)
+
     def stop(self) -> None:
         for c in self._clients.values():
             c.close()
@@ -375,7 +387,10 @@ def test_a_real_link_rig_job_relays_its_operator_step_which_only_the_operator_co
         assert svc.bench("operator", "arm", str(job)).returncode == 0
         t_end = time.monotonic() + 90
         while not (st := svc.status(job)).get("prompt"):
-            assert st["state"] == "running" and time.monotonic() < t_end, st
+            if st["state"] != "running":
+                svc.wait_state(job, {"completed", "failed", "cancelled", "aborted"}, 150)  # its files
+                pytest.fail(f"{st['state']}: {st.get('reason')}\n{svc.story(job)}")
+            assert time.monotonic() < t_end, st
             time.sleep(0.2)
         assert st["prompt"]["step"] == "load_attached" and "140 g" in st["prompt"]["text"]
         # in process, the CLI too: the run flies on while we ask, and an interpreter's start-up per
