@@ -422,6 +422,13 @@ def bench_acl(
     - ``users``: also put ``cmd`` on the vehicle named after themselves (``bench/<id>/cmd``), so a
       user's own controller node flies their ``--controller remote`` job and no one else's.
 
+    - ``controllers`` and ``users`` (whose own controller node flies their remote job): never
+      receive the ``log`` (the plant's blocks for the recorder, whose states carry the simulator's
+      truth: exact pose, wind, disturbances). A deny rule, which Zenoh's ACL puts before every
+      allow: a controller under test gets what a real vehicle's telemetry would give it, even one
+      that subscribes to ``bench/**`` on purpose. So an identity that records is never a
+      controller's too.
+
     So a read-only identity (a recorder, a dashboard) can put nothing but its own heartbeat and
     events, cannot answer a query for another node (a fake "accepted" to the operator's KILL)
     and cannot put the plant's ``exit`` event; a controller cannot arm; only the plant's
@@ -447,8 +454,10 @@ def bench_acl(
             raise ConfigError(str(exc)) from None
     b = f"{ROOT}/*"
 
-    def rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
-        return {"id": rid, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
+    def rule(
+        rid: str, flow: str, messages: list[str], keys: list[str], permission: str = "allow"
+    ) -> dict[str, Any]:
+        return {"id": rid, "permission": permission, "flows": [flow], "messages": messages, "key_exprs": keys}
 
     rules = [
         rule("deliver", "egress", _ALL_MESSAGES, [f"{ROOT}/**"]),
@@ -465,6 +474,7 @@ def bench_acl(
         rule("operator_put", "ingress", ["put"], [f"{b}/operator/confirm"]),
         rule("service_info_ask", "ingress", ["query"], [f"{SERVICE_ROOT}/info"]),
         rule("service_info_answer", "egress", ["reply"], [f"{SERVICE_ROOT}/info"]),
+        rule("truth_withheld", "egress", ["put"], [f"{b}/log"], permission="deny"),
     ]
     subjects = [
         _subject("everyone", everyone, by),
@@ -480,7 +490,11 @@ def bench_acl(
         {"rules": ["state_put"], "subjects": ["plants"]},
         {"rules": ["command_put"], "subjects": ["controllers"]},
         {"rules": ["control_query", "operator_put"], "subjects": ["operators"]},
+        {"rules": ["truth_withheld"], "subjects": ["controllers"]},
     ]
+    if users:
+        subjects.append(_subject("users", users, by))
+        policies.append({"rules": ["truth_withheld"], "subjects": ["users"]})
     for name in everyone:  # the keys each identity owns
         rules += [
             rule(

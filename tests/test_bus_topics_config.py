@@ -154,6 +154,16 @@ def test_bench_acl_gives_command_keys_to_controllers_and_ctl_to_operators_only()
     assert grants["state_put"] == {"sim"}  # the per-tick states and the recorder's blocks of them
     assert rules["state_put"]["key_exprs"] == ["bench/*/state", "bench/*/log"]
     assert grants["deliver"] == {"ctrl", "op", "sim", "rec"}
+    # the log's states carry the truth: denied (before every allow) to controllers, and users
+    assert rules["truth_withheld"] == {
+        "id": "truth_withheld", "permission": "deny", "flows": ["egress"], "messages": ["put"],
+        "key_exprs": ["bench/*/log"],
+    }  # fmt: skip
+    assert grants["truth_withheld"] == {"ctrl"}
+    with_users = bench_acl(controllers=["c"], operators=["o"], plants=["p"], users=["alice"])
+    denied = [p["subjects"] for p in with_users["policies"] if p["rules"] == ["truth_withheld"]]
+    assert sorted(denied) == [["controllers"], ["users"]]
+    assert {"id": "users", "usernames": ["alice"]} in with_users["subjects"]
 
 
 def test_bench_ca_script_makes_a_ca_and_identity_certificates(tmp_path: Path) -> None:

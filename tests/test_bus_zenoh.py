@@ -196,6 +196,7 @@ USERS = {
     "plant": "pw-plant",
     "intruder": "pw-intruder",
     "recorder": "pw-rec",
+    "alice": "pw-alice",
 }
 
 
@@ -210,6 +211,7 @@ def acl_router(free_port: Callable[[], int], tmp_path: Path) -> Iterator[str]:
         operators=["operator"],
         plants=["plant"],
         observers=["intruder", "recorder"],
+        users=["alice"],
     )
     with open_session(router_config([endpoint], users_file=str(users), acl=acl)):
         yield endpoint
@@ -248,6 +250,31 @@ def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
         with pytest.raises(NobodyListening):
             control(ctrl_s, T.ctl("plant"), ControlVerb.KILL, requester="controller", timeout_s=1.0)
         assert [r.requester for r in plant.requests] == ["operator"]
+
+
+def test_no_controller_receives_the_log_with_the_truth_even_subscribed_to_everything(acl_router: str) -> None:
+    # the log's states carry the simulator's truth: the recorder gets it, a controller under test
+    # (a lab's, or a user's own node for a remote job) gets the state a real vehicle would give
+    with (
+        as_user(acl_router, "plant") as plant_s,
+        as_user(acl_router, "controller") as ctrl_s,
+        as_user(acl_router, "alice") as user_s,
+        as_user(acl_router, "recorder") as rec_s,
+    ):
+        got: dict[str, list[str]] = {"controller": [], "alice": [], "recorder": []}
+        subs = [
+            s.declare_subscriber("bench/**", lambda sample, who=who: got[who].append(str(sample.key_expr)))
+            for who, s in (("controller", ctrl_s), ("alice", user_s), ("recorder", rec_s))
+        ]
+        pubs = [plant_s.declare_publisher(T.log), plant_s.declare_publisher(T.state)]
+        wait_for(lambda: all(matching(p) for p in pubs), "the subscribers")
+        for p in pubs:
+            p.put(b"x")
+        wait_for(lambda: sorted(got["recorder"]) == sorted([T.log, T.state]), "the recorder's log and state")
+        wait_for(lambda: got["controller"] == got["alice"] == [T.state], "the controllers' state")
+        time.sleep(0.3)  # give the log every chance to (wrongly) arrive
+        assert got["controller"] == got["alice"] == [T.state], got
+        assert subs  # declared for the sessions' lifetime
 
 
 @pytest.mark.slow
