@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import subprocess
 import sys
@@ -255,18 +256,19 @@ def test_unauthorized_session_cannot_command_or_arm(acl_router: str) -> None:
 def test_no_controller_receives_the_log_with_the_truth_even_subscribed_to_everything(acl_router: str) -> None:
     # the log's states carry the simulator's truth: the recorder gets it, a controller under test
     # (a lab's, or a user's own node for a remote job) gets the state a real vehicle would give
-    with (
-        as_user(acl_router, "plant") as plant_s,
-        as_user(acl_router, "controller") as ctrl_s,
-        as_user(acl_router, "alice") as user_s,
-        as_user(acl_router, "recorder") as rec_s,
-    ):
+    with contextlib.ExitStack() as stack:
+        s = {
+            who: stack.enter_context(as_user(acl_router, who))
+            for who in ("plant", "controller", "alice", "recorder")
+        }
         got: dict[str, list[str]] = {"controller": [], "alice": [], "recorder": []}
         subs = [
-            s.declare_subscriber("bench/**", lambda sample, who=who: got[who].append(str(sample.key_expr)))
-            for who, s in (("controller", ctrl_s), ("alice", user_s), ("recorder", rec_s))
+            s[who].declare_subscriber(
+                "bench/**", lambda sample, who=who: got[who].append(str(sample.key_expr))
+            )
+            for who in got
         ]
-        pubs = [plant_s.declare_publisher(T.log), plant_s.declare_publisher(T.state)]
+        pubs = [s["plant"].declare_publisher(T.log), s["plant"].declare_publisher(T.state)]
         wait_for(lambda: all(matching(p) for p in pubs), "the subscribers")
         for p in pubs:
             p.put(b"x")

@@ -17,9 +17,13 @@ from sides.pacing import LOOP_NICE, session_group_nice
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _in_child(code: str) -> dict:  # type: ignore[type-arg]
-    """Run ``code`` in a fresh interpreter (scheduling changes must not touch the test process)."""
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+def _in_child(code: str, *, session_leader: bool = False) -> dict:  # type: ignore[type-arg]
+    """Run ``code`` in a fresh interpreter (scheduling changes must not touch the test process),
+    leading a session of its own if ``session_leader`` (as ``bench up`` starts its nodes)."""
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60,
+        start_new_session=session_leader,
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
@@ -209,12 +213,8 @@ print(r.stdout.strip())
 def test_a_child_of_bench_leads_a_session_of_its_own_at_its_parents_group_nice() -> None:
     # bench up's nodes (and bench serve's jobs): each its own session CPU group, which a real-time
     # node then sets to its own nice; a service's job started in the background stays there (nice 5)
-    r = subprocess.run(
-        [sys.executable, "-c", _SPAWN_WITH_BENCH], capture_output=True, text=True, cwd=ROOT, timeout=60,
-        start_new_session=True,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"leader": True, "group_nice": 5}
+    d = _in_child(_SPAWN_WITH_BENCH, session_leader=True)
+    assert d == {"leader": True, "group_nice": 5}
 
 
 _RAISE = (
@@ -225,11 +225,7 @@ _RAISE = (
 
 @needs_session_groups
 def test_a_real_time_process_that_leads_its_session_sets_its_group_nice_or_says_why() -> None:
-    r = subprocess.run(
-        [sys.executable, "-c", _RAISE], capture_output=True, text=True, cwd=ROOT, timeout=60,
-        start_new_session=True,
-    )  # fmt: skip
-    d = json.loads(r.stdout.strip().splitlines()[-1])
+    d = _in_child(_RAISE, session_leader=True)
     if os.geteuid() == 0:
         assert d == {"why": "", "group_nice": LOOP_NICE}, d
     else:  # a lower nice needs CAP_SYS_NICE: said, and the run goes on
@@ -257,9 +253,5 @@ print(json.dumps({'entered': entered, 'caught_up': session_group_nice()}))
 def test_the_recorder_leading_its_session_puts_its_group_in_the_background_until_it_catches_up() -> None:
     # a group of SCHED_IDLE threads alone still takes a whole group's share from the other sessions:
     # its group goes to the recorder's nice, and back to what it was when it catches up
-    r = subprocess.run(
-        [sys.executable, "-c", _BACKGROUND_LEADER], capture_output=True, text=True, cwd=ROOT, timeout=60,
-        start_new_session=True,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"entered": 10, "caught_up": 0}
+    d = _in_child(_BACKGROUND_LEADER, session_leader=True)
+    assert d == {"entered": 10, "caught_up": 0}
