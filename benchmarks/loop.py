@@ -6,6 +6,7 @@ Run by hand (not part of the test suite)::
     .venv/bin/python benchmarks/loop.py --duration 60    # the issue's 60 s
     .venv/bin/python benchmarks/loop.py --rates 1000 --view   # with the live web viewer
     .venv/bin/python benchmarks/loop.py --no-recorder    # what the recorder costs the loop
+    .venv/bin/python benchmarks/loop.py --hogs 3         # beside three busy processes of other sessions
 
 For each control rate it first measures the raw Zenoh ping-pong between two processes
 (``benchmarks/pingpong.py``, the floor), back to back and one control period apart (a paced
@@ -18,7 +19,9 @@ Prints one JSON line per rate: ``rate_hz``, ``latency_p50_us``, ``latency_p99_us
 ``latency_max_us``, ``missed_deadlines``, ``dropped``, ``raw_pingpong_p50_us``,
 ``paced_pingpong_p50_us`` (+ details). This process holds the CPU wake-up latency request the
 real-time nodes make (``nodes.realtime.hold_cpu_wakeup_latency``), so the ping-pong floors are
-measured as the loop runs.
+measured as the loop runs. ``--hogs N`` runs N busy processes for the whole benchmark, each leading
+a session of its own: the host's other work as the kernel sees it where it shares the CPUs between
+sessions first (autogroup; ``sides.pacing.AUTOGROUP``), a test worker, a campaign, a browser.
 """
 
 from __future__ import annotations
@@ -211,6 +214,20 @@ def across_namespaces(rate: int, tmp: Path) -> Iterator[tuple[Pair, list[str], l
                     p.kill()
 
 
+@contextlib.contextmanager
+def busy_sessions(n: int) -> Iterator[None]:
+    """``n`` processes that spin, each leading a session (hence a CPU group) of its own."""
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(n)
+    ]
+    try:
+        yield
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+
+
 _DURATION = [20.0]  # the run length the remote controller must load (same scenario digest)
 _EXTRA: list[str] = []  # bench up flags every run gets (--no-recorder)
 
@@ -231,7 +248,15 @@ def main() -> int:
         "--netns", action="store_true",
         help="root: plant + recorder in one network namespace, the controller in another (mutual TLS, veth)",
     )  # fmt: skip
+    ap.add_argument(
+        "--hogs", type=int, default=0, help="busy processes beside it, each in a session of its own"
+    )
     args = ap.parse_args()
+    with busy_sessions(args.hogs):
+        return _bench(args)
+
+
+def _bench(args: argparse.Namespace) -> int:
     why_not = hold_cpu_wakeup_latency()  # as the loop's nodes do: the floors under the same idle
     if why_not:
         print(f"loop benchmark: {why_not}", file=sys.stderr)
@@ -271,6 +296,7 @@ def main() -> int:
             "exit_reason": r["exit_reason"],
             "netns": args.netns,
             "cpu_percent_median": r["cpu_percent_median"],
+            "hogs": args.hogs,
         }
         print(
             f"{rate} Hz: latency p50 {line['latency_p50_us']:.0f} p99 {line['latency_p99_us']:.0f} "
